@@ -1,0 +1,66 @@
+"""Channel layouts: which named values a model reads and writes.
+
+A face layout is a list of named channels (ARKit shape-key weights, FLAME expression
+coefficients plus jaw rotation, or vertex displacements); the head is always the neck
+rotation as an axis-angle vector in radians.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+# The speech-relevant ARKit shape keys the default model drives (names exactly as ARKit spells them).
+ARKIT_SPEECH_CHANNELS: tuple[str, ...] = (
+    "jawOpen",
+    "mouthClose",
+    "mouthFunnel",
+    "mouthPucker",
+    "mouthSmile_L",
+    "mouthSmile_R",
+    "mouthStretch_L",
+    "mouthStretch_R",
+    "mouthPress_L",
+    "mouthPress_R",
+    "mouthRollUpper",
+    "mouthRollLower",
+    "mouthUpperUp_L",
+    "mouthUpperUp_R",
+    "mouthLowerDown_L",
+    "mouthLowerDown_R",
+    "mouthShrugUpper",
+    "mouthShrugLower",
+    "cheekPuff",
+    "browInnerUp",
+    "browDown_L",
+    "browDown_R",
+    "eyeBlink_L",
+    "eyeBlink_R",
+)
+
+HEAD_CHANNELS: tuple[str, ...] = ("neck_rot_x", "neck_rot_y", "neck_rot_z")
+
+LAYOUT_KINDS = ("arkit", "flame", "vertex")
+
+
+@dataclass(frozen=True)
+class ChannelLayout:
+    """Names and kind of a model's face channels; the head channels are fixed."""
+
+    kind: str
+    face: tuple[str, ...]
+    head: tuple[str, ...] = field(default=HEAD_CHANNELS)
+
+    def __post_init__(self):
+        if self.kind not in LAYOUT_KINDS:
+            raise ValueError(f"unknown channel layout kind {self.kind!r}")
+        if len(set(self.face)) != len(self.face):
+            raise ValueError("face channel names must be unique")
+
+    def to_json(self) -> dict:
+        return {"kind": self.kind, "face": list(self.face), "head": list(self.head)}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "ChannelLayout":
+        return cls(kind=data["kind"], face=tuple(data["face"]), head=tuple(data.get("head", HEAD_CHANNELS)))
+
+
+ARKIT_LAYOUT = ChannelLayout("arkit", ARKIT_SPEECH_CHANNELS)
