@@ -1,0 +1,141 @@
+"""Model folders: `weights.safetensors` plus `card.json`. No pickle is ever involved.
+
+The card records what a user and the loader need: format version, channel layout, frame rate,
+normalisation statistics, audio front end, architecture hyper-parameters, styles, sampler
+defaults, training data and steps, and measured metrics.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from pathlib import Path
+
+import torch
+
+from .channels import ChannelLayout
+from .errors import UserError
+from .model import Normaliser, TalkingHeadModel, face_unet, head_unet
+from .encoders import build_encoder
+from .timing import MODEL_FPS
+
+FORMAT = "3diface-model"
+FORMAT_VERSION = 1
+CARD_NAME = "card.json"
+WEIGHTS_NAME = "weights.safetensors"
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def save_model(model: TalkingHeadModel, folder: str | os.PathLike, extra_card: dict | None = None) -> Path:
+    """Write the model atomically enough that a crash never leaves a half-written weights file."""
+    from safetensors.torch import save_file
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    tensors = {f"{name}.{key}": value.detach().contiguous().clone()
+               for name, module in model.modules().items() for key, value in module.state_dict().items()}
+    tmp = folder / (WEIGHTS_NAME + ".tmp")
+    save_file(tensors, str(tmp), metadata={"format": FORMAT})
+    os.replace(tmp, folder / WEIGHTS_NAME)
+    card = dict(model.card)
+    card.update(extra_card or {})
+    card.update({
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "layout": model.layout.to_json(),
+        "fps": MODEL_FPS,
+        "encoder": model.encoder.config(),
+        "face": {"config": model.face.config, "norm": model.face_norm.to_json()},
+        "head": None if model.head is None else {"config": model.head.config, "norm": model.head_norm.to_json()},
+        "styles": list(model.styles),
+        "default_style": model.default_style,
+        "weights": WEIGHTS_NAME,
+        "weights_sha256": _sha256(folder / WEIGHTS_NAME),
+    })
+    card_tmp = folder / (CARD_NAME + ".tmp")
+    card_tmp.write_text(json.dumps(card, indent=2))
+    os.replace(card_tmp, folder / CARD_NAME)
+    model.card = card
+    return folder
+
+
+def read_card(folder: str | os.PathLike) -> dict:
+    """The card of a model folder, checked for format and version."""
+    folder = Path(folder)
+    card_path = folder / CARD_NAME
+    if not folder.is_dir():
+        raise UserError(f"The model folder {folder} does not exist.")
+    if not card_path.is_file():
+        raise UserError(f"The model folder {folder} has no {CARD_NAME}.")
+    try:
+        card = json.loads(card_path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        raise UserError(f"The model card {card_path} is damaged and cannot be read.") from None
+    if not isinstance(card, dict) or card.get("format") != FORMAT:
+        raise UserError(f"{card_path} is not a 3DiFACE model card.")
+    version = card.get("format_version")
+    if not isinstance(version, int) or version > FORMAT_VERSION:
+        raise UserError(f"The model in {folder} was made by a newer version of 3DiFACE (format {version}); "
+                        "please update the extension.")
+    return card
+
+
+def _load_tensors(path: Path, expected_sha: str | None) -> dict[str, torch.Tensor]:
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    if not path.is_file():
+        raise UserError(f"The model weights {path} are missing.")
+    if expected_sha and _sha256(path) != expected_sha:
+        raise UserError(f"The model weights {path} are damaged or incomplete (checksum mismatch).")
+    try:
+        return load_file(str(path))
+    except (SafetensorError, OSError, ValueError, RuntimeError):
+        raise UserError(f"The model weights {path} are damaged and cannot be read.") from None
+
+
+def load_model(folder: str | os.PathLike) -> TalkingHeadModel:
+    """Load and check a model folder; every problem is a UserError with one sentence."""
+    folder = Path(folder)
+    card = read_card(folder)
+    try:
+        layout = ChannelLayout.from_json(card["layout"])
+        styles = list(card["styles"])
+        encoder = build_encoder(card["encoder"])
+        face = face_unet(len(layout.face), encoder.out_dim, len(styles),
+                         **{k: v for k, v in card["face"]["config"].items()
+                            if k not in ("in_dim", "out_dim", "audio_dim", "n_styles")})
+        head = None
+        if card.get("head"):
+            head = head_unet(encoder.out_dim, **{k: v for k, v in card["head"]["config"].items()
+                                                 if k not in ("in_dim", "out_dim", "audio_dim", "n_styles")})
+        face_norm = Normaliser.from_json(card["face"]["norm"])
+        head_norm = Normaliser.from_json(card["head"]["norm"]) if head is not None else Normaliser.identity(3)
+    except UserError:
+        raise
+    except (KeyError, TypeError, ValueError):
+        raise UserError(f"The model card in {folder} is incomplete or inconsistent.") from None
+    tensors = _load_tensors(folder / card.get("weights", WEIGHTS_NAME), card.get("weights_sha256"))
+    model = TalkingHeadModel(layout, encoder, face, face_norm, head, head_norm, styles,
+                             card.get("default_style") or styles[0], card)
+    for name, module in model.modules().items():
+        prefix = name + "."
+        state = {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
+        expected = module.state_dict()
+        if set(state) != set(expected) or any(state[k].shape != expected[k].shape for k in expected):
+            raise UserError(f"The weights in {folder} do not match the architecture its card describes.")
+        if not all(torch.isfinite(v).all() for v in state.values() if v.is_floating_point()):
+            raise UserError(f"The weights in {folder} contain non-finite values (NaN or Inf).")
+        module.load_state_dict(state)
+    if face_norm.mean.shape[0] != len(layout.face) or not all(
+            math.isfinite(float(v)) for v in list(face_norm.mean) + list(face_norm.std)):
+        raise UserError(f"The normalisation statistics in {folder} do not fit its channel layout.")
+    return model.eval()

@@ -1,0 +1,1 @@
+"""Denoising networks: one fully convolutional 1-D U-Net, configured as face and head models."""

@@ -1,0 +1,142 @@
+"""From audio samples and scene-grid constraints to finished takes at the scene frame rate.
+
+This is the engine's one entry point for generation and regeneration:
+  prepared audio + scene fps + frame count + constraints (scene grid) + settings
+  -> K Motions on the scene grid, with every known value reproduced bit-exactly.
+
+Work is local: only the frames that are not fully known, plus the receptive field of the
+networks on each side, are encoded and denoised, so regenerating two seconds costs about the
+same in a ten-second clip as in a ten-minute one.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from .audio import SAMPLE_RATE
+from .errors import UserError
+from .model import TalkingHeadModel
+from .motion import Constraints, Motion
+from .sampling import KnownValues, Progress, SampleSettings, sample_motion
+from .timing import MODEL_FPS, constraints_to_grid, impose, resample_frames
+
+MAX_STEPS = 1000
+MAX_TAKES = 16
+
+
+@dataclass
+class GenerationRequest:
+    samples: np.ndarray  # mono float32 at SAMPLE_RATE (engine.audio.prepare_samples)
+    fps: float  # the scene frame rate
+    n_frames: int  # scene frames, frame 0 at audio time 0
+    settings: SampleSettings = field(default_factory=SampleSettings)
+    constraints: Constraints | None = None  # on the scene grid
+
+
+def model_frame_count(n_scene: int, scene_fps: float) -> int:
+    """Model frames whose span covers every scene frame (the last one included)."""
+    return int(np.ceil((n_scene - 1) * MODEL_FPS / scene_fps - 1e-9)) + 1
+
+
+def validate(model: TalkingHeadModel, request: GenerationRequest) -> None:
+    """Turn impossible settings into one sentence before any work starts."""
+    s = request.settings
+    if not (request.fps > 0 and np.isfinite(request.fps)):
+        raise UserError("The scene frame rate must be a positive number.")
+    if request.n_frames < 1:
+        raise UserError("There is nothing to generate: the frame range is empty.")
+    if s.steps is not None and not (1 <= s.steps <= MAX_STEPS):
+        raise UserError(f"Sampling steps must be between 1 and {MAX_STEPS}.")
+    if not (0.0 <= s.guidance <= 10.0) or not (0.0 <= s.head_guidance <= 10.0):
+        raise UserError("The guidance scale s must be between 0 and 10.")
+    if not (1 <= s.takes <= MAX_TAKES):
+        raise UserError(f"The number of takes must be between 1 and {MAX_TAKES}.")
+    if not (0 <= s.seed < 2**31):
+        raise UserError("The seed must be between 0 and 2147483647.")
+    if s.style is not None and s.style not in model.styles:
+        raise UserError(f"The model has no style named {s.style!r}.")
+    c = request.constraints
+    if c is not None:
+        if c.n_frames != request.n_frames or c.face_mask.shape[1] != len(model.layout.face):
+            raise UserError("The constraints do not match the clip length or the model's channels.")
+        known = np.concatenate([c.face_values[c.face_mask], c.head_values[c.head_mask].ravel()])
+        if not np.isfinite(known).all():
+            raise UserError("Some keyed values are not finite numbers.")
+
+
+class GenerationJob:
+    """Iterate it for Progress; afterwards `result` holds K Motions on the scene grid."""
+
+    def __init__(self, model: TalkingHeadModel, request: GenerationRequest):
+        validate(model, request)
+        self.model = model
+        self.request = request
+        self.result: list[Motion] | None = None
+
+    def __iter__(self):
+        with torch.inference_mode():
+            self.result = yield from self._run()
+
+    def _run(self):
+        model, req = self.model, self.request
+        n_face = len(model.layout.face)
+        scene_c = req.constraints or Constraints.empty(req.n_frames, n_face)
+        n_model = model_frame_count(req.n_frames, req.fps)
+        c = constraints_to_grid(scene_c, req.fps, MODEL_FPS, n_model)
+        unknown = ~(c.face_mask.all(axis=1) & c.head_mask)
+        k = req.settings.takes
+        face = np.zeros((k, n_model, n_face), np.float32)
+        head = np.zeros((k, n_model, 3), np.float32)
+        if unknown.any():
+            lo, hi = _window(unknown, model.denoiser_context())
+            feats = encode_window(model, req.samples, lo, hi)
+            known = _normalised_known(model, c, lo, hi)
+            x, y = yield from sample_motion(model, feats, known, req.settings)
+            face[:, lo:hi] = model.face_norm.decode(x).numpy()
+            head[:, lo:hi] = model.head_norm.decode(y).numpy()
+        else:
+            yield Progress(1, 1)
+        takes = []
+        for i in range(k):
+            m = impose(Motion(MODEL_FPS, face[i], head[i]), c)
+            scene = Motion(req.fps, resample_frames(m.face, MODEL_FPS, req.fps, req.n_frames),
+                           resample_frames(m.head, MODEL_FPS, req.fps, req.n_frames))
+            takes.append(impose(scene, scene_c))
+        return takes
+
+
+def _window(unknown: np.ndarray, context: int) -> tuple[int, int]:
+    idx = np.nonzero(unknown)[0]
+    return max(0, int(idx[0]) - context), min(unknown.shape[0], int(idx[-1]) + 1 + context)
+
+
+def encode_window(model: TalkingHeadModel, samples: np.ndarray, lo: int, hi: int) -> torch.Tensor:
+    """Audio features for model frames [lo, hi), computed with the encoder's own context around them.
+
+    The audio is cut at model-frame boundaries (zero beyond the clip), so a window's features
+    match the same frames of a full-clip encoding.
+    """
+    ctx = int(getattr(model.encoder, "receptive_field_frames", 0))
+    f0, f1 = lo - ctx, hi + ctx
+    s0, s1 = round(f0 * SAMPLE_RATE / MODEL_FPS), round(f1 * SAMPLE_RATE / MODEL_FPS)
+    wave = np.zeros(s1 - s0, np.float32)
+    a, b = max(s0, 0), min(s1, samples.shape[0])
+    if b > a:
+        wave[a - s0:b - s0] = samples[a:b]
+    feats = model.encoder(torch.from_numpy(wave)[None], f1 - f0)[0]
+    return feats[lo - f0:hi - f0]
+
+
+def _normalised_known(model: TalkingHeadModel, c: Constraints, lo: int, hi: int) -> KnownValues:
+    face = model.face_norm.encode(torch.from_numpy(c.face_values[lo:hi]))
+    head = model.head_norm.encode(torch.from_numpy(c.head_values[lo:hi]))
+    return KnownValues(face, torch.from_numpy(c.face_mask[lo:hi]), head, torch.from_numpy(c.head_mask[lo:hi]))
+
+
+def run(job: GenerationJob) -> list[Motion]:
+    """Drain a job synchronously (background mode, scripts, the CLI)."""
+    for _ in job:
+        pass
+    return job.result

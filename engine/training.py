@@ -1,0 +1,300 @@
+"""Training the face model (with its audio encoder) and the SGDiff head model.
+
+Face (paper sec. 4.1.1): short windows (30 frames by default), x0 prediction,
+L = L_simple + 10 * L_vel, audio condition dropped for 10 % of the samples so the same network
+also predicts unconditionally (classifier-free guidance).
+Head (sec. 4.2.1, Algorithm 1): longer windows, the shared audio encoder frozen, random SGDiff
+masks (in-between windows, random windows, sparse keyframes, or none) with the known frames
+entering clean with flag 1, plus the mask loss on those frames.
+
+Runs on a CPU for small jobs and under torchrun (DistributedDataParallel) for big ones. Training
+is resumable: `state.pt` beside the model folder holds the optimiser and step (our own file,
+read back with torch.load(weights_only=True)).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .audio import SAMPLE_RATE
+from .checkpoint import load_model, save_model
+from .diffusion import Schedule
+from .model import Normaliser, TalkingHeadModel
+from .timing import MODEL_FPS
+
+SAMPLES_PER_FRAME = SAMPLE_RATE / MODEL_FPS
+
+
+@dataclass
+class Clip:
+    """One training utterance: mono 16 kHz audio and motion at 30 fps."""
+
+    samples: np.ndarray
+    face: np.ndarray  # (T, F)
+    head: np.ndarray  # (T, 3)
+    style: int
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.face.shape[0])
+
+
+@dataclass
+class TrainConfig:
+    part: str = "face"  # "face" or "head"
+    steps: int = 2000
+    batch: int = 64
+    window: int = 30
+    lr: float = 1e-3
+    weight_decay: float = 0.01
+    vel_weight: float = 10.0
+    mask_weight: float = 1.0
+    cond_drop: float = 0.1
+    augment: float = 1.0  # audio augmentation strength, 0 disables
+    closure_weight: float = 0.0  # extra loss weight on frames where the lips are shut (face only)
+    seed: int = 0
+    log_every: int = 50
+    save_every: int = 500
+    threads: int = 0  # 0: torch default
+    extra: dict = field(default_factory=dict)
+
+
+def _is_distributed() -> bool:
+    return int(os.environ.get("WORLD_SIZE", "1")) > 1
+
+
+class WindowSampler:
+    """Random training windows with the audio the encoder needs around them."""
+
+    def __init__(self, clips: list[Clip], window: int, context: int, rng: np.random.Generator,
+                 augment: float):
+        self.clips = [c for c in clips if c.n_frames >= 2]
+        if not self.clips:
+            raise ValueError("no clip is long enough to train on")
+        lengths = np.array([c.n_frames for c in self.clips], np.float64)
+        self.p = lengths / lengths.sum()
+        self.window, self.context, self.rng, self.augment = window, context, rng, augment
+
+    def batch(self, size: int):
+        w, ctx = self.window, self.context
+        n_samples = round((w + 2 * ctx) * SAMPLES_PER_FRAME)
+        waves = np.zeros((size, n_samples), np.float32)
+        face = np.zeros((size, w, self.clips[0].face.shape[1]), np.float32)
+        head = np.zeros((size, w, 3), np.float32)
+        valid = np.zeros((size, w), np.float32)
+        styles = np.zeros(size, np.int64)
+        for i, ci in enumerate(self.rng.choice(len(self.clips), size=size, p=self.p)):
+            clip = self.clips[ci]
+            start = int(self.rng.integers(0, max(1, clip.n_frames - w + 1)))
+            n = min(w, clip.n_frames - start)
+            face[i, :n] = clip.face[start:start + n]
+            head[i, :n] = clip.head[start:start + n]
+            # Short clips are padded by holding their last pose; padded frames carry no loss.
+            face[i, n:] = clip.face[start + n - 1]
+            head[i, n:] = clip.head[start + n - 1]
+            valid[i, :n] = 1.0
+            s0 = round((start - ctx) * SAMPLES_PER_FRAME)
+            a, b = max(s0, 0), min(s0 + n_samples, clip.samples.shape[0])
+            if b > a:
+                waves[i, a - s0:b - s0] = clip.samples[a:b]
+            styles[i] = clip.style
+        if self.augment > 0:
+            from .augment import augment_audio
+
+            for i in range(size):
+                waves[i] = augment_audio(waves[i], SAMPLE_RATE, self.rng, self.augment)
+        return (torch.from_numpy(waves), torch.from_numpy(face), torch.from_numpy(head),
+                torch.from_numpy(valid), torch.from_numpy(styles))
+
+
+def sgdiff_mask(rng: np.random.Generator, n: int) -> np.ndarray:
+    """A random guidance mask (True = known clean frame), Algorithm 1's M_t."""
+    mode = rng.choice(["none", "inbetween", "window", "keyframes", "mix"], p=[0.2, 0.25, 0.2, 0.2, 0.15])
+    mask = np.zeros(n, bool)
+    if mode == "none":
+        return mask
+    if mode in ("inbetween", "mix"):
+        keep = int(rng.integers(1, max(2, n // 4)))
+        mask[:keep] = True
+        mask[n - int(rng.integers(1, max(2, n // 4))):] = True
+    if mode == "window":
+        mask[:] = True
+        a = int(rng.integers(0, n - 1))
+        mask[a:a + int(rng.integers(1, n - a + 1))] = False
+    if mode in ("keyframes", "mix"):
+        per_second = rng.uniform(0.3, 3.0)
+        mask |= rng.random(n) < per_second / MODEL_FPS
+    return mask
+
+
+def _velocity(x: torch.Tensor) -> torch.Tensor:
+    return x[:, 1:] - x[:, :-1]
+
+
+def _masked_mse(a: torch.Tensor, b: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """Mean squared error weighted per frame; weight (B, T)."""
+    err = ((a - b) ** 2).mean(dim=2)
+    return (err * weight).sum() / weight.sum().clamp(min=1.0)
+
+
+class Trainer:
+    """One training run of the face or head part of a model; resumable from its folder."""
+
+    def __init__(self, model: TalkingHeadModel, clips: list[Clip], val_clips: list[Clip],
+                 cfg: TrainConfig, out_dir: str | os.PathLike, log=print):
+        self.model, self.cfg, self.out_dir, self.log = model, cfg, Path(out_dir), log
+        self.rank = int(os.environ.get("RANK", "0"))
+        self.rng = np.random.default_rng(cfg.seed + 7919 * self.rank)
+        torch.manual_seed(cfg.seed + self.rank)
+        self.schedule = Schedule.cosine()
+        if cfg.part == "face":
+            model.face_norm = Normaliser.fit(np.concatenate([c.face for c in clips]))
+            self.trainable = torch.nn.ModuleDict({"encoder": model.encoder, "net": model.face})
+        elif cfg.part == "head":
+            if model.head is None:
+                raise ValueError("this model has no head network")
+            model.head_norm = Normaliser.fit(np.concatenate([c.head for c in clips]))
+            for p in model.encoder.parameters():
+                p.requires_grad_(False)
+            self.trainable = torch.nn.ModuleDict({"net": model.head})
+        else:
+            raise ValueError(f"unknown part {cfg.part!r}")
+        context = int(getattr(model.encoder, "receptive_field_frames", 0))
+        self.sampler = WindowSampler(clips, cfg.window, context, self.rng, cfg.augment)
+        self.val = WindowSampler(val_clips or clips, cfg.window, context, np.random.default_rng(12345), 0.0)
+        self.context = context
+        params = [p for p in self.trainable.parameters() if p.requires_grad]
+        self.opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.step = 0
+        self.net = self.trainable
+        if _is_distributed():
+            from torch.nn.parallel import DistributedDataParallel
+
+            self.net = DistributedDataParallel(self.trainable)
+
+    # --- one optimisation step -------------------------------------------------------------
+    def _features(self, waves: torch.Tensor, train_encoder: bool) -> torch.Tensor:
+        w = self.cfg.window
+        with torch.set_grad_enabled(train_encoder):
+            feats = self.model.encoder(waves, w + 2 * self.context)
+        return feats[:, self.context:self.context + w]
+
+    def loss(self, batch, train: bool = True) -> torch.Tensor:
+        waves, face, head, valid, styles = batch
+        cfg, b = self.cfg, waves.shape[0]
+        t = torch.randint(0, self.schedule.n_steps, (b,))
+        part = cfg.part
+        feats = self._features(waves, train and part == "face")
+        drop = (torch.rand(b) < cfg.cond_drop)[:, None, None]
+        feats = torch.where(drop, torch.zeros_like(feats), feats)
+        if part == "face":
+            x0 = self.model.face_norm.encode(face)
+            x_t = self.schedule.q_sample(x0, t, torch.randn_like(x0))
+            style = F.one_hot(styles, len(self.model.styles)).float()
+            pred = self.model.face(x_t, t, feats, style)
+            weight = valid
+            if cfg.closure_weight and "mouthClose" in self.model.layout.face:
+                shut = face[:, :, self.model.layout.face.index("mouthClose")] > 0.5
+                weight = valid * (1.0 + cfg.closure_weight * shut.float())
+            mask_term = 0.0
+        else:
+            x0 = self.model.head_norm.encode(head)
+            x_t = self.schedule.q_sample(x0, t, torch.randn_like(x0))
+            mask = torch.from_numpy(np.stack([sgdiff_mask(self.rng, x0.shape[1]) for _ in range(b)]))[:, :, None]
+            x_in = torch.cat([torch.where(mask, x0, x_t), mask.float()], dim=2)
+            pred = self.model.head(x_in, t, feats, None)
+            weight = valid
+            mask_term = _masked_mse(pred, x0, valid * mask[:, :, 0].float())
+        vel_w = weight[:, 1:] * weight[:, :-1]
+        return (_masked_mse(pred, x0, weight) + cfg.vel_weight * _masked_mse(_velocity(pred), _velocity(x0), vel_w)
+                + cfg.mask_weight * mask_term)
+
+    # --- the loop ----------------------------------------------------------------------------
+    def run(self, should_stop=lambda: False) -> dict:
+        cfg = self.cfg
+        if cfg.threads:
+            torch.set_num_threads(cfg.threads)
+        self._resume()
+        started, history = time.time(), []
+        self.trainable.train()
+        while self.step < cfg.steps and not should_stop():
+            lr = cfg.lr * 0.5 * (1 + math.cos(math.pi * self.step / cfg.steps))
+            for group in self.opt.param_groups:
+                group["lr"] = lr
+            loss = self.loss(self.sampler.batch(cfg.batch))
+            self.opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(self.trainable.parameters(), 1.0)
+            self.opt.step()
+            self.step += 1
+            history.append(float(loss))
+            if self.step % cfg.log_every == 0 or self.step == cfg.steps:
+                val = self.validate()
+                self.log(json.dumps({"part": cfg.part, "step": self.step, "loss": float(np.mean(history[-cfg.log_every:])),
+                                     "val": val, "lr": lr, "elapsed_s": round(time.time() - started, 1)}))
+            if self.step % cfg.save_every == 0 or self.step == cfg.steps:
+                self.save()
+        self.trainable.eval()
+        return {"steps": self.step, "final_loss": float(np.mean(history[-cfg.log_every:])) if history else None}
+
+    def validate(self, batches: int = 2) -> float:
+        self.trainable.eval()
+        gen_state = torch.get_rng_state()
+        torch.manual_seed(0)
+        with torch.no_grad():
+            val = float(np.mean([float(self.loss(self.val.batch(self.cfg.batch), train=False)) for _ in range(batches)]))
+        torch.set_rng_state(gen_state)
+        self.trainable.train()
+        return val
+
+    def save(self) -> None:
+        if self.rank != 0:
+            return
+        training = dict(self.model.card.get("training", {}))
+        training[self.cfg.part] = {"config": asdict(self.cfg), "steps_done": self.step}
+        save_model(self.model, self.out_dir, {"training": training})
+        tmp = self.out_dir / "state.pt.tmp"
+        torch.save({"part": self.cfg.part, "step": self.step, "opt": self.opt.state_dict()}, tmp)
+        os.replace(tmp, self.out_dir / "state.pt")
+
+    def _resume(self) -> None:
+        state_path = self.out_dir / "state.pt"
+        if not state_path.is_file():
+            return
+        state = torch.load(state_path, weights_only=True)
+        if state.get("part") != self.cfg.part:
+            return
+        saved = load_model(self.out_dir)
+        for name, module in saved.modules().items():
+            self.model.modules()[name].load_state_dict(module.state_dict())
+        self.model.face_norm, self.model.head_norm = saved.face_norm, saved.head_norm
+        self.opt.load_state_dict(state["opt"])
+        self.step = int(state["step"])
+        self.log(json.dumps({"resumed_at_step": self.step, "part": self.cfg.part}))
+
+
+def setup_distributed() -> None:
+    """Join the process group torchrun created (gloo on CPU, nccl on GPUs)."""
+    if _is_distributed() and not torch.distributed.is_initialized():
+        backend = "nccl" if torch.cuda.is_available() else "gloo"
+        torch.distributed.init_process_group(backend)
+
+
+def log_to(path: Path):
+    """A logger that prints and appends to a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+    def log(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+        with open(path, "a") as fh:
+            fh.write(line + "\n")
+    return log
