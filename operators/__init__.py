@@ -1,0 +1,9 @@
+"""Operators: thin wrappers that gather settings, call the bridge or the engine, and report."""
+from ..registration import collect_classes
+
+# Operator modules, each exposing a `classes` tuple. Add a module with one line here.
+SUBMODULES = (
+    "dependencies",
+)
+
+classes = collect_classes(__name__, SUBMODULES)

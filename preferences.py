@@ -1,0 +1,70 @@
+"""Extension preferences: which optional packages are present, the compute device, the installer."""
+import bpy
+
+from . import dependencies
+
+
+def addon_preferences(context: bpy.types.Context) -> "THREEDIFACE_AddonPreferences":
+    return context.preferences.addons[__package__].preferences
+
+
+def draw_dependency_status(layout: bpy.types.UILayout, *, details: bool) -> None:
+    """The dependency report, shared by the preferences (details) and the sidebar panel (summary)."""
+    run = dependencies.running_install()
+    if run is not None:
+        layout.label(text="Installing dependencies (Esc cancels)…", icon='SORTTIME')
+        layout.label(text=run.last_line()[:90])
+        return
+    report = dependencies.dependency_report()
+    if details:
+        column = layout.column(align=True)
+        for status in report:
+            row = column.row()
+            row.label(text=status.dependency.import_name,
+                      icon='CHECKMARK' if status.present else 'ERROR')
+            where = ", extension folder" if status.in_extension_folder else ""
+            row.label(text=f"{status.version}{where}" if status.present else "missing")
+            row.label(text=status.dependency.purpose)
+    missing = [status.dependency.import_name for status in report if not status.present]
+    if missing:
+        layout.label(text="Missing: " + ", ".join(missing), icon='ERROR')
+        layout.operator("threediface.install_dependencies", icon='IMPORT')
+        return
+    device = dependencies.checked_compute_device()
+    row = layout.row()
+    if device is None:
+        row.label(text="Compute device: not checked yet", icon='QUESTION')
+    else:
+        row.label(text=f"Compute device: {device.kind} ({device.description})", icon='CHECKMARK')
+    row.operator("threediface.check_device", icon='FILE_REFRESH')
+
+
+class THREEDIFACE_AddonPreferences(bpy.types.AddonPreferences):
+    bl_idname = __package__
+
+    wheel_dir: bpy.props.StringProperty(
+        name="Local Wheel Folder",
+        description="Install from this folder of wheel files instead of downloading (works offline)",
+        subtype='DIR_PATH',
+    )
+    index_url: bpy.props.StringProperty(
+        name="Package Index",
+        description="Download from this package index instead of pip's default "
+                    "(for example a CPU-only PyTorch index, which is much smaller)",
+    )
+
+    def draw(self, context):
+        layout = self.layout
+        box = layout.box()
+        box.label(text="Python packages the engine needs")
+        draw_dependency_status(box, details=True)
+        box.label(text=f"Installed into: {dependencies.user_site_packages()}")
+        column = layout.column()
+        column.prop(self, "wheel_dir")
+        column.prop(self, "index_url")
+        if not self.wheel_dir and not bpy.app.online_access:
+            column.label(text="Online access is off: allow it in System > Network, "
+                              "or install from a local wheel folder", icon='INFO')
+
+
+classes = (THREEDIFACE_AddonPreferences,)

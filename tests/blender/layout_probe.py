@@ -1,0 +1,77 @@
+"""A stand-in for bpy.types.UILayout that checks what a draw() asks for, for headless tests.
+
+Background Blender draws no UI, so a typo in an icon, an operator id or a property name would only
+show up in front of an animator. RecordingLayout accepts the UILayout calls our panels use, checks
+each against Blender's own RNA (icons enum, registered operators, properties of the data) and
+records the text shown. Use it inside run_in_blender snippets:
+
+    from layout_probe import RecordingLayout
+    layout = RecordingLayout(); SomePanel.draw(SimpleNamespace(layout=layout), bpy.context)
+    layout.texts, layout.operators
+"""
+import bpy
+
+_ICONS = set(bpy.types.UILayout.bl_rna.functions["label"].parameters["icon"].enum_items.keys())
+
+
+def _check_icon(icon: str) -> None:
+    if icon not in _ICONS:
+        raise AssertionError(f"unknown icon {icon!r}")
+
+
+def _check_operator(idname: str) -> None:
+    category, _, name = idname.partition(".")
+    if name not in dir(getattr(bpy.ops, category)):
+        raise AssertionError(f"operator {idname!r} is not registered")
+
+
+class _OperatorProperties:
+    """What layout.operator() returns: assignments must name real operator properties."""
+
+    def __init__(self, idname: str):
+        category, _, name = idname.partition(".")
+        object.__setattr__(self, "_names", set(getattr(getattr(bpy.ops, category), name)
+                                               .get_rna_type().properties.keys()))
+
+    def __setattr__(self, key, value):
+        if key not in self._names:
+            raise AssertionError(f"operator has no property {key!r}")
+        object.__setattr__(self, key, value)
+
+
+class RecordingLayout:
+    def __init__(self, root: "RecordingLayout | None" = None):
+        self._root = root or self
+        if root is None:
+            self.texts: list[str] = []
+            self.operators: list[str] = []
+            self.props: list[str] = []
+
+    def _child(self, *args, **kwargs) -> "RecordingLayout":
+        return RecordingLayout(self._root)
+
+    row = column = box = split = _child
+
+    def label(self, *, text: str = "", icon: str = 'NONE', **kwargs) -> None:
+        _check_icon(icon)
+        self._root.texts.append(text)
+
+    def operator(self, idname: str, *, text: str | None = None, icon: str = 'NONE', **kwargs):
+        _check_icon(icon)
+        _check_operator(idname)
+        self._root.operators.append(idname)
+        if text:
+            self._root.texts.append(text)
+        return _OperatorProperties(idname)
+
+    def prop(self, data, name: str, *, icon: str = 'NONE', **kwargs) -> None:
+        _check_icon(icon)
+        if name not in data.bl_rna.properties.keys():
+            raise AssertionError(f"{data.bl_rna.identifier} has no property {name!r}")
+        self._root.props.append(name)
+
+    def separator(self, **kwargs) -> None:
+        pass
+
+    def progress(self, *, text: str = "", **kwargs) -> None:
+        self._root.texts.append(text)
