@@ -45,7 +45,10 @@ make_env() {
     echo "setup: installing $env (this takes a few minutes the first time)"
     [ -x "$env/bin/python" ] || "$PYTHON" -m venv "$env"
     requirement_set "$override" > "$reqs"
-    "$env/bin/python" -m pip install --quiet --disable-pip-version-check -r "$reqs"
+    # This machine's pip configuration names index folders that may be absent; pip warns once per
+    # package about each, which buries real messages.
+    "$env/bin/python" -m pip install --quiet --disable-pip-version-check -r "$reqs" \
+        2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
     if ! check_imports "$env" 2>/dev/null; then
         tools/apt_install.sh "${BPY_RUNTIME_DEBS[@]}"
         check_imports "$env"

@@ -1,7 +1,16 @@
-"""Blender tests import their helpers (extension_sandbox, layout_probe) from this folder."""
+"""Blender tests: helpers (extension_sandbox, layout_probe) import from this folder, and every test
+here counts as a `blender` test, so `make test` reruns all of them on Blender 4.5."""
 import sys
 from pathlib import Path
 
-HELPERS = str(Path(__file__).resolve().parent)
-if HELPERS not in sys.path:
-    sys.path.insert(0, HELPERS)
+import pytest
+
+HELPERS = Path(__file__).resolve().parent
+if str(HELPERS) not in sys.path:
+    sys.path.insert(0, str(HELPERS))
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if HELPERS in Path(item.path).resolve().parents:
+            item.add_marker(pytest.mark.blender)

@@ -30,6 +30,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import tomllib
 import zipfile
 from pathlib import Path
 
@@ -56,10 +57,12 @@ def run_blender_ext(*args: str, timeout: float = 120) -> subprocess.CompletedPro
 
 
 def build_extension_zip(output_dir: Path) -> Path:
-    result = run_blender_ext("build", "--source-dir", str(REPO_ROOT), "--output-dir", str(output_dir))
+    """`<output_dir>/threediface-<version>.zip`, as Blender's builder names it."""
+    manifest = tomllib.loads((REPO_ROOT / "blender_manifest.toml").read_text())
+    zip_path = Path(output_dir) / f"{ADDON_ID}-{manifest['version']}.zip"
+    result = run_blender_ext("build", "--source-dir", str(REPO_ROOT), "--output-filepath", str(zip_path))
     if result.returncode != 0:
         raise AssertionError(f"extension build failed:\n{result.stdout}\n{result.stderr}")
-    (zip_path,) = output_dir.glob(f"{ADDON_ID}-*.zip")
     return zip_path
 
 

@@ -1,0 +1,26 @@
+# Developer commands; see README.md. Run from the repository root.
+#   make setup        .venv (Blender 5.0 bpy) and .venv45 (Blender 4.5 LTS bpy), quick when done
+#   make test         the whole suite on .venv, then the Blender tests again on .venv45
+#   make demo         the end-to-end path that exists so far (see tools/demo.py)
+#   make zip          the installable extension zip, built by Blender's own builder, in out/
+#   make corpus-deps  Debian speech tools used by the synthetic corpus generator (tools/corpus)
+SHELL := /bin/bash
+PYTEST_ARGS ?=
+
+.PHONY: setup test demo zip corpus-deps
+
+setup:
+	bash tools/setup.sh
+
+test:
+	bash tools/run_tests.sh $(PYTEST_ARGS)
+
+demo:
+	.venv/bin/python tools/demo.py
+
+zip:
+	.venv/bin/python tools/build_zip.py out
+
+# The package list lives with the corpus tool (tools/corpus/install.py), which also installs on use.
+corpus-deps:
+	.venv/bin/python -c "from tools.corpus.install import ensure_tts_installed; ensure_tts_installed()"
