@@ -153,14 +153,6 @@ def _write_blender_constraints(folder: str) -> str:
     return path
 
 
-_running_install: "PipInstall | None" = None
-
-
-def running_install() -> "PipInstall | None":
-    """The install started by the UI that has not finished yet, if any."""
-    return _running_install
-
-
 class PipInstall:
     """One pip run in a child process. poll() never blocks, so a modal operator keeps the UI alive."""
 
@@ -177,11 +169,9 @@ class PipInstall:
     def wait(self, timeout: float | None = None) -> int:
         return self._process.wait(timeout)
 
-    def cancel(self) -> None:
-        global _running_install
+    def terminate(self) -> None:
         self._process.terminate()
         self._process.wait()
-        _running_install = None
 
     def last_line(self) -> str:
         lines = Path(self.log_path).read_text(errors="replace").strip().splitlines()
@@ -193,6 +183,14 @@ class PipInstall:
         errors = [line for line in lines if line.startswith("ERROR")]
         reason = (errors or lines or ["pip printed nothing"])[-1].rstrip(".")
         return f"Installing dependencies failed ({reason}); the full log is {self.log_path}."
+
+
+_running_install: PipInstall | None = None
+
+
+def running_install() -> PipInstall | None:
+    """The install that has started and not yet finished, if any (the UI shows its progress)."""
+    return _running_install
 
 
 def start_install(requirements: list[str] | None = None, *, wheel_dir: str = "",
@@ -231,6 +229,13 @@ def finish_install(run: PipInstall) -> None:
     importlib.invalidate_caches()
 
 
+def cancel_install(run: PipInstall) -> None:
+    """Stop pip; packages it had not finished may be left half-copied, a later install replaces them."""
+    global _running_install
+    _running_install = None
+    run.terminate()
+
+
 def install(requirements: list[str] | None = None, *, wheel_dir: str = "", index_url: str = "") -> None:
     """Install synchronously (background mode and the batch command)."""
     run = start_install(requirements, wheel_dir=wheel_dir, index_url=index_url)
@@ -244,7 +249,7 @@ def run_cli(args: list[str]) -> int:
 
     parser = argparse.ArgumentParser(prog="blender --command threediface deps",
                                      description="Show or install the optional Python packages 3DiFACE needs.")
-    parser.add_argument("--install", action="store_true", help="install the missing packages")
+    parser.add_argument("--install", action="store_true", help="install the pinned packages (or the PACKAGEs named)")
     parser.add_argument("--wheels", default="", metavar="DIR", help="install offline from a folder of wheels")
     parser.add_argument("--index-url", default="", metavar="URL", help="package index instead of pip's default")
     parser.add_argument("packages", nargs="*", help="requirements instead of the pinned set")

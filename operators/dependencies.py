@@ -70,7 +70,7 @@ class THREEDIFACE_OT_install_dependencies(bpy.types.Operator):
 
     def modal(self, context, event):
         if event.type == 'ESC':
-            self._run.cancel()
+            dependencies.cancel_install(self._run)
             context.window_manager.event_timer_remove(self._timer)
             _redraw_everywhere(context)
             self.report({'WARNING'}, "Installing dependencies was cancelled.")

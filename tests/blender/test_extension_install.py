@@ -132,6 +132,21 @@ probe = importlib.import_module("threediface_probe")
 outcome["answer"] = probe.ANSWER
 outcome["inside_user_folder"] = os.path.realpath(probe.__file__).startswith(
     os.path.realpath(deps.user_site_packages()) + os.sep)
+# The non-blocking path the modal operator takes: one run at a time, drawn while it runs, cancellable.
+from types import SimpleNamespace
+from layout_probe import RecordingLayout
+run = deps.start_install(["threediface_probe==1.0"], wheel_dir=WHEELS)
+outcome["tracked"] = deps.running_install() is run
+try:
+    deps.start_install(["threediface_probe==1.0"], wheel_dir=WHEELS)
+    outcome["second_refused"] = False
+except addon.engine.errors.UserError:
+    outcome["second_refused"] = True
+layout = RecordingLayout()
+addon.panels.main_panel.THREEDIFACE_PT_main.draw(SimpleNamespace(layout=layout), bpy.context)
+outcome["drawn_while_running"] = layout.texts
+deps.cancel_install(run)
+outcome["cancelled"] = [deps.running_install() is None, run.poll() is not None]
 outcome["command"] = deps.pip_install_command(["x==1"], "/t", index_url="https://index.example/simple")
 outcome["python"] = sys.executable
 emit(outcome)
@@ -148,6 +163,9 @@ def test_dependency_installer_works_offline_from_a_wheel_folder(tmp_path):
     assert status == ["CANCELLED"] and "Installing dependencies failed" in message, message
     assert outcome["installed"] == [["FINISHED"], ""]
     assert outcome["answer"] == 42 and outcome["inside_user_folder"]
+    assert outcome["tracked"] and outcome["second_refused"]
+    assert any("Installing dependencies" in text for text in outcome["drawn_while_running"])
+    assert outcome["cancelled"] == [True, True]
     command = outcome["command"]
     assert command[:4] == [outcome["python"], "-m", "pip", "install"]
     assert command[command.index("--target") + 1] == "/t"
