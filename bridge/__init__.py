@@ -1,0 +1,13 @@
+"""The one layer between bpy and the engine's plain arrays.
+
+binding.py      which shape key / bone each channel of a model's layout drives
+takes.py        writing a Motion as a new take (an Action), listing and switching takes
+read.py         reading the current animation and the animator's keys (Constraints)
+audio_strip.py  the scene's sound strips: file path and the frame its audio starts on
+fcurve_io.py    bulk key reads and writes (foreach_get / foreach_set)
+rotations.py    neck rotation conversions for every bone rotation mode (numpy only)
+action_compat.py  the small differences between Blender 4.5 and 5.0 slotted actions
+
+It imports bpy and numpy only (never torch) and works on scene frames: frame-rate conversion
+is the engine's job.
+"""

@@ -1,0 +1,82 @@
+"""The scene's sound strips: where their audio files are and on which scene frames they play.
+
+Measured with Blender's own mixdown (4.5 and 5.0): sample 0 of a strip's file plays at scene
+frame `frame_start + sound_offset * fps`; trimming the strip (frame_offset_start/end) only
+changes which frames play, not where the audio sits. Strip speed changes (retiming) are not
+taken into account. `SequenceEditor.strips` / `strips_all` exist in both 4.5 and 5.0 (5.0
+dropped the old `sequences` names), so no shim is needed here.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import bpy
+
+from ..engine.errors import UserError
+
+
+@dataclass(frozen=True)
+class SoundStripInfo:
+    name: str
+    filepath: str  # absolute path ("//" resolved against the .blend or the sound's library)
+    audio_start_frame: float  # scene frame where the file's first sample plays
+    frame_final_start: int  # first scene frame the strip plays
+    frame_final_end: int  # scene frame after the last one it plays
+    channel: int
+    volume: float
+    mute: bool
+    is_packed: bool  # the audio lives inside the .blend; `filepath` may not exist on disk
+
+
+def sound_strips(scene: bpy.types.Scene) -> list[SoundStripInfo]:
+    """All sound strips of the scene (inside meta strips too), in playing order."""
+    editor = scene.sequence_editor
+    if editor is None:
+        return []
+    fps = scene.render.fps / scene.render.fps_base
+    infos = [_info(strip, fps) for strip in editor.strips_all if strip.type == "SOUND" and strip.sound is not None]
+    return sorted(infos, key=lambda info: (info.frame_final_start, info.channel))
+
+
+def pick_sound_strip(scene: bpy.types.Scene) -> SoundStripInfo | None:
+    """The strip a user most likely means: the active one if it is a sound, else the first unmuted."""
+    strips = sound_strips(scene)
+    active = scene.sequence_editor.active_strip if scene.sequence_editor else None
+    for info in strips:
+        if active is not None and info.name == active.name:
+            return info
+    return next((info for info in strips if not info.mute), None)
+
+
+def add_sound_strip(scene: bpy.types.Scene, filepath: str, frame_start: int, *, channel: int | None = None) -> SoundStripInfo:
+    """Add `filepath` as a sound strip starting at `frame_start` (reusing an identical strip)."""
+    path = os.path.abspath(bpy.path.abspath(filepath))
+    if not os.path.isfile(path):
+        raise UserError(f"The audio file '{filepath}' does not exist.")
+    for info in sound_strips(scene):
+        if os.path.normcase(info.filepath) == os.path.normcase(path) and info.audio_start_frame == frame_start:
+            return info
+    editor = scene.sequence_editor or scene.sequence_editor_create()
+    if channel is None:
+        channel = 1 + max((strip.channel for strip in editor.strips_all), default=0)
+    try:
+        strip = editor.strips.new_sound(os.path.basename(path), path, channel, int(frame_start))
+    except RuntimeError as error:
+        raise UserError(f"Blender could not load '{os.path.basename(path)}' as sound ({error}).") from error
+    return _info(strip, scene.render.fps / scene.render.fps_base)
+
+
+def _info(strip, fps: float) -> SoundStripInfo:
+    sound = strip.sound
+    return SoundStripInfo(
+        name=strip.name,
+        filepath=os.path.abspath(bpy.path.abspath(sound.filepath, library=sound.library)),
+        audio_start_frame=strip.frame_start + strip.sound_offset * fps,
+        frame_final_start=strip.frame_final_start,
+        frame_final_end=strip.frame_final_end,
+        channel=strip.channel,
+        volume=strip.volume,
+        mute=strip.mute,
+        is_packed=sound.packed_file is not None,
+    )

@@ -1,0 +1,219 @@
+"""Rig binding: which shape key and which bone each channel of a model's layout drives.
+
+Face channels bind to shape keys of the mesh. A shape key matches a channel name when, in this
+order of preference (the first tier with a match wins; within a tier, the first key in the list):
+  1. the names are equal;
+  2. they are equal ignoring case;
+  3. they are equal after normalising both names:
+     - a namespace prefix up to the last ".", ":" or "|" is dropped ("blendShape1.jawOpen",
+       "head:jawOpen"), and so is a numbered prefix such as "A01_" or "A25_" (Character Creator);
+     - case and the separators "_", "-", ".", " " are ignored ("Jaw_Open" = "jawOpen");
+     - a side suffix is recognised in any of the styles "_L", ".L", "-L", " L", "_l", "L"
+       straight after a lower-case letter or digit, "Left" likewise, "_Left", "_LEFT", "_left"
+       (same for R / Right),
+       so "mouthSmile_L", "mouthSmileLeft", "MouthSmile.L" and "A38_Mouth_Smile_Left" all match.
+The reference key (usually "Basis") never binds.
+
+The head channels (neck axis-angle rotation) bind to one pose bone of the armature. The armature
+is the one passed in, else the object of the mesh's first Armature modifier, else the mesh's
+parent when that is an armature. The neck bone is `neck_bone` when given, else the first bone
+named (exactly, then ignoring case) one of NECK_BONE_NAMES, else the bone containing "neck"
+(any case) that is closest to the root of the hierarchy.
+
+A Binding holds live bpy references: make a new one per operation (undo and file loads
+invalidate them).
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+import bpy
+
+from ..engine.channels import ChannelLayout
+from ..engine.errors import UserError
+
+NECK_BONE_NAMES: tuple[str, ...] = (
+    "neck",  # FLAME add-on, 3DiFACE demo head, Rigify control rig
+    "Neck",  # Unreal / generic
+    "neck_01",  # Unreal Mannequin
+    "Neck1",
+    "neck_1",
+    "CC_Base_NeckTwist01",  # Character Creator / iClone
+    "mixamorig:Neck",  # Mixamo
+    "Bip01 Neck",  # 3ds Max Biped
+    "Bip001 Neck",
+    "J_Bip_C_Neck",  # VRoid
+    "Neck_M",  # Advanced Skeleton
+    "c_neck.x",  # Auto-Rig Pro
+    "DEF-neck",
+    "ORG-neck",
+)
+
+# A lower-case "left"/"right" or a bare letter counts only after a separator or a camel-case
+# boundary, so words that merely end in "left" or "r" ("chinCleft", "mouthRollUpper") keep theirs.
+_SIDE_SUFFIX = re.compile(
+    r"(?:[_.\- ](?P<word>Left|Right|LEFT|RIGHT|left|right)"
+    r"|(?<=[a-z0-9])(?P<camel_word>Left|Right)"
+    r"|[_.\- ](?P<letter>[LRlr])"
+    r"|(?<=[a-z0-9])(?P<camel_letter>[LR]))$"
+)
+_NAMESPACE_PREFIX = re.compile(r"^.*[.:|]")
+_NUMBERED_PREFIX = re.compile(r"^[A-Za-z]\d+_")
+_SEPARATORS = re.compile(r"[_\-. ]")
+
+
+def normalized_channel_name(name: str) -> str:
+    """The tier-3 comparison form of a channel or shape-key name, e.g. 'mouthsmile|l'."""
+    side = ""
+    match = _SIDE_SUFFIX.search(name)
+    if match and match.start() > 0:
+        side = next(group for group in match.groups() if group)[0].lower()
+        name = name[: match.start()]
+    name = _NUMBERED_PREFIX.sub("", _NAMESPACE_PREFIX.sub("", name))
+    return _SEPARATORS.sub("", name).lower() + ("|" + side if side else "")
+
+
+def match_shape_key(channel: str, key_names: list[str]) -> str | None:
+    """The shape key name that `channel` binds to, or None (tiers in the module docstring)."""
+    if channel in key_names:
+        return channel
+    folded = channel.casefold()
+    for name in key_names:
+        if name.casefold() == folded:
+            return name
+    wanted = normalized_channel_name(channel)
+    for name in key_names:
+        if normalized_channel_name(name) == wanted:
+            return name
+    return None
+
+
+def find_armature(mesh_obj: bpy.types.Object) -> bpy.types.Object | None:
+    """The armature deforming `mesh_obj`: its Armature modifier's object, else an armature parent."""
+    for modifier in mesh_obj.modifiers:
+        if modifier.type == "ARMATURE" and modifier.object is not None and modifier.object.type == "ARMATURE":
+            return modifier.object
+    parent = mesh_obj.parent
+    return parent if parent is not None and parent.type == "ARMATURE" else None
+
+
+def find_neck_bone(armature_obj: bpy.types.Object) -> str | None:
+    """The name of the armature's neck bone, or None (search order in the module docstring)."""
+    bones = armature_obj.data.bones
+    names = [bone.name for bone in bones]
+    for candidate in NECK_BONE_NAMES:
+        if candidate in names:
+            return candidate
+    folded = {name.casefold(): name for name in names}
+    for candidate in NECK_BONE_NAMES:
+        if candidate.casefold() in folded:
+            return folded[candidate.casefold()]
+    necks = [bone for bone in bones if "neck" in bone.name.casefold()]
+    if not necks:
+        return None
+    return min(necks, key=lambda bone: len(bone.parent_recursive)).name
+
+
+@dataclass
+class Binding:
+    """Where each channel of `layout` lives on one character.
+
+    face_targets[i] is the shape key name for layout.face[i], or None when unmapped.
+    neck_bone is the pose bone driven by the head channels (None when unmapped) and
+    rotation_mode that bone's rotation mode when the binding was made.
+    """
+
+    mesh_obj: bpy.types.Object
+    key: bpy.types.Key
+    layout: ChannelLayout
+    face_targets: tuple[str | None, ...]
+    armature_obj: bpy.types.Object | None = None
+    neck_bone: str | None = None
+    rotation_mode: str | None = None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def has_head(self) -> bool:
+        return self.neck_bone is not None
+
+    @property
+    def mapped(self) -> list[str]:
+        """Layout channel names that drive something on this character."""
+        face = [name for name, target in zip(self.layout.face, self.face_targets) if target is not None]
+        return face + (list(self.layout.head) if self.has_head else [])
+
+    @property
+    def missing(self) -> list[str]:
+        """Layout channel names with nothing to drive on this character."""
+        face = [name for name, target in zip(self.layout.face, self.face_targets) if target is None]
+        return face + ([] if self.has_head else list(self.layout.head))
+
+    @property
+    def mapped_face(self) -> list[tuple[int, str]]:
+        """(layout column, shape key name) for every bound face channel."""
+        return [(i, target) for i, target in enumerate(self.face_targets) if target is not None]
+
+    def report(self) -> str:
+        total = len(self.layout.face) + len(self.layout.head)
+        lines = [f"{self.mesh_obj.name}: {len(self.mapped)}/{total} channels mapped."]
+        renamed = [f"{name} -> {target}" for name, target in zip(self.layout.face, self.face_targets) if target not in (None, name)]
+        if renamed:
+            lines.append("Matched by similar name: " + ", ".join(renamed) + ".")
+        missing_face = [name for name, target in zip(self.layout.face, self.face_targets) if target is None]
+        if missing_face:
+            lines.append("Missing shape keys: " + ", ".join(missing_face) + ".")
+        if self.has_head:
+            lines.append(f"Neck bone: {self.armature_obj.name} / {self.neck_bone} ({self.rotation_mode}).")
+        else:
+            lines.append("Neck bone: not found, head motion will not be applied.")
+        lines.extend(self.notes)
+        return "\n".join(lines)
+
+
+def _is_editable(id_block) -> bool:
+    # Linked library data (and system overrides) cannot take new animation.
+    return id_block.library is None and id_block.is_editable
+
+
+def bind_character(
+    mesh_obj: bpy.types.Object,
+    layout: ChannelLayout,
+    armature_obj: bpy.types.Object | None = None,
+    *,
+    neck_bone: str | None = None,
+) -> Binding:
+    """Bind `layout` to `mesh_obj`'s shape keys and (when found) its armature's neck bone.
+
+    Raises UserError when the mesh has no shape keys, nothing maps, or the data is linked.
+    """
+    if mesh_obj is None or mesh_obj.type != "MESH":
+        raise UserError("Select a mesh object with shape keys as the character.")
+    key = mesh_obj.data.shape_keys
+    if not _is_editable(mesh_obj) or (key is not None and not _is_editable(key)):
+        raise UserError(f"'{mesh_obj.name}' is linked from a library and cannot be animated here; make it local or add a library override first.")
+    if key is None or len(key.key_blocks) < 2:
+        raise UserError(f"'{mesh_obj.name}' has no shape keys to animate.")
+
+    key_names = [block.name for block in key.key_blocks if block != key.reference_key]
+    face_targets = tuple(match_shape_key(channel, key_names) for channel in layout.face)
+
+    notes: list[str] = []
+    armature_obj = armature_obj if armature_obj is not None else find_armature(mesh_obj)
+    bone_name = rotation_mode = None
+    if armature_obj is not None:
+        if armature_obj.type != "ARMATURE":
+            raise UserError(f"'{armature_obj.name}' is not an armature.")
+        if not _is_editable(armature_obj):
+            notes.append(f"Armature '{armature_obj.name}' is linked library data, head motion will not be applied.")
+        elif neck_bone is not None and neck_bone not in armature_obj.pose.bones:
+            raise UserError(f"Armature '{armature_obj.name}' has no bone named '{neck_bone}'.")
+        else:
+            bone_name = neck_bone or find_neck_bone(armature_obj)
+            if bone_name is not None:
+                rotation_mode = armature_obj.pose.bones[bone_name].rotation_mode
+
+    binding = Binding(mesh_obj, key, layout, face_targets, armature_obj, bone_name, rotation_mode, notes)
+    if not binding.mapped_face and not binding.has_head:
+        raise UserError(f"None of the model's {len(layout.face)} channels match a shape key or bone of '{mesh_obj.name}'.")
+    return binding

@@ -1,0 +1,114 @@
+"""Reading the character's current animation and the animator's keys as plain arrays.
+
+Everything here is on the scene frame grid frame_start..frame_end (integers, both ends
+included); the engine converts to its own 30 fps grid. Values are read from the actions
+assigned to the shape-key datablock and the armature (NLA tracks and drivers are not
+evaluated). A channel without an f-curve holds its current property value on every frame.
+
+Editing semantics (DESIGN.md): for a regeneration of [range_a, range_b], frames outside the
+range are known; inside it, every key of the animator's is a constraint: a key not typed
+GENERATED, or a generated key whose value or frame they changed (Blender keeps the GENERATED
+type when a key is keyed again, see generated.py). Face constraints are per channel, head
+constraints per frame (a key on any neck rotation curve constrains the whole rotation).
+A key at a fractional frame constrains the nearest scene frame (halves round up), with the
+value the animation has at that frame.
+"""
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from ..engine.errors import UserError
+from ..engine.motion import Constraints, Motion
+from . import action_compat, fcurve_io, generated, rotations
+from .binding import Binding
+
+
+def scene_fps(scene: bpy.types.Scene) -> float:
+    return scene.render.fps / scene.render.fps_base
+
+
+def frame_grid(frame_start: int, frame_end: int) -> np.ndarray:
+    if frame_end < frame_start:
+        raise ValueError(f"empty frame range {frame_start}..{frame_end}")
+    return np.arange(int(frame_start), int(frame_end) + 1, dtype=np.int64)
+
+
+def face_curves(binding: Binding) -> list[tuple[int, bpy.types.FCurve | None]]:
+    """(layout column, f-curve or None) for each bound face channel in the active animation."""
+    curves = action_compat.fcurves_by_target(action_compat.assigned_channelbag(binding.key))
+    return [(column, curves.get((fcurve_io.shape_key_data_path(name), 0))) for column, name in binding.mapped_face]
+
+
+def neck_curves(binding: Binding) -> list[bpy.types.FCurve | None]:
+    """The neck bone's rotation curves for its rotation mode (None where a curve is missing)."""
+    if not binding.has_head:
+        return []
+    curves = action_compat.fcurves_by_target(action_compat.assigned_channelbag(binding.armature_obj))
+    prop, width = rotations.pose_property(binding.rotation_mode)
+    path = fcurve_io.pose_bone_data_path(binding.neck_bone, prop)
+    return [curves.get((path, index)) for index in range(width)]
+
+
+def read_motion(binding: Binding, frame_start: int, frame_end: int, *, scene: bpy.types.Scene | None = None) -> Motion:
+    """The character's current animation on every scene frame of frame_start..frame_end.
+
+    Unbound face channels read 0; without a neck bone the head reads 0 (no rotation).
+    """
+    scene = scene or bpy.context.scene
+    frames = frame_grid(frame_start, frame_end)
+    face = np.zeros((len(frames), len(binding.layout.face)), np.float32)
+    for (column, fcurve), (_, key_name) in zip(face_curves(binding), binding.mapped_face):
+        face[:, column] = fcurve_io.sample_fcurve(fcurve, frames, binding.key.key_blocks[key_name].value)
+    head = np.zeros((len(frames), 3), np.float32)
+    if binding.has_head:
+        prop, _ = rotations.pose_property(binding.rotation_mode)
+        static = getattr(binding.armature_obj.pose.bones[binding.neck_bone], prop)
+        values = np.stack(
+            [fcurve_io.sample_fcurve(fcurve, frames, static[index]) for index, fcurve in enumerate(neck_curves(binding))],
+            axis=1,
+        )
+        head[:] = rotations.mode_to_axis_angle(values, binding.rotation_mode)
+    return Motion(fps=scene_fps(scene), face=face, head=head)
+
+
+def read_constraints(
+    binding: Binding,
+    frame_start: int,
+    frame_end: int,
+    range_a: int,
+    range_b: int,
+    *,
+    scene: bpy.types.Scene | None = None,
+) -> Constraints:
+    """Known values for regenerating scene frames range_a..range_b (inclusive) of the clip.
+
+    The arrays cover frame_start..frame_end. Unbound channels are never marked known.
+    """
+    frames = frame_grid(frame_start, frame_end)
+    inside = (frames >= range_a) & (frames <= range_b)
+    if range_b < range_a or not inside.any():
+        raise UserError(f"The range {range_a}-{range_b} has no frames inside the clip's frames {frame_start}-{frame_end}.")
+    motion = read_motion(binding, frame_start, frame_end, scene=scene)
+    constraints = Constraints.empty(len(frames), len(binding.layout.face))
+    constraints.face_values[:] = motion.face
+    constraints.head_values[:] = motion.head
+
+    face_record = generated.recorded_curves(action_compat.assigned_action(binding.key))
+    for column, fcurve in face_curves(binding):
+        constraints.face_mask[~inside, column] = True
+        constraints.face_mask[_keyed_positions(fcurve, face_record, frames, inside), column] = True
+    if binding.has_head:
+        head_record = generated.recorded_curves(action_compat.assigned_action(binding.armature_obj))
+        constraints.head_mask[~inside] = True
+        for fcurve in neck_curves(binding):
+            constraints.head_mask[_keyed_positions(fcurve, head_record, frames, inside)] = True
+    return constraints
+
+
+def _keyed_positions(fcurve, record: generated.RecordedCurves, frames: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """Grid positions inside the range that hold an animator key on `fcurve`."""
+    key_frames, _ = generated.animator_keys(fcurve, record)
+    position = key_frames - frames[0]
+    position = position[(position >= 0) & (position < len(frames))]
+    return position[inside[position]]

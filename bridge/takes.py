@@ -1,0 +1,271 @@
+"""Takes: each generated result is a new Action, switched on by assigning it; nothing else is touched.
+
+A take has a KEY slot (the character's shape-key datablock) and, when the binding has a neck
+bone, an OBJECT slot (the armature), in one layer with one keyframe strip. Bound channels get
+one Bezier key (auto-clamped handles) per scene frame, typed GENERATED, and the generated
+values are recorded on the action (generated.py) to recognise keys the animator edits later.
+When the take is made from a parent take, the parent's animator keys become keys of type
+KEYFRAME (or their own type) at their frame, so they stay constraints for the next regeneration.
+
+Curves of the previously assigned actions that the binding does not drive (other shape keys,
+other bones: body animation) are copied into the take unchanged, so switching to a take
+changes the face and neck only.
+
+Ownership rules:
+- Existing actions are never modified or deleted. An action that a take replaces on the
+  character gets use_fake_user, so it survives saving even with no other user.
+- Takes carry use_fake_user too (inactive takes have no other user) and their metadata in the
+  ID property action["threediface"]: the caller's settings (seed, guidance, model, ...) plus
+  "created" (UTC ISO time, unless given), "serial" (creation order), "start_frame", "fps",
+  "frames", "layout" (face channel names), and ID pointers "key",
+  "armature", "parent", "replaced_key_action", "replaced_armature_action" (so the list survives
+  renames and can be rebuilt from bpy.data.actions alone).
+- delete_take only removes actions that carry that metadata.
+
+Head convention: the neck rotation is an axis-angle vector in the neck bone's local (rest)
+frame, i.e. the pose-bone rotation relative to the rest pose, converted to the bone's
+rotation mode (see rotations.py).
+"""
+from __future__ import annotations
+
+from datetime import datetime, timezone
+
+import bpy
+import numpy as np
+
+from ..engine.errors import UserError
+from ..engine.motion import Motion
+from . import action_compat, fcurve_io, generated, rotations
+from .binding import Binding
+from .read import scene_fps
+
+TAKE_PROPERTY = "threediface"
+FACE_GROUP = "3DiFACE Face"
+_ID_POINTER_KEYS = ("key", "armature", "parent", "replaced_key_action", "replaced_armature_action")
+_RESERVED_KEYS = _ID_POINTER_KEYS + ("serial", "start_frame", "fps", "frames", "layout")
+_ROTATION_PROPERTIES = ("rotation_quaternion", "rotation_axis_angle", "rotation_euler")
+
+
+def is_take(action: bpy.types.Action | None) -> bool:
+    return action is not None and TAKE_PROPERTY in action.keys()
+
+
+def write_take(
+    binding: Binding,
+    motion: Motion,
+    start_frame: float,
+    name: str,
+    metadata: dict,
+    *,
+    parent: bpy.types.Action | None = None,
+    scene: bpy.types.Scene | None = None,
+) -> bpy.types.Action:
+    """Write `motion` (already at the scene frame rate) as a new take and make it active.
+
+    Frame i of the motion lands on scene frame start_frame + i. `parent` is the take this one
+    was regenerated from (its non-GENERATED keys keep their type); `metadata` holds the
+    generation settings and must not use the bridge's reserved keys.
+    """
+    scene = scene or bpy.context.scene
+    _check_motion(binding, motion, scene)
+    reserved = [key for key in _RESERVED_KEYS if key in metadata]
+    if reserved:
+        raise ValueError(f"metadata keys {reserved} are set by write_take itself")
+    frames = start_frame + np.arange(motion.n_frames, dtype=np.float64)
+
+    action = bpy.data.actions.new(name)
+    action.use_fake_user = True
+    parent_record = generated.recorded_curves(parent)
+    key_slot = action.slots.new(id_type="KEY", name=binding.key.name)
+    written = _write_face(binding, motion, frames, action, key_slot, parent, parent_record)
+    arm_slot = None
+    if binding.has_head:
+        arm_slot = action.slots.new(id_type="OBJECT", name=binding.armature_obj.name)
+        written += _write_head(binding, motion, frames, action, arm_slot, parent, parent_record)
+    generated.record_generated(action, start_frame, written)
+    _widen_sliders(binding, motion)
+
+    # numpy scalars (a seed from a generator, say) are not valid ID property values.
+    info = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in metadata.items() if v is not None}
+    info.setdefault("created", datetime.now(timezone.utc).isoformat(timespec="seconds"))
+    serials = [a[TAKE_PROPERTY].get("serial", 0) for a in bpy.data.actions if is_take(a)]
+    info.update(
+        serial=max(serials, default=0) + 1,
+        start_frame=float(start_frame),
+        fps=float(motion.fps),
+        frames=motion.n_frames,
+        layout=list(binding.layout.face),
+        key=binding.key,
+    )
+    replaced_key_action = action_compat.assigned_action(binding.key)
+    if replaced_key_action is not None:
+        info["replaced_key_action"] = replaced_key_action
+    if binding.has_head:
+        info["armature"] = binding.armature_obj
+        replaced_arm_action = action_compat.assigned_action(binding.armature_obj)
+        if replaced_arm_action is not None:
+            info["replaced_armature_action"] = replaced_arm_action
+    if parent is not None:
+        info["parent"] = parent
+    action[TAKE_PROPERTY] = info
+
+    _switch(binding.key, action, key_slot)
+    if arm_slot is not None:
+        _switch(binding.armature_obj, action, arm_slot)
+    return action
+
+
+def list_takes(binding: Binding) -> list[bpy.types.Action]:
+    """This character's takes, oldest first."""
+    takes = [a for a in bpy.data.actions if is_take(a) and a[TAKE_PROPERTY].get("key") == binding.key]
+    return sorted(takes, key=lambda a: a[TAKE_PROPERTY].get("serial", 0))
+
+
+def active_take(binding: Binding) -> bpy.types.Action | None:
+    """The take assigned to the character's shape keys, or None when none (or not a take) is."""
+    action = action_compat.assigned_action(binding.key)
+    return action if is_take(action) else None
+
+
+def take_metadata(action: bpy.types.Action) -> dict:
+    """A take's metadata as plain Python values; ID pointers become names (None when deleted)."""
+    if not is_take(action):
+        raise ValueError(f"action {action.name!r} is not a 3DiFACE take")
+    info = action[TAKE_PROPERTY].to_dict()
+    for key in _ID_POINTER_KEYS:
+        if key in info:
+            info[key] = info[key].name if info[key] is not None else None
+    return info
+
+
+def activate_take(binding: Binding, action: bpy.types.Action) -> None:
+    """Assign `action` to the character (any action with suitable slots, not only takes).
+
+    The armature keeps its current action when `action` has no slot for it.
+    """
+    key_slot = _slot_for(action, "KEY", binding.key)
+    if key_slot is None:
+        raise UserError(f"Action '{action.name}' has no shape-key animation for '{binding.mesh_obj.name}'.")
+    _switch(binding.key, action, key_slot)
+    if binding.armature_obj is not None:
+        arm_slot = _slot_for(action, "OBJECT", binding.armature_obj)
+        if arm_slot is not None:
+            _switch(binding.armature_obj, action, arm_slot)
+
+
+def rename_take(action: bpy.types.Action, new_name: str) -> str:
+    """Rename a take; returns the name Blender gave it (it appends .001 on clashes)."""
+    if not is_take(action):
+        raise UserError(f"'{action.name}' is not a 3DiFACE take, so it is not renamed here.")
+    action.name = new_name
+    return action.name
+
+
+def delete_take(binding: Binding, action: bpy.types.Action) -> None:
+    """Delete a take; if it is active, the actions it replaced are assigned again."""
+    if not is_take(action):
+        raise UserError(f"'{action.name}' is not a 3DiFACE take, so it is left untouched.")
+    info = action[TAKE_PROPERTY]
+    for id_block, replaced_key in ((binding.key, "replaced_key_action"), (binding.armature_obj, "replaced_armature_action")):
+        if id_block is None or action_compat.assigned_action(id_block) != action:
+            continue
+        replaced = info.get(replaced_key)
+        slot = None if replaced is None else _slot_for(replaced, "KEY" if id_block == binding.key else "OBJECT", id_block)
+        action_compat.assign(id_block, replaced, slot)
+    bpy.data.actions.remove(action)
+
+
+def _check_motion(binding: Binding, motion: Motion, scene: bpy.types.Scene) -> None:
+    n_face = len(binding.layout.face)
+    if motion.face.shape != (motion.n_frames, n_face) or motion.head.shape != (motion.n_frames, 3):
+        raise ValueError(f"motion arrays {motion.face.shape}/{motion.head.shape} do not fit the layout ({n_face} face channels + 3 head)")
+    if motion.n_frames == 0:
+        raise ValueError("motion has no frames")
+    if abs(motion.fps - scene_fps(scene)) > 1e-4 * scene_fps(scene):
+        raise ValueError(f"motion is at {motion.fps} fps but the scene runs at {scene_fps(scene)} fps: resample it first")
+
+
+def _slot_for(action: bpy.types.Action, id_type: str, id_block) -> bpy.types.ActionSlot | None:
+    """The slot of `action` meant for `id_block`: same identifier, else the only slot of that type."""
+    candidates = [slot for slot in action.slots if slot.target_id_type in (id_type, "UNSPECIFIED")]
+    for slot in candidates:
+        if slot.identifier == id_type[:2] + id_block.name:
+            return slot
+    return candidates[0] if len(candidates) == 1 else None
+
+
+def _switch(id_block, action: bpy.types.Action, slot: bpy.types.ActionSlot) -> None:
+    """Assign a take; the action it replaces keeps a fake user so it is never lost on save."""
+    previous = action_compat.assigned_action(id_block)
+    if previous is not None and previous != action and previous.library is None:
+        previous.use_fake_user = True
+    action_compat.assign(id_block, action, slot)
+
+
+def _carried_key_types(parent_curves: dict, parent_record, target: tuple[str, int], frames: np.ndarray) -> np.ndarray:
+    """GENERATED everywhere, except where the parent curve had an animator key."""
+    key_types = np.full(len(frames), fcurve_io.KEY_TYPE_GENERATED, np.int32)
+    own_frames, own_types = generated.animator_keys(parent_curves.get(target), parent_record)
+    index = own_frames - fcurve_io.nearest_frame(frames[:1])[0]
+    inside = (index >= 0) & (index < len(frames))
+    key_types[index[inside]] = own_types[inside]
+    return key_types
+
+
+def _parent_curves(parent: bpy.types.Action | None, id_type: str, id_block) -> dict:
+    if parent is None:
+        return {}
+    return action_compat.fcurves_by_target(action_compat.channelbag_for_slot(parent, _slot_for(parent, id_type, id_block)))
+
+
+def _carry_unbound_curves(id_block, channelbag, bound: set[tuple[str, int]], skip_paths: set[str] = frozenset()) -> None:
+    """Copy the curves of id_block's current animation that the take does not drive."""
+    for fcurve in action_compat.fcurves_by_target(action_compat.assigned_channelbag(id_block)).values():
+        if (fcurve.data_path, fcurve.array_index) not in bound and fcurve.data_path not in skip_paths:
+            fcurve_io.copy_fcurve(fcurve, lambda path, index, group: action_compat.new_fcurve(channelbag, path, index, group))
+
+
+def _write_face(binding, motion, frames, action, slot, parent, parent_record) -> list:
+    """Write the face curves; returns (data_path, index, values) of each for the record."""
+    channelbag = action_compat.new_keyframe_channelbag(action, slot)
+    parent_curves = _parent_curves(parent, "KEY", binding.key)
+    written = []
+    for column, key_name in binding.mapped_face:
+        path = fcurve_io.shape_key_data_path(key_name)
+        fcurve = action_compat.new_fcurve(channelbag, path, 0, FACE_GROUP)
+        key_types = _carried_key_types(parent_curves, parent_record, (path, 0), frames)
+        fcurve_io.write_keys(fcurve, frames, motion.face[:, column], key_types)
+        written.append((path, 0, motion.face[:, column]))
+    _carry_unbound_curves(binding.key, channelbag, {(path, index) for path, index, _ in written})
+    return written
+
+
+def _write_head(binding, motion, frames, action, slot, parent, parent_record) -> list:
+    """Write the neck rotation curves; returns (data_path, index, values) of each for the record."""
+    channelbag = action_compat.new_keyframe_channelbag(action, slot)
+    parent_curves = _parent_curves(parent, "OBJECT", binding.armature_obj)
+    prop, width = rotations.pose_property(binding.rotation_mode)
+    path = fcurve_io.pose_bone_data_path(binding.neck_bone, prop)
+    # float32 first: the record must hold exactly the values the keys store.
+    values = rotations.axis_angle_to_mode(motion.head, binding.rotation_mode).astype(np.float32)
+    written = []
+    for index in range(width):
+        fcurve = action_compat.new_fcurve(channelbag, path, index, binding.neck_bone)
+        key_types = _carried_key_types(parent_curves, parent_record, (path, index), frames)
+        fcurve_io.write_keys(fcurve, frames, values[:, index], key_types)
+        written.append((path, index, values[:, index]))
+    # The take owns the neck's rotation outright: curves for its other rotation modes are dropped.
+    neck_rotation_paths = {fcurve_io.pose_bone_data_path(binding.neck_bone, p) for p in _ROTATION_PROPERTIES}
+    _carry_unbound_curves(binding.armature_obj, channelbag, set(), neck_rotation_paths)
+    return written
+
+
+def _widen_sliders(binding: Binding, motion: Motion) -> None:
+    """Widen (never narrow) slider ranges so that no written value gets clamped."""
+    for column, key_name in binding.mapped_face:
+        block = binding.key.key_blocks[key_name]
+        low, high = float(motion.face[:, column].min()), float(motion.face[:, column].max())
+        if low < block.slider_min:
+            block.slider_min = low
+        if high > block.slider_max:
+            block.slider_max = high
