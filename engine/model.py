@@ -105,7 +105,10 @@ class TalkingHeadModel:
         return vec
 
     def denoiser_context(self) -> int:
-        """Frames on each side that can influence a denoised frame (probed once, then cached)."""
+        """Frames on each side that can influence a denoised frame (probed once, then cached).
+
+        The audio encoder's own context is handled by `encoder.encode_range`.
+        """
         if self._denoiser_context is None:
             rf = receptive_field(self.face)
             if self.head is not None:

@@ -91,7 +91,7 @@ class GenerationJob:
         head = np.zeros((k, n_model, 3), np.float32)
         if unknown.any():
             lo, hi = _window(unknown, model.denoiser_context())
-            feats = encode_window(model, req.samples, lo, hi)
+            feats = encode_window(model, req.samples, n_model, lo, hi)
             known = _normalised_known(model, c, lo, hi)
             x, y = yield from sample_motion(model, feats, known, req.settings)
             face[:, lo:hi] = model.face_norm.decode(x).numpy()
@@ -112,21 +112,29 @@ def _window(unknown: np.ndarray, context: int) -> tuple[int, int]:
     return max(0, int(idx[0]) - context), min(unknown.shape[0], int(idx[-1]) + 1 + context)
 
 
-def encode_window(model: TalkingHeadModel, samples: np.ndarray, lo: int, hi: int) -> torch.Tensor:
-    """Audio features for model frames [lo, hi), computed with the encoder's own context around them.
+def model_grid_wave(samples: np.ndarray, n_model: int) -> np.ndarray:
+    """The audio cut to exactly `n_model` frame shares, each centred on its frame's time.
 
-    The audio is cut at model-frame boundaries (zero beyond the clip), so a window's features
-    match the same frames of a full-clip encoding.
+    Encoders place output frame j at the centre of its share of the wave; our grids put frame j
+    at time j / fps. Starting the wave half a frame early (silence) and padding or cutting its
+    end makes the two agree for every frame.
     """
-    ctx = int(getattr(model.encoder, "receptive_field_frames", 0))
-    f0, f1 = lo - ctx, hi + ctx
-    s0, s1 = round(f0 * SAMPLE_RATE / MODEL_FPS), round(f1 * SAMPLE_RATE / MODEL_FPS)
-    wave = np.zeros(s1 - s0, np.float32)
-    a, b = max(s0, 0), min(s1, samples.shape[0])
-    if b > a:
-        wave[a - s0:b - s0] = samples[a:b]
-    feats = model.encoder(torch.from_numpy(wave)[None], f1 - f0)[0]
-    return feats[lo - f0:hi - f0]
+    half = round(0.5 * SAMPLE_RATE / MODEL_FPS)
+    total = round(n_model * SAMPLE_RATE / MODEL_FPS)
+    wave = np.zeros(total, np.float32)
+    n = min(samples.shape[0], total - half)
+    wave[half:half + n] = samples[:n]
+    return wave
+
+
+def encode_window(model: TalkingHeadModel, samples: np.ndarray, n_model: int, lo: int, hi: int) -> torch.Tensor:
+    """Audio features for model frames [lo, hi) of a clip of `n_model` frames.
+
+    The encoder computes only the range plus its own receptive field, and the result equals the
+    same frames of a full-clip encoding.
+    """
+    wave = torch.from_numpy(model_grid_wave(samples, n_model))[None]
+    return model.encoder.encode_range(wave, n_model, lo, hi)[0]
 
 
 def _normalised_known(model: TalkingHeadModel, c: Constraints, lo: int, hi: int) -> KnownValues:

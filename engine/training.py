@@ -102,7 +102,8 @@ class WindowSampler:
             face[i, n:] = clip.face[start + n - 1]
             head[i, n:] = clip.head[start + n - 1]
             valid[i, :n] = 1.0
-            s0 = round((start - ctx) * SAMPLES_PER_FRAME)
+            # Half a frame early: encoders centre frame j on its share (see pipeline.model_grid_wave).
+            s0 = round((start - ctx - 0.5) * SAMPLES_PER_FRAME)
             a, b = max(s0, 0), min(s0 + n_samples, clip.samples.shape[0])
             if b > a:
                 waves[i, a - s0:b - s0] = clip.samples[a:b]
@@ -158,17 +159,19 @@ class Trainer:
         self.schedule = Schedule.cosine()
         if cfg.part == "face":
             model.face_norm = Normaliser.fit(np.concatenate([c.face for c in clips]))
+            model.encoder.set_trainable(True)
             self.trainable = torch.nn.ModuleDict({"encoder": model.encoder, "net": model.face})
         elif cfg.part == "head":
             if model.head is None:
                 raise ValueError("this model has no head network")
             model.head_norm = Normaliser.fit(np.concatenate([c.head for c in clips]))
-            for p in model.encoder.parameters():
-                p.requires_grad_(False)
+            model.encoder.set_trainable(False)
             self.trainable = torch.nn.ModuleDict({"net": model.head})
         else:
             raise ValueError(f"unknown part {cfg.part!r}")
-        context = int(getattr(model.encoder, "receptive_field_frames", 0))
+        # Windows carry the encoder's context on both sides so their features match a full clip's;
+        # an attention encoder (no finite context) gets half a second.
+        context = model.encoder.context_frames if model.encoder.context_frames is not None else 15
         self.sampler = WindowSampler(clips, cfg.window, context, self.rng, cfg.augment)
         self.val = WindowSampler(val_clips or clips, cfg.window, context, np.random.default_rng(12345), 0.0)
         self.context = context
@@ -236,7 +239,7 @@ class Trainer:
             torch.nn.utils.clip_grad_norm_(self.trainable.parameters(), 1.0)
             self.opt.step()
             self.step += 1
-            history.append(float(loss))
+            history.append(float(loss.detach()))
             if self.step % cfg.log_every == 0 or self.step == cfg.steps:
                 val = self.validate()
                 self.log(json.dumps({"part": cfg.part, "step": self.step, "loss": float(np.mean(history[-cfg.log_every:])),

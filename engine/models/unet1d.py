@@ -129,17 +129,16 @@ class ConvUNet1d(nn.Module):
 
 def receptive_field(model: ConvUNet1d, length: int = 1024) -> int:
     """Frames on each side of an output frame that can influence it (measured by a gradient probe)."""
-    in_dim, audio_dim = model.config["in_dim"], model.config["audio_dim"]
-    x = torch.zeros(1, length, in_dim, requires_grad=True)
-    a = torch.zeros(1, length, audio_dim, requires_grad=True)
-    style = torch.zeros(1, model.config["n_styles"]) if model.config["n_styles"] else None
-    # A zero-initialised output layer blocks every gradient, so probe a copy with it perturbed.
-    probe = type(model)(**model.config)
-    probe.load_state_dict(model.state_dict())
-    nn.init.normal_(probe.out.weight)
-    with torch.enable_grad():
-        y = probe(x, torch.zeros(1, dtype=torch.long), a, style)
-        y[0, length // 2].sum().backward()
-    touched = (x.grad[0].abs().sum(1) + a.grad[0].abs().sum(1)) > 0
+    with torch.inference_mode(False), torch.enable_grad():
+        in_dim, audio_dim = model.config["in_dim"], model.config["audio_dim"]
+        x = torch.zeros(1, length, in_dim, requires_grad=True)
+        a = torch.zeros(1, length, audio_dim, requires_grad=True)
+        style = torch.zeros(1, model.config["n_styles"]) if model.config["n_styles"] else None
+        # A zero-initialised output layer blocks every gradient, so probe a copy with it perturbed.
+        probe = type(model)(**model.config)
+        probe.load_state_dict(model.state_dict())
+        nn.init.normal_(probe.out.weight)
+        probe(x, torch.zeros(1, dtype=torch.long), a, style)[0, length // 2].sum().backward()
+        touched = (x.grad[0].abs().sum(1) + a.grad[0].abs().sum(1)) > 0
     idx = torch.nonzero(touched)[:, 0]
     return int(max(length // 2 - idx.min().item(), idx.max().item() - length // 2))
