@@ -318,7 +318,7 @@ def axis_angle_to_matrix(rotvec) -> np.ndarray:
     """(T, 3) axis-angle vectors -> (T, 3, 3) rotation matrices (Rodrigues, stable near 0)."""
     rotvec = np.asarray(rotvec, np.float64).reshape(-1, 3)
     angle = np.linalg.norm(rotvec, axis=1)
-    sin_term = np.sinc(angle)  # sin(angle) / angle
+    sin_term = np.sinc(angle / np.pi)  # sin(angle) / angle
     cos_term = 0.5 * np.sinc(angle / (2.0 * np.pi)) ** 2  # (1 - cos(angle)) / angle^2
     cross = np.zeros((len(rotvec), 3, 3))
     cross[:, 0, 1], cross[:, 0, 2], cross[:, 1, 2] = -rotvec[:, 2], rotvec[:, 1], -rotvec[:, 0]
