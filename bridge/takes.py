@@ -75,40 +75,20 @@ def write_take(
 
     action = bpy.data.actions.new(name)
     action.use_fake_user = True
-    parent_record = generated.recorded_curves(parent)
-    key_slot = action.slots.new(id_type="KEY", name=binding.key.name)
-    written = _write_face(binding, motion, frames, action, key_slot, parent, parent_record)
-    arm_slot = None
-    if binding.has_head:
-        arm_slot = action.slots.new(id_type="OBJECT", name=binding.armature_obj.name)
-        written += _write_head(binding, motion, frames, action, arm_slot, parent, parent_record)
-    generated.record_generated(action, start_frame, written)
+    try:
+        parent_record = generated.recorded_curves(parent)
+        key_slot = action.slots.new(id_type="KEY", name=binding.key.name)
+        written = _write_face(binding, motion, frames, action, key_slot, parent, parent_record)
+        arm_slot = None
+        if binding.has_head:
+            arm_slot = action.slots.new(id_type="OBJECT", name=binding.armature_obj.name)
+            written += _write_head(binding, motion, frames, action, arm_slot, parent, parent_record)
+        generated.record_generated(action, start_frame, written)
+        action[TAKE_PROPERTY] = _take_info(binding, motion, start_frame, metadata, parent)
+    except Exception:
+        bpy.data.actions.remove(action)  # no half-written take is left behind
+        raise
     _widen_sliders(binding, motion)
-
-    # numpy scalars (a seed from a generator, say) are not valid ID property values.
-    info = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in metadata.items() if v is not None}
-    info.setdefault("created", datetime.now(timezone.utc).isoformat(timespec="seconds"))
-    serials = [a[TAKE_PROPERTY].get("serial", 0) for a in bpy.data.actions if is_take(a)]
-    info.update(
-        serial=max(serials, default=0) + 1,
-        start_frame=float(start_frame),
-        fps=float(motion.fps),
-        frames=motion.n_frames,
-        layout=list(binding.layout.face),
-        key=binding.key,
-    )
-    replaced_key_action = action_compat.assigned_action(binding.key)
-    if replaced_key_action is not None:
-        info["replaced_key_action"] = replaced_key_action
-    if binding.has_head:
-        info["armature"] = binding.armature_obj
-        replaced_arm_action = action_compat.assigned_action(binding.armature_obj)
-        if replaced_arm_action is not None:
-            info["replaced_armature_action"] = replaced_arm_action
-    if parent is not None:
-        info["parent"] = parent
-    action[TAKE_PROPERTY] = info
-
     _switch(binding.key, action, key_slot)
     if arm_slot is not None:
         _switch(binding.armature_obj, action, arm_slot)
@@ -175,12 +155,38 @@ def delete_take(binding: Binding, action: bpy.types.Action) -> None:
     bpy.data.actions.remove(action)
 
 
+def _take_info(binding: Binding, motion: Motion, start_frame: float, metadata: dict, parent) -> dict:
+    # numpy scalars (a seed from a generator, say) are not valid ID property values.
+    info = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in metadata.items() if v is not None}
+    info.setdefault("created", datetime.now(timezone.utc).isoformat(timespec="seconds"))
+    serials = [a[TAKE_PROPERTY].get("serial", 0) for a in bpy.data.actions if is_take(a)]
+    info.update(
+        serial=max(serials, default=0) + 1,
+        start_frame=float(start_frame),
+        fps=float(motion.fps),
+        frames=motion.n_frames,
+        layout=list(binding.layout.face),
+        key=binding.key,
+    )
+    pointers = {
+        "replaced_key_action": action_compat.assigned_action(binding.key),
+        "parent": parent,
+    }
+    if binding.has_head:
+        pointers["armature"] = binding.armature_obj
+        pointers["replaced_armature_action"] = action_compat.assigned_action(binding.armature_obj)
+    info.update({k: v for k, v in pointers.items() if v is not None})  # ID properties cannot hold None
+    return info
+
+
 def _check_motion(binding: Binding, motion: Motion, scene: bpy.types.Scene) -> None:
     n_face = len(binding.layout.face)
     if motion.face.shape != (motion.n_frames, n_face) or motion.head.shape != (motion.n_frames, 3):
         raise ValueError(f"motion arrays {motion.face.shape}/{motion.head.shape} do not fit the layout ({n_face} face channels + 3 head)")
     if motion.n_frames == 0:
         raise ValueError("motion has no frames")
+    if not (np.isfinite(motion.face).all() and np.isfinite(motion.head).all()):
+        raise ValueError("motion contains NaN or infinite values")
     if abs(motion.fps - scene_fps(scene)) > 1e-4 * scene_fps(scene):
         raise ValueError(f"motion is at {motion.fps} fps but the scene runs at {scene_fps(scene)} fps: resample it first")
 
@@ -261,7 +267,10 @@ def _write_head(binding, motion, frames, action, slot, parent, parent_record) ->
 
 
 def _widen_sliders(binding: Binding, motion: Motion) -> None:
-    """Widen (never narrow) slider ranges so that no written value gets clamped."""
+    """Widen (never narrow) slider ranges so that no written value gets clamped.
+
+    Blender caps slider ranges at -10..10, so values beyond that still clamp on playback.
+    """
     for column, key_name in binding.mapped_face:
         block = binding.key.key_blocks[key_name]
         low, high = float(motion.face[:, column].min()), float(motion.face[:, column].max())

@@ -495,10 +495,40 @@ def test_take_list_activate_rename_delete(tmp_path):
     assert [t.name for t in list_takes(binding)] == ["Take 10", "Take 3"]
 
 
-def test_metadata_rejects_reserved_keys():
+def test_a_failed_write_leaves_nothing_behind():
     mesh, _ = make_character()
-    with pytest.raises(ValueError, match="reserved|set by write_take"):
-        write_take(bind_character(mesh, ARKIT_LAYOUT), random_motion(5, 24.0), 1, "Take", {"parent": "x"})
+    binding = bind_character(mesh, ARKIT_LAYOUT)
+    first = write_take(binding, random_motion(5, 24.0), 1, "Take", {})
+    n_actions = len(bpy.data.actions)
+    with pytest.raises(ValueError, match="set by write_take"):
+        write_take(binding, random_motion(5, 24.0), 1, "Take", {"parent": "x"})
+    with pytest.raises(TypeError):
+        write_take(binding, random_motion(5, 24.0), 1, "Take", {"settings": object()})
+    broken = random_motion(5, 24.0)
+    broken.face[2, 3] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        write_take(binding, broken, 1, "Take", {})
+    assert len(bpy.data.actions) == n_actions and active_take(binding) == first
+    with pytest.raises(UserError, match="no shape-key animation"):
+        activate_take(binding, bpy.data.actions.new("Empty"))
+
+
+def test_gltf_export_carries_the_active_take(tmp_path):
+    import json
+
+    mesh, rig = make_character()
+    mesh.parent = rig
+    binding = bind_character(mesh, ARKIT_LAYOUT)
+    write_take(binding, random_motion(48, 24.0), 1, "Take", {})
+    path = tmp_path / "character.gltf"
+    bpy.ops.export_scene.gltf(filepath=str(path), export_format="GLTF_SEPARATE", export_animations=True)
+    gltf = json.loads(path.read_text())
+    channels = {
+        (gltf["nodes"][channel["target"]["node"]]["name"], channel["target"]["path"]): channel
+        for animation in gltf["animations"]
+        for channel in animation["channels"]
+    }
+    assert ("Face", "weights") in channels and ("neck", "rotation") in channels
 
 
 # --- Sound strips ------------------------------------------------------------------------------
