@@ -3,6 +3,7 @@
 binding.py      which shape key / bone each channel of a model's layout drives
 takes.py        writing a Motion as a new take (an Action), listing and switching takes
 read.py         reading the current animation and the animator's keys (Constraints)
+generated.py    telling the animator's keys from generated ones (also re-keyed generated keys)
 audio_strip.py  the scene's sound strips: file path and the frame its audio starts on
 fcurve_io.py    bulk key reads and writes (foreach_get / foreach_set)
 rotations.py    neck rotation conversions for every bone rotation mode (numpy only)

@@ -8,6 +8,8 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
+from . import action_compat
+
 KEY_TYPE_KEYFRAME = 0
 KEY_TYPE_GENERATED = 5
 INTERPOLATION_BEZIER = 2
@@ -61,9 +63,10 @@ def write_keys(fcurve: bpy.types.FCurve, frames: np.ndarray, values: np.ndarray,
     fcurve.update()  # computes the auto-clamped handles
 
 
-def copy_fcurve(source: bpy.types.FCurve, new_fcurve) -> bpy.types.FCurve:
-    """Copy keys, curve settings and modifiers of `source` into `new_fcurve(path, index, group)`."""
-    target = new_fcurve(source.data_path, source.array_index, source.group.name if source.group else None)
+def copy_fcurve(source: bpy.types.FCurve, channelbag) -> bpy.types.FCurve:
+    """A copy of `source` (keys, curve settings, modifiers) in another channelbag."""
+    group_name = source.group.name if source.group else None
+    target = action_compat.new_fcurve(channelbag, source.data_path, source.array_index, group_name)
     n = len(source.keyframe_points)
     target.keyframe_points.add(n)
     for name, dtype, width in _KEY_FIELDS:

@@ -228,7 +228,7 @@ def _carry_unbound_curves(id_block, channelbag, bound: set[tuple[str, int]], ski
     """Copy the curves of id_block's current animation that the take does not drive."""
     for fcurve in action_compat.fcurves_by_target(action_compat.assigned_channelbag(id_block)).values():
         if (fcurve.data_path, fcurve.array_index) not in bound and fcurve.data_path not in skip_paths:
-            fcurve_io.copy_fcurve(fcurve, lambda path, index, group: action_compat.new_fcurve(channelbag, path, index, group))
+            fcurve_io.copy_fcurve(fcurve, channelbag)
 
 
 def _write_face(binding, motion, frames, action, slot, parent, parent_record) -> list:

@@ -139,6 +139,20 @@ def make_animator_action(mesh, rig):
 # --- Binding ---------------------------------------------------------------------------------
 
 
+def test_importing_the_bridge_does_not_import_torch():
+    import subprocess
+
+    script = (
+        "import sys, types; package = types.ModuleType('threediface'); "
+        f"package.__path__ = [{str(REPO_ROOT)!r}]; sys.modules['threediface'] = package; "
+        "import threediface.bridge.takes, threediface.bridge.read, threediface.bridge.audio_strip; "
+        "print('torch' in sys.modules)"
+    )
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip().splitlines()[-1] == "False"
+
+
 def test_keyframe_enum_integers_match_blender_names():
     mesh = make_mesh("Face", ["jawOpen"])
     block = mesh.data.shape_keys.key_blocks["jawOpen"]
