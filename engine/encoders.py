@@ -115,15 +115,11 @@ class MelEncoder(AudioEncoder):
         self.mel_dilations = tuple(int(d) for d in mel_dilations)
         self.motion_dilations = tuple(int(d) for d in motion_dilations)
         self.motion_fps = float(motion_fps)
-        self.register_buffer("window", torch.hann_window(self.win_length), persistent=False)
+        # The 25 ms Hann window centred in the 512-point FFT frame, as torch.stft would place it.
+        side = (self.n_fft - self.win_length) // 2
+        self.register_buffer("stft_window", F.pad(torch.hann_window(self.win_length), (side, side)), persistent=False)
+        self._window_energy = float(self.stft_window.square().sum())
         self.register_buffer("mel_filters", mel_filterbank(self.n_mels, self.n_fft, SAMPLE_RATE), persistent=False)
-        # One-sided power spectrum -> mean square of the windowed frame (Parseval), for dBFS.
-        bin_weights = torch.full((self.n_fft // 2 + 1,), 2.0)
-        bin_weights[0] = bin_weights[-1] = 1.0
-        self.register_buffer(
-            "power_to_mean_square", bin_weights / (self.n_fft * self.window.square().sum()), persistent=False
-        )
-        self._log_window_energy = math.log(float(self.window.square().sum()))
         self.mel_in = nn.Conv1d(self.n_mels, self.channels, 3, padding=1)
         self.mel_blocks = nn.Sequential(*(ResidualBlock(self.channels, d) for d in self.mel_dilations))
         self.motion_blocks = nn.Sequential(*(ResidualBlock(self.channels, d) for d in self.motion_dilations))
@@ -149,29 +145,43 @@ class MelEncoder(AudioEncoder):
 
     def log_mel(self, wave: torch.Tensor) -> torch.Tensor:
         """Level-normalised log-mel energies, (B, n_mels, 1 + S // hop); frame k is centred on sample k * hop."""
-        half = self.n_fft // 2
-        mode = "reflect" if wave.shape[-1] > half else "constant"
-        padded = F.pad(wave.float().unsqueeze(1), (half, half), mode=mode).squeeze(1)
-        spectrum = torch.stft(padded, self.n_fft, self.hop_length, self.win_length, self.window,
-                              center=False, return_complex=True)
-        power = spectrum.real.square() + spectrum.imag.square()  # (B, bins, M)
-        loudness_db = 10.0 * torch.log10(torch.einsum("f,bft->bt", self.power_to_mean_square, power) + 1e-20)
-        reference_db = torch.quantile(loudness_db, self.level_percentile, dim=-1).clamp_min(self.level_floor_dbfs)
-        # The reference in mel-power units: white noise at that level then gives log(sum of the
-        # band's filter weights), in [-0.5, 1.6] nats; silence gives -18.4 nats (80 dB below).
-        reference = torch.exp(reference_db * (math.log(10.0) / 10.0) + self._log_window_energy)
-        mel = torch.einsum("mf,bft->bmt", self.mel_filters, power) / reference[:, None, None]
-        return torch.log(mel + 10.0 ** (-self.dynamic_range_db / 10.0)) / 4.0  # /4: inputs near unit scale
+        padded = self._pad(wave)
+        return self._log_mel_frames(padded, self._speech_level(padded), 0, 1 + wave.shape[-1] // self.hop_length)
 
     def _encode_frames(self, wave, n_frames, first, stop):
-        # Exact windowed encoding: the mel front end is cheap, so it runs on the whole clip (the
-        # level reference stays the clip's); only the network runs on the range plus context.
+        # Exact windowed encoding: the level reference is the whole clip's (a cheap time-domain
+        # pass); the spectrogram and the network run on the range plus context only.
         _check_wave(wave, n_frames)
-        mel = self.log_mel(wave)
+        padded = self._pad(wave)
         positions = _frame_positions(wave.shape[-1], n_frames, first, stop) / self.hop_length
         lo = max(0, math.floor(positions[0]) - self._mel_context)
-        hi = min(mel.shape[-1], math.floor(positions[-1]) + 2 + self._mel_context)
-        return self._encode_mel(mel[..., lo:hi], lo, positions)
+        hi = min(1 + wave.shape[-1] // self.hop_length, math.floor(positions[-1]) + 2 + self._mel_context)
+        mel = self._log_mel_frames(padded, self._speech_level(padded), lo, hi)
+        return self._encode_mel(mel, lo, positions)
+
+    def _pad(self, wave: torch.Tensor) -> torch.Tensor:
+        half = self.n_fft // 2
+        mode = "reflect" if wave.shape[-1] > half else "constant"
+        return F.pad(wave.float().unsqueeze(1), (half, half), mode=mode).squeeze(1)
+
+    def _speech_level(self, padded: torch.Tensor) -> torch.Tensor:
+        """(B,) the reference in mel-power units: the 90th percentile of the frames' mean square."""
+        # Mean square of each windowed STFT frame, computed in the time domain (one strided conv).
+        frame_energy = F.conv1d(padded.square().unsqueeze(1), self.stft_window.square()[None, None], stride=self.hop_length)
+        loudness_db = 10.0 * torch.log10(frame_energy.squeeze(1) / self._window_energy + 1e-20)
+        reference_db = torch.quantile(loudness_db, self.level_percentile, dim=-1).clamp_min(self.level_floor_dbfs)
+        # In mel-power units white noise at this level gives log(sum of the band's filter weights)
+        # in [-0.5, 1.6] nats, and silence -18.4 nats (80 dB below).
+        return torch.exp(reference_db * (math.log(10.0) / 10.0)) * self._window_energy
+
+    def _log_mel_frames(self, padded: torch.Tensor, level: torch.Tensor, lo: int, hi: int) -> torch.Tensor:
+        """Normalised log-mel frames [lo, hi) of the padded wave."""
+        segment = padded[:, lo * self.hop_length : (hi - 1) * self.hop_length + self.n_fft]
+        spectrum = torch.stft(segment, self.n_fft, self.hop_length, window=self.stft_window,
+                              center=False, return_complex=True)
+        power = spectrum.real.square() + spectrum.imag.square()  # (B, bins, hi - lo)
+        mel = torch.einsum("mf,bft->bmt", self.mel_filters, power) / level[:, None, None]
+        return torch.log(mel + 10.0 ** (-self.dynamic_range_db / 10.0)) / 4.0  # /4: inputs near unit scale
 
     def _encode_mel(self, mel: torch.Tensor, mel_start: int, positions: np.ndarray) -> torch.Tensor:
         hidden = self.mel_blocks(self.mel_in(mel))
