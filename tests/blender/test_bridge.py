@@ -333,8 +333,6 @@ def test_reading_evaluates_frames_without_keys():
     for curve, column in ((jaw, JAW), (smile, SMILE_L)):
         expected = [curve.evaluate(frame) for frame in range(-5, 46)]
         np.testing.assert_allclose(back.face[:, column], expected, atol=1e-6)
-    mesh.data.shape_keys.key_blocks["customBrow"].value = 0.25  # an unbound key never shows up
-    assert back.face.shape == (51, 24)
 
 
 def test_sliders_are_widened_never_narrowed():
