@@ -15,7 +15,7 @@ from extension_sandbox import extension_zip, run_blender_snippet  # noqa: E402
 _SNIPPET = r"""
 import contextlib, io, sys
 lines = [f"Blender {bpy.app.version_string}: installed and enabled {ADDON_MODULE} "
-         f"in {enable_seconds:.2f} s, torch loaded: {'torch' in sys.modules}"]
+         f"in {install_seconds:.2f} s, torch loaded: {'torch' in sys.modules}"]
 for cls in addon.operators.classes:
     lines.append(f"  operator  {cls.bl_idname:36} {cls.bl_label}: {cls.bl_description}")
 for cls in addon.panels.classes:

@@ -14,7 +14,7 @@ Inside the snippet these names are defined:
     bpy, emit(value)   emit a JSON-serialisable value; run_in_blender returns the last one
     ADDON_MODULE       "bl_ext.user_default.threediface"
     addon              the installed extension's module (None when install=False)
-    enable_seconds     wall time of install + enable (import and register()), or None
+    install_seconds    wall time of installing and enabling the zip, or None
     zip_path           the installed zip
 and this folder is on sys.path (for layout_probe and other in-Blender helpers).
 """
@@ -86,12 +86,12 @@ def emit(value):
     print(RESULT_MARKER + json.dumps(value), flush=True)
 
 zip_path = sys.argv[1]
-addon = enable_seconds = None
+addon = install_seconds = None
 if sys.argv[2] == "install":
     started = time.perf_counter()
     outcome = bpy.ops.extensions.package_install_files(
         filepath=zip_path, repo="user_default", enable_on_install=True)
-    enable_seconds = time.perf_counter() - started
+    install_seconds = time.perf_counter() - started
     if outcome != {"FINISHED"}:
         raise SystemExit(f"package_install_files returned {outcome}")
     addon = sys.modules[ADDON_MODULE]
@@ -99,7 +99,7 @@ if sys.argv[2] == "install":
 snippet = sys.stdin.read()
 exec(compile(snippet, "<blender snippet>", "exec"), {
     "bpy": bpy, "emit": emit, "ADDON_MODULE": ADDON_MODULE, "addon": addon,
-    "enable_seconds": enable_seconds, "zip_path": zip_path,
+    "install_seconds": install_seconds, "zip_path": zip_path,
 })
 """
 

@@ -61,25 +61,35 @@ panel_draw = drawn(addon.panels.main_panel.THREEDIFACE_PT_main.draw)
 prefs = bpy.context.preferences.addons[ADDON_MODULE].preferences
 prefs_draw = drawn(type(prefs).draw, {"wheel_dir": prefs.wheel_dir, "bl_rna": prefs.bl_rna})
 
-# register() alone, timed, then restored.
+bpy.ops.preferences.addon_disable(module=ADDON_MODULE)
+disabled = registered()
+bpy.ops.preferences.addon_enable(module=ADDON_MODULE)
+enabled_again = registered()
+
+# What Blender start-up pays: a first import of the package plus register(), timed.
+bpy.ops.preferences.addon_disable(module=ADDON_MODULE)
+for name in [name for name in sys.modules if name == ADDON_MODULE or name.startswith(ADDON_MODULE + ".")]:
+    del sys.modules[name]
+started = time.perf_counter()
+bpy.ops.preferences.addon_enable(module=ADDON_MODULE)
+enable_seconds = time.perf_counter() - started
+addon = sys.modules[ADDON_MODULE]
+# register() alone.
 addon.unregister()
 started = time.perf_counter()
 addon.register()
 register_seconds = time.perf_counter() - started
 
-bpy.ops.preferences.addon_disable(module=ADDON_MODULE)
-disabled = registered()
-bpy.ops.preferences.addon_enable(module=ADDON_MODULE)
-enabled_again = registered()
 emit({"enable_seconds": enable_seconds, "register_seconds": register_seconds,
       "enabled": enabled, "disabled": disabled, "enabled_again": enabled_again,
-      "texts": texts, "panel_draw": panel_draw, "prefs_draw": prefs_draw})
+      "enabled_fresh": registered(), "texts": texts, "panel_draw": panel_draw,
+      "prefs_draw": prefs_draw})
 """
 
 
 def test_install_enable_disable_enable_cycle():
     outcome = run_in_blender(_CYCLE)
-    for state in ("enabled", "enabled_again"):
+    for state in ("enabled", "enabled_again", "enabled_fresh"):
         seen = outcome[state]
         assert set(seen["ops"]) >= EXPECTED_OPERATORS
         assert set(seen["panels"]) == EXPECTED_PANELS
@@ -91,7 +101,7 @@ def test_install_enable_disable_enable_cycle():
     assert gone["ops"] == [] and gone["panels"] == [] and gone["prefs"] is None
     assert not any(gone["own_classes_registered"])
     assert not gone["site_packages_on_path"]
-    assert outcome["enable_seconds"] < 1.0, "install + import + register() took too long"
+    assert outcome["enable_seconds"] < 1.0, "first import + register() took too long"
     assert outcome["register_seconds"] < 0.1, "register() took too long"
     for label, description in outcome["texts"].values():  # F3 search needs both
         assert label and description
