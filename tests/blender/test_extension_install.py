@@ -60,6 +60,11 @@ texts = operator_texts()
 panel_draw = drawn(addon.panels.main_panel.THREEDIFACE_PT_main.draw)
 prefs = bpy.context.preferences.addons[ADDON_MODULE].preferences
 prefs_draw = drawn(type(prefs).draw, {"wheel_dir": prefs.wheel_dir, "bl_rna": prefs.bl_rna})
+pinned = addon.dependencies.DEPENDENCIES
+addon.dependencies.DEPENDENCIES = pinned + (
+    addon.dependencies.Dependency("threediface_absent", "threediface_absent==1.0", "a test"),)
+panel_draw_missing = drawn(addon.panels.main_panel.THREEDIFACE_PT_main.draw)
+addon.dependencies.DEPENDENCIES = pinned
 
 bpy.ops.preferences.addon_disable(module=ADDON_MODULE)
 disabled = registered()
@@ -83,6 +88,7 @@ register_seconds = time.perf_counter() - started
 emit({"enable_seconds": enable_seconds, "register_seconds": register_seconds,
       "enabled": enabled, "disabled": disabled, "enabled_again": enabled_again,
       "enabled_fresh": registered(), "texts": texts, "panel_draw": panel_draw,
+      "panel_draw_missing": panel_draw_missing,
       "prefs_draw": prefs_draw})
 """
 
@@ -109,6 +115,9 @@ def test_install_enable_disable_enable_cycle():
     # env has every dependency, so the panel offers the device check rather than the installer.
     assert "threediface.check_device" in outcome["panel_draw"]["operators"]
     assert "preferences.addon_show" in outcome["panel_draw"]["operators"]
+    missing = outcome["panel_draw_missing"]
+    assert "Missing: threediface_absent" in missing["texts"]
+    assert "threediface.install_dependencies" in missing["operators"]
     prefs_texts = " ".join(outcome["prefs_draw"]["texts"])
     for name in ("torch", "soundfile", "soxr", "safetensors"):
         assert name in prefs_texts
