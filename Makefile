@@ -1,5 +1,6 @@
 # Developer commands; see README.md. Run from the repository root.
-#   make setup        .venv (Blender 5.0 bpy) and .venv45 (Blender 4.5 LTS bpy), quick when done
+#   make setup        .venv (Blender 5.0 bpy), .venv45 (Blender 4.5 LTS bpy) and the Debian
+#                     speech tools the corpus tests use; quick when done
 #   make test         the whole suite on .venv, then the Blender tests again on .venv45
 #   make demo         the end-to-end path that exists so far (see tools/demo.py)
 #   make zip          the installable extension zip, built by Blender's own builder, in out/
@@ -9,8 +10,10 @@ PYTEST_ARGS ?=
 
 .PHONY: setup test demo zip corpus-deps
 
+# The corpus tests skip without the speech tools, so setup installs them: CI must run them.
 setup:
 	bash tools/setup.sh
+	$(MAKE) --no-print-directory corpus-deps
 
 test:
 	bash tools/run_tests.sh $(PYTEST_ARGS)
