@@ -205,8 +205,12 @@ class Trainer:
             style = F.one_hot(styles, len(self.model.styles)).float()
             pred = self.model.face(x_t, t, feats, style)
             weight = valid
-            if cfg.closure_weight and "mouthClose" in self.model.layout.face:
-                shut = face[:, :, self.model.layout.face.index("mouthClose")] > 0.5
+            if cfg.closure_weight and self.model.layout.kind == "arkit":
+                # Mean regression hedges on uncertain stops; weighting shut-lip frames makes the
+                # model commit to closures (measured: see shared/notes/lip-sync-transfer.md).
+                from .phonemes import lip_aperture_proxy
+
+                shut = torch.from_numpy(lip_aperture_proxy(face.numpy(), self.model.layout.face) < 0.5)
                 weight = valid * (1.0 + cfg.closure_weight * shut.float())
             mask_term = 0.0
         else:

@@ -1,0 +1,82 @@
+"""Reading training data: the project's synthetic corpus (tools/corpus writes it).
+
+One .npz per utterance: int16 16 kHz audio, face (T, F) and head (T, 3) at 30 fps, phones with
+times, text, voice id and split ('train', 'val', 'test'). Styles are the training voices: each
+voice speaks with its own style, so a style id is what the face model's one-hot selects.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .audio import SAMPLE_RATE
+from .errors import UserError
+from .training import Clip
+
+
+@dataclass
+class Utterance:
+    path: Path
+    voice: str
+    split: str
+    text: str
+    samples: np.ndarray  # float32 at 16 kHz
+    face: np.ndarray
+    head: np.ndarray
+    phones: list[tuple[str, float, float]]  # (ARPAbet label, start s, end s)
+
+
+def read_utterance(path: Path) -> Utterance:
+    with np.load(path) as d:
+        if int(d["sample_rate"]) != SAMPLE_RATE:
+            raise UserError(f"{path} is not at {SAMPLE_RATE} Hz.")
+        phones = list(zip(d["phone_labels"].tolist(), d["phone_starts"].astype(float).tolist(),
+                          d["phone_ends"].astype(float).tolist()))
+        return Utterance(path, str(d["voice"]), str(d["split"]), str(d["text"]),
+                         d["audio"].astype(np.float32) / 32768.0, d["face"].astype(np.float32),
+                         d["head"].astype(np.float32), phones)
+
+
+def corpus_files(folder: str | Path) -> tuple[dict, list[Path]]:
+    folder = Path(folder)
+    manifest_path = folder / "manifest.json"
+    if not manifest_path.is_file():
+        raise UserError(f"{folder} is not a corpus folder (no manifest.json).")
+    manifest = json.loads(manifest_path.read_text())
+    files = sorted(folder.glob("*.npz"))
+    files = [f for f in files if not f.name.endswith(".tmp.npz")]
+    if not files:
+        raise UserError(f"The corpus folder {folder} holds no utterances.")
+    return manifest, files
+
+
+def load_split(folder: str | Path, split: str, limit: int | None = None) -> list[Utterance]:
+    """Utterances of one split, in file order (deterministic)."""
+    manifest, files = corpus_files(folder)
+    names = set(manifest.get("splits", {}).get(split, []))
+    chosen = [f for f in files if f.name in names] if names else files
+    out = []
+    for f in chosen:
+        u = read_utterance(f)
+        if u.split == split:
+            out.append(u)
+            if limit and len(out) >= limit:
+                break
+    return out
+
+
+def load_corpus(folder: str | Path, max_clips: int | None = None) -> tuple[list[Clip], list[Clip], list[str]]:
+    """Training clips, validation clips and the style names (the training voices, sorted)."""
+    train = load_split(folder, "train", max_clips)
+    val = load_split(folder, "val", max_clips and max(1, max_clips // 10))
+    if not train:
+        raise UserError(f"The corpus in {folder} has no training utterances.")
+    styles = sorted({u.voice for u in train})
+
+    def clip(u: Utterance) -> Clip:
+        return Clip(u.samples, u.face, u.head, styles.index(u.voice) if u.voice in styles else 0)
+
+    return [clip(u) for u in train], [clip(u) for u in val], styles
