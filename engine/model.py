@@ -75,7 +75,7 @@ class TalkingHeadModel:
     styles: list[str]
     default_style: str
     card: dict = field(default_factory=dict)
-    _denoiser_context: int | None = field(default=None, repr=False)
+    _receptive_fields: tuple[int, int] | None = field(default=None, repr=False)
 
     @classmethod
     def create(cls, layout: ChannelLayout, styles: list[str], encoder_config: dict | None = None,
@@ -104,17 +104,14 @@ class TalkingHeadModel:
         vec[:, self.styles.index(name)] = 1.0
         return vec
 
-    def denoiser_context(self) -> int:
-        """Frames on each side that can influence a denoised frame (probed once, then cached).
-
-        The audio encoder's own context is handled by `encoder.encode_range`.
-        """
-        if self._denoiser_context is None:
-            rf = receptive_field(self.face)
-            if self.head is not None:
-                rf = max(rf, receptive_field(self.head))
-            self._denoiser_context = rf
-        return self._denoiser_context
+    def receptive_fields(self) -> tuple[int, int]:
+        """Frames on each side that can influence a denoised frame, for the face and the head
+        network (probed once, then cached). The encoder's own context is handled by
+        `encoder.encode_range`."""
+        if self._receptive_fields is None:
+            head = receptive_field(self.head) if self.head is not None else 0
+            self._receptive_fields = (receptive_field(self.face), head)
+        return self._receptive_fields
 
     def parameter_counts(self) -> dict[str, int]:
         return {name: sum(p.numel() for p in m.parameters()) for name, m in self.modules().items()}

@@ -19,7 +19,7 @@ from .audio import SAMPLE_RATE
 from .errors import UserError
 from .model import TalkingHeadModel
 from .motion import Constraints, Motion
-from .sampling import KnownValues, Progress, SampleSettings, sample_motion
+from .sampling import Inpainting, Progress, SampleSettings, sample_motion
 from .timing import MODEL_FPS, constraints_to_grid, impose, resample_frames
 
 MAX_STEPS = 1000
@@ -85,17 +85,23 @@ class GenerationJob:
         scene_c = req.constraints or Constraints.empty(req.n_frames, n_face)
         n_model = model_frame_count(req.n_frames, req.fps)
         c = constraints_to_grid(scene_c, req.fps, MODEL_FPS, n_model)
-        unknown = ~(c.face_mask.all(axis=1) & c.head_mask)
         k = req.settings.takes
         face = np.zeros((k, n_model, n_face), np.float32)
         head = np.zeros((k, n_model, 3), np.float32)
-        if unknown.any():
-            lo, hi = _window(unknown, model.denoiser_context())
+        rf_face, rf_head = model.receptive_fields()
+        face_win = _window(~c.face_mask.all(axis=1), rf_face)
+        head_win = _window(~c.head_mask, rf_head) if model.head is not None else None
+        wins = [w for w in (face_win, head_win) if w is not None]
+        if wins:
+            lo, hi = min(w[0] for w in wins), max(w[1] for w in wins)
             feats = encode_window(model, req.samples, n_model, lo, hi)
-            known = _normalised_known(model, c, lo, hi)
-            x, y = yield from sample_motion(model, feats, known, req.settings)
-            face[:, lo:hi] = model.face_norm.decode(x).numpy()
-            head[:, lo:hi] = model.head_norm.decode(y).numpy()
+            x, y = yield from sample_motion(
+                model, _part(feats, lo, face_win, c.face_values, c.face_mask, model.face_norm),
+                _part(feats, lo, head_win, c.head_values, c.head_mask[:, None], model.head_norm), req.settings)
+            if x is not None:
+                face[:, face_win[0]:face_win[1]] = model.face_norm.decode(x).numpy()
+            if y is not None:
+                head[:, head_win[0]:head_win[1]] = model.head_norm.decode(y).numpy()
         else:
             yield Progress(1, 1)
         takes = []
@@ -107,9 +113,20 @@ class GenerationJob:
         return takes
 
 
-def _window(unknown: np.ndarray, context: int) -> tuple[int, int]:
+def _window(unknown: np.ndarray, context: int) -> tuple[int, int] | None:
+    """The frames to denoise: every unknown frame plus the receptive field around them."""
     idx = np.nonzero(unknown)[0]
+    if idx.size == 0:
+        return None
     return max(0, int(idx[0]) - context), min(unknown.shape[0], int(idx[-1]) + 1 + context)
+
+
+def _part(feats: torch.Tensor, feats_lo: int, win, values: np.ndarray, mask: np.ndarray, norm) -> Inpainting | None:
+    if win is None:
+        return None
+    lo, hi = win
+    return Inpainting(feats[lo - feats_lo:hi - feats_lo], norm.encode(torch.from_numpy(values[lo:hi])),
+                      torch.from_numpy(mask[lo:hi]))
 
 
 def model_grid_wave(samples: np.ndarray, n_model: int) -> np.ndarray:
@@ -135,12 +152,6 @@ def encode_window(model: TalkingHeadModel, samples: np.ndarray, n_model: int, lo
     """
     wave = torch.from_numpy(model_grid_wave(samples, n_model))[None]
     return model.encoder.encode_range(wave, n_model, lo, hi)[0]
-
-
-def _normalised_known(model: TalkingHeadModel, c: Constraints, lo: int, hi: int) -> KnownValues:
-    face = model.face_norm.encode(torch.from_numpy(c.face_values[lo:hi]))
-    head = model.head_norm.encode(torch.from_numpy(c.head_values[lo:hi]))
-    return KnownValues(face, torch.from_numpy(c.face_mask[lo:hi]), head, torch.from_numpy(c.head_mask[lo:hi]))
 
 
 def run(job: GenerationJob) -> list[Motion]:

@@ -44,13 +44,15 @@ class Progress:
 
 
 @dataclass
-class KnownValues:
-    """Normalised known values and masks on the model grid (shared by all takes)."""
+class Inpainting:
+    """One network's window: audio features and normalised known values on the model grid.
 
-    face: torch.Tensor  # (T, F)
-    face_mask: torch.Tensor  # (T, F) bool
-    head: torch.Tensor  # (T, 3)
-    head_mask: torch.Tensor  # (T,) bool
+    Face masks are per frame and channel (T, F); head masks per frame (T, 1).
+    """
+
+    features: torch.Tensor  # (T, A)
+    known: torch.Tensor  # (T, C)
+    mask: torch.Tensor  # (T, C) or (T, 1) bool
 
 
 def _guided(net, x, t, audio, style, scale: float) -> torch.Tensor:
@@ -75,45 +77,48 @@ def _randn(gens: list[torch.Generator], shape: tuple[int, ...]) -> torch.Tensor:
     return torch.stack([torch.randn(shape, generator=g) for g in gens])
 
 
-def sample_motion(model: TalkingHeadModel, features: torch.Tensor, known: KnownValues,
+def sample_motion(model: TalkingHeadModel, face: Inpainting | None, head: Inpainting | None,
                   settings: SampleSettings, schedule: Schedule | None = None):
-    """Yield Progress per step; return (face (K, T, F), head (K, T, 3)) in normalised units.
+    """Yield Progress per step; return (face (K, T, F) or None, head (K, T', 3) or None), normalised.
 
-    features: (T, A) audio features on the model grid, already encoded.
+    Face and head may cover different windows: each network only denoises the frames it must
+    generate plus its own receptive field.
     """
     schedule = schedule or Schedule.cosine()
     steps = schedule.timesteps(settings.steps)
     eta = settings.eta if settings.eta is not None else (1.0 if settings.steps is None else 0.5)
     k = settings.takes
-    n, n_face = known.face.shape
     gens = _generators(settings.seed, k)
-    audio = features.unsqueeze(0).expand(k, -1, -1)
     style = model.style_vector(settings.style, k)
-    face_known = known.face.unsqueeze(0)
-    face_mask = known.face_mask.unsqueeze(0)
-    head_known = known.head.unsqueeze(0)
-    head_mask = known.head_mask[None, :, None]
-    flag = head_mask.to(features.dtype).expand(k, -1, -1)
-    any_face_known = bool(known.face_mask.any())
-
-    x = _randn(gens, (n, n_face))
-    y = _randn(gens, (n, 3)) if model.head is not None else None
+    x = _randn(gens, tuple(face.known.shape)) if face is not None else None
+    y = _randn(gens, tuple(head.known.shape)) if head is not None else None
     total = len(steps)
     for i, t in enumerate(steps):
         t_prev = steps[i + 1] if i + 1 < total else -1
         tt = torch.full((k,), t, dtype=torch.long)
-        if any_face_known:
-            noisy_known = schedule.q_sample(face_known.expand(k, -1, -1), tt, _randn(gens, (n, n_face)))
-            x = torch.where(face_mask, noisy_known, x)
-        x0 = _guided(model.face, x, tt, audio, style, settings.guidance)
-        x0 = torch.where(face_mask, face_known, x0)
-        x = schedule.step(x, x0, t, t_prev, eta, lambda: _randn(gens, (n, n_face)))
+        if x is not None:
+            x = _face_step(model, face, x, tt, t, t_prev, eta, style, settings.guidance, schedule, gens)
         if y is not None:
-            y = torch.where(head_mask, head_known, y)
-            y0 = _guided(model.head, torch.cat([y, flag], dim=2), tt, audio, None, settings.head_guidance)
-            y0 = torch.where(head_mask, head_known, y0)
-            y = schedule.step(y, y0, t, t_prev, eta, lambda: _randn(gens, (n, 3)))
+            y = _head_step(model, head, y, tt, t, t_prev, eta, settings.head_guidance, schedule, gens)
         yield Progress(i + 1, total)
-    head = y if y is not None else head_known.expand(k, -1, -1).clone()
-    return x, head
+    return x, y
 
+
+def _face_step(model, p: Inpainting, x, tt, t, t_prev, eta, style, scale, schedule, gens):
+    """Known entries enter x_t through the forward process and replace the x0 prediction."""
+    known, mask = p.known.unsqueeze(0), p.mask.unsqueeze(0)
+    audio = p.features.unsqueeze(0).expand(x.shape[0], -1, -1)
+    if bool(p.mask.any()):
+        x = torch.where(mask, schedule.q_sample(known.expand_as(x), tt, _randn(gens, tuple(x.shape[1:]))), x)
+    x0 = torch.where(mask, known, _guided(model.face, x, tt, audio, style, scale))
+    return schedule.step(x, x0, t, t_prev, eta, lambda: _randn(gens, tuple(x.shape[1:])))
+
+
+def _head_step(model, p: Inpainting, y, tt, t, t_prev, eta, scale, schedule, gens):
+    """SGDiff (Algorithm 2): known frames enter clean with flag 1 and replace the x0 prediction."""
+    known, mask = p.known.unsqueeze(0), p.mask.unsqueeze(0)
+    audio = p.features.unsqueeze(0).expand(y.shape[0], -1, -1)
+    flag = mask.to(y.dtype).expand(y.shape[0], -1, -1)
+    y = torch.where(mask, known, y)
+    y0 = torch.where(mask, known, _guided(model.head, torch.cat([y, flag], dim=2), tt, audio, None, scale))
+    return schedule.step(y, y0, t, t_prev, eta, lambda: _randn(gens, tuple(y.shape[1:])))

@@ -104,3 +104,23 @@ def test_impossible_settings_are_one_clear_sentence(make_model, bad, message):
 def test_constraints_of_the_wrong_shape_are_refused(make_model):
     with pytest.raises(UserError, match="constraints"):
         GenerationJob(make_model(), _request(30, constraints=Constraints.empty(29, 3)))
+
+
+def test_regenerating_a_range_denoises_only_the_range_plus_receptive_field(make_model):
+    model = _randomised(make_model())
+    rf_face, rf_head = model.receptive_fields()
+    lengths = {}
+    model.face.register_forward_hook(lambda m, args, out: lengths.setdefault("face", args[0].shape[1]))
+    model.head.register_forward_hook(lambda m, args, out: lengths.setdefault("head", args[0].shape[1]))
+    n = 60 * 30
+    c = Constraints.empty(n, 3)
+    c.face_mask[:] = True
+    c.head_mask[:] = True
+    c.face_mask[900:960] = False  # regenerate two seconds in the middle of a minute
+    c.head_mask[900:960] = False
+    takes = run(GenerationJob(model, _request(n, constraints=c, steps=3)))
+    assert lengths["face"] == 60 + 2 * rf_face
+    assert lengths["head"] == 60 + 2 * rf_head
+    outside = np.ones(n, bool)
+    outside[900:960] = False
+    assert np.array_equal(takes[0].face[outside], c.face_values[outside])

@@ -1,0 +1,156 @@
+"""Lip-sync quality of a model on the held-out synthetic split (the README's quality table).
+
+    .venv/bin/python -m tools.quality [--model assets/models/default] [--clips 150] [--json out/quality.json]
+
+Generated with the default sampler at s = 0.5 and s = 1.0, and compared with a loudness baseline
+(jaw opening follows the speech envelope). Lip aperture is measured in mm on the demo head:
+shape keys are linear, so the inner-lip marker distance is computed exactly from the channel
+values without Blender.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+GUIDANCE_SCALES = (0.5, 1.0)
+
+
+class DemoHeadAperture:
+    """Inner-lip aperture (mm) of the demo head for (T, F) channel values."""
+
+    def __init__(self, channels):
+        from character.demo_head_geometry import build_geometry
+
+        g = build_geometry()
+        up, lo = g.lip_upper_inner, g.lip_lower_inner
+        self.rest = (g.vertices[up] - g.vertices[lo]).astype(np.float64)
+        self.deltas = np.stack([(g.shape_keys[c][up] - g.shape_keys[c][lo]) if c in g.shape_keys else np.zeros(3)
+                                for c in channels]).astype(np.float64)
+
+    def __call__(self, face: np.ndarray) -> np.ndarray:
+        gap = self.rest[None] + np.asarray(face, np.float64) @ self.deltas
+        return (np.linalg.norm(gap, axis=1) * 1000.0).astype(np.float32)
+
+
+def loudness_baseline(samples: np.ndarray, n_frames: int, rest: np.ndarray, jaw_index: int, jaw_p95: float):
+    """Jaw opening follows the RMS envelope, scaled so its 95th percentile matches training data."""
+    hop = 16000 / 30.0
+    env = np.array([np.sqrt(np.mean(samples[int(i * hop):int((i + 1) * hop)] ** 2) + 1e-12)
+                    if int(i * hop) < samples.size else 0.0 for i in range(n_frames)])
+    env = env / (np.percentile(env, 95) + 1e-9)
+    face = np.repeat(rest[None], n_frames, axis=0)
+    face[:, jaw_index] = np.clip(env, 0, 1.2) * jaw_p95
+    return face.astype(np.float32)
+
+
+def evaluate(model_dir: Path, corpus: Path, n_clips: int, n_div_clips: int, steps: int, log=print) -> dict:
+    import torch
+
+    from engine import metrics
+    from engine.checkpoint import load_model
+    from engine.datasets import load_split
+    from engine.pipeline import GenerationJob, GenerationRequest, run
+    from engine.sampling import SampleSettings
+
+    torch.set_num_threads(1)
+    model = load_model(model_dir)
+    clips = load_split(corpus, "test", n_clips)
+    aperture = DemoHeadAperture(model.layout.face)
+    jaw = model.layout.face.index("jawOpen")
+    rest = model.face_norm.mean.copy()
+    rest[jaw] = 0.0
+    jaw_p95 = float(np.percentile(np.concatenate([u.face[:, jaw] for u in clips]), 95))
+    rows: dict[str, dict[str, list]] = {}
+
+    def score(name, face, u):
+        ap_pred, ap_gt = aperture(face), aperture(u.face)
+        r = rows.setdefault(name, {"closure": [], "open": [], "dtw": []})
+        r["closure"].append(metrics.bilabial_closure_share(ap_pred, u.phones))
+        r["open"].append(metrics.open_vowel_share(ap_pred, u.phones))
+        r["dtw"].append(metrics.lip_sync_dtw(ap_gt, ap_pred))
+
+    started = time.perf_counter()
+    ba = []
+    for i, u in enumerate(clips):
+        n = u.face.shape[0]
+        score("target", u.face, u)
+        score("loudness_baseline", loudness_baseline(u.samples, n, rest, jaw, jaw_p95), u)
+        for s in GUIDANCE_SCALES:
+            take = run(GenerationJob(model, GenerationRequest(u.samples, 30.0, n, SampleSettings(
+                steps=steps, guidance=s, seed=i))))[0]
+            score(f"model_s{s}", take.face, u)
+            if s == 0.5:
+                ba.append(metrics.beat_alignment(take.head, metrics.speech_onsets(u.samples, 16000, 30.0)))
+    gen_seconds = time.perf_counter() - started
+    div = {}
+    for s in GUIDANCE_SCALES:
+        dl, dh = [], []
+        for i, u in enumerate(clips[:n_div_clips]):
+            takes = run(GenerationJob(model, GenerationRequest(u.samples, 30.0, u.face.shape[0], SampleSettings(
+                takes=10, steps=steps, guidance=s, seed=1000 + i))))
+            dl.append(metrics.diversity(np.stack([aperture(t.face) for t in takes])[:, :, None]))
+            dh.append(metrics.diversity(np.stack([t.head for t in takes])))
+        div[f"s{s}"] = {"div_l_mm": float(np.mean(dl)), "div_h_rad": float(np.mean(dh))}
+    summary = {name: {"bilabial_closure_share": float(np.nanmean(r["closure"])),
+                      "open_vowel_share": float(np.nanmean(r["open"])),
+                      "lip_dtw_mm": float(np.mean(r["dtw"]))} for name, r in rows.items()}
+    return {"clips": len(clips), "steps": steps, "results": summary, "diversity": div,
+            "beat_alignment": float(np.nanmean(ba)), "seconds": round(gen_seconds, 1),
+            "split": "test (held-out sentences; held-out voice flite/awb included)"}
+
+
+def print_table(q: dict) -> None:
+    print(f"held-out clips: {q['clips']}, sampler steps: {q['steps']}")
+    print(f"{'predictor':<20}{'closure share':>15}{'open share':>12}{'lip DTW mm':>12}")
+    for name, r in q["results"].items():
+        print(f"{name:<20}{r['bilabial_closure_share']:>15.3f}{r['open_vowel_share']:>12.3f}{r['lip_dtw_mm']:>12.3f}")
+    for s, d in q["diversity"].items():
+        print(f"diversity {s}: Div^L {d['div_l_mm']:.3f} mm, Div^H {d['div_h_rad']:.4f} rad")
+    print(f"head beat alignment (s=0.5): {q['beat_alignment']:.3f}")
+
+
+def flat(q: dict) -> dict:
+    """The figures under stable keys, e.g. bilabial_closure_share.model_s0.5."""
+    out = {}
+    for metric in ("bilabial_closure_share", "open_vowel_share", "lip_dtw_mm"):
+        out[metric] = {name: r[metric] for name, r in q["results"].items()}
+    out["div_l"] = {s: d["div_l_mm"] for s, d in q["diversity"].items()}
+    out["div_h"] = {s: d["div_h_rad"] for s, d in q["diversity"].items()}
+    out["beat_alignment"] = q["beat_alignment"]
+    out["details"] = q
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--model", type=Path, default=ROOT / "assets" / "models" / "default")
+    p.add_argument("--corpus", type=Path, default=ROOT / "data" / "corpus")
+    p.add_argument("--clips", type=int, default=150)
+    p.add_argument("--div-clips", type=int, default=5)
+    p.add_argument("--steps", type=int, default=None, help="sampler steps (default: the model card's)")
+    p.add_argument("--json", type=Path, default=ROOT / "out" / "quality.json")
+    p.add_argument("--write-card", action="store_true", help="record the figures in the model card")
+    args = p.parse_args(argv)
+    from engine.sampling import DEFAULT_STEPS
+
+    card_path = args.model / "card.json"
+    steps = args.steps or json.loads(card_path.read_text()).get("sampler", {}).get("steps", DEFAULT_STEPS)
+    q = evaluate(args.model, args.corpus, args.clips, args.div_clips, steps)
+    print_table(q)
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(flat(q), indent=2))
+    if args.write_card:
+        card = json.loads(card_path.read_text())
+        card["metrics"] = {"held_out_synthetic": flat(q)}
+        card_path.write_text(json.dumps(card, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
