@@ -110,8 +110,14 @@ def test_regenerating_a_range_denoises_only_the_range_plus_receptive_field(make_
     model = _randomised(make_model())
     rf_face, rf_head = model.receptive_fields()
     lengths = {}
-    model.face.register_forward_hook(lambda m, args, out: lengths.setdefault("face", args[0].shape[1]))
-    model.head.register_forward_hook(lambda m, args, out: lengths.setdefault("head", args[0].shape[1]))
+
+    def record(name):
+        def hook(module, args, out):
+            lengths[name] = args[0].shape[1]
+        return hook
+
+    model.face.register_forward_hook(record("face"))
+    model.head.register_forward_hook(record("head"))
     n = 60 * 30
     c = Constraints.empty(n, 3)
     c.face_mask[:] = True
