@@ -81,14 +81,15 @@ PIPER_IPA_TO_ARPABET: dict[str, str] = {
     "p": "P", "b": "B", "t": "T", "d": "D", "k": "K", "ɡ": "G", "g": "G", "f": "F", "v": "V",
     "θ": "TH", "ð": "DH", "s": "S", "z": "Z", "ʃ": "SH", "ʒ": "ZH", "h": "HH", "m": "M",
     "n": "N", "ŋ": "NG", "l": "L", "ɫ": "L", "ɹ": "R", "r": "R", "ɾ": "D", "j": "Y", "w": "W",
-    "ʔ": "T", "ç": "HH", "x": "HH",
+    "ʔ": "T", "ç": "HH", "x": "HH", "ʍ": "W", "ɬ": "L", "ʋ": "V", "β": "B", "ɣ": "G",
+    "ɕ": "SH", "ʑ": "ZH", "ɲ": "N", "ɯ": "UW", "ʉ": "UW", "ø": "UW", "y": "UW", "œ": "EH",
     "ɑ": "AA", "ɒ": "AA", "æ": "AE", "a": "AE", "ʌ": "AH", "ɐ": "AX", "ə": "AX", "ᵻ": "IH",
     "ɚ": "ER", "ɝ": "ER", "ɜ": "ER", "ɛ": "EH", "e": "EY", "ɪ": "IH", "i": "IY", "ɔ": "AO",
     "o": "OW", "ʊ": "UH", "u": "UW",
     " ": SILENCE, ".": SILENCE, ",": SILENCE, "?": SILENCE, "!": SILENCE, ";": SILENCE,
     ":": SILENCE, "^": SILENCE, "$": SILENCE, "_": SILENCE,
 }
-PIPER_MARKS = frozenset({"ˈ", "ˌ", "ː", "ˑ", "\u0303", "\u0329", "\u032f"})
+PIPER_MARKS = frozenset({"ˈ", "ˌ", "ː", "ˑ", "ʲ", "ʰ", "ʷ", "\u0303", "\u0329", "\u032f", "\u0361"})
 
 
 def festival_to_arpabet(symbol: str) -> str:

@@ -9,7 +9,7 @@ import numpy as np
 import soundfile as sf
 import soxr
 
-from .synthesis import Synthesis, close_to_duration, scale_times
+from .synthesis import Phone, Synthesis, close_to_duration, scale_times
 
 CORPUS_SAMPLE_RATE = 16000
 
@@ -48,3 +48,15 @@ def to_corpus_audio(synthesis: Synthesis, level_dbfs: float) -> Synthesis:
         audio *= 0.98 / peak
     phones = close_to_duration(synthesis.phones, len(audio) / CORPUS_SAMPLE_RATE)
     return Synthesis(audio, CORPUS_SAMPLE_RATE, phones)
+
+
+def pad_with_silence(synthesis: Synthesis, lead_s: float, trail_s: float) -> Synthesis:
+    """Silence before and after the speech, so every clip starts and ends at rest
+    (espeak-ng, for one, stops right at the last phone)."""
+    sr = synthesis.sample_rate
+    lead, trail = int(lead_s * sr), int(trail_s * sr)
+    audio = np.concatenate([np.zeros(lead, np.float32), synthesis.audio.astype(np.float32),
+                            np.zeros(trail, np.float32)])
+    shift = lead / sr
+    phones = [Phone(p.label, p.start + shift, p.end + shift) for p in synthesis.phones]
+    return Synthesis(audio, sr, close_to_duration(phones, len(audio) / sr))

@@ -23,17 +23,18 @@ import numpy as np
 from engine.channels import ARKIT_SPEECH_CHANNELS, HEAD_CHANNELS
 
 from . import sentences as sentence_source
-from .audio_fx import tempo_and_pitch, to_corpus_audio
-from .install import ensure_tts_installed
+from .audio_fx import pad_with_silence, tempo_and_pitch, to_corpus_audio
+from .install import ensure_piper_installed, ensure_tts_installed
 from .synthesis import Synthesis
 from .utterance import FPS, FORMAT_VERSION, animate, record_arrays
-from .voices import VOICES, Voice, speaker_style, voice_by_id
+from .voices import VOICES, SpeakerStyle, Voice, speaker_style, voice_by_id
 
 HELDOUT_SENTENCE_FRACTION = 0.10
 # Utterance k is held out when k % 20 is one of these: 5 % test (held-out voice and
 # sentences), 5 % val (training voices, held-out sentences).
 _TEST_SLOTS, _VAL_SLOTS, _SPLIT_PERIOD = (7,), (17,), 20
 CHUNK_SIZE = 12
+LEAD_SILENCE_S, TRAIL_SILENCE_S = (0.1, 0.4), (0.2, 0.5)
 SMALL_UTTERANCES = 40
 
 
@@ -132,20 +133,37 @@ def process_chunk(job: tuple[str, str, int, list[PlanItem]]) -> list[dict]:
     out_dir, voice_id, seed, items = job
     voice = voice_by_id(voice_id)
     style = speaker_style(voice_id, seed)
+    try:
+        syntheses = synthesize_items(voice, items)
+    except Exception:  # find the utterance that failed: synthesise one by one
+        syntheses = [None] * len(items)
     written = []
-    for item, synthesis in zip(items, synthesize_items(voice, items)):
-        rng = np.random.default_rng(item.seed)
-        synthesis = to_corpus_audio(synthesis, level_dbfs=float(rng.uniform(-26, -18)))
-        face, head = animate(synthesis, item.text, style, rng)
-        meta = {**asdict(item), "engine": voice.engine, "duration_s": round(synthesis.duration, 4),
-                "n_frames": int(face.shape[0]), "file": item.file_name}
-        arrays = record_arrays(synthesis, face, head, item.text, voice_id, item.split, style, meta)
-        path = Path(out_dir) / item.file_name
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez_compressed(tmp, **arrays)
-        os.replace(tmp, path)  # a killed build never leaves a half-written utterance behind
-        written.append(meta)
+    for item, synthesis in zip(items, syntheses):
+        try:
+            written.append(make_utterance(out_dir, voice, style, item, synthesis))
+        except Exception as error:  # one bad utterance must not stop a long build
+            print(f"corpus: {item.file_name} failed: {error!r}", file=sys.stderr, flush=True)
     return written
+
+
+def make_utterance(out_dir: str, voice: Voice, style: SpeakerStyle, item: PlanItem,
+                   synthesis: Synthesis | None) -> dict:
+    """Finish one utterance (level, padding, targets) and write its .npz atomically."""
+    if synthesis is None:
+        synthesis = synthesize_items(voice, [item])[0]
+    rng = np.random.default_rng(item.seed)
+    synthesis = to_corpus_audio(synthesis, level_dbfs=float(rng.uniform(-26, -18)))
+    synthesis = pad_with_silence(synthesis, float(rng.uniform(*LEAD_SILENCE_S)),
+                                 float(rng.uniform(*TRAIL_SILENCE_S)))
+    face, head = animate(synthesis, item.text, style, rng)
+    meta = {**asdict(item), "engine": voice.engine, "duration_s": round(synthesis.duration, 4),
+            "n_frames": int(face.shape[0]), "file": item.file_name}
+    arrays = record_arrays(synthesis, face, head, item.text, voice.id, item.split, style, meta)
+    path = Path(out_dir) / item.file_name
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)  # a killed build never leaves a half-written utterance behind
+    return meta
 
 
 def chunk_jobs(out_dir: Path, seed: int, pending: list[PlanItem]) -> list[tuple]:
@@ -218,7 +236,7 @@ def parse_args(argv):
     parser.add_argument("--seed", type=int, default=1234)
     parser.add_argument("--generated-sentences", type=int, default=2500)
     parser.add_argument("--small", action="store_true", help=f"{SMALL_UTTERANCES} utterances, for CI and tests")
-    parser.add_argument("--piper", action="store_true", help="add the Piper voice (needs piper-tts and its voice)")
+    parser.add_argument("--no-piper", action="store_true", help="leave out the Piper voice (changes the plan)")
     parser.add_argument("--no-install", action="store_true", help="do not apt-get missing TTS packages")
     return parser.parse_args(argv)
 
@@ -226,9 +244,12 @@ def parse_args(argv):
 def main(argv=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     n_utterances = SMALL_UTTERANCES if args.small else args.utterances
+    use_piper = not args.no_piper
     if not args.no_install:
         ensure_tts_installed()
-    voices = [v for v in VOICES if v.engine != "piper" or args.piper]
+        if use_piper:
+            ensure_piper_installed()
+    voices = [v for v in VOICES if v.engine != "piper" or use_piper]
     pool, train_sentences, heldout_sentences = corpus_sentences(args.seed, args.generated_sentences)
     plan = make_plan(n_utterances, args.seed, pool, train_sentences, heldout_sentences, voices)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -251,10 +272,11 @@ def main(argv=None) -> int:
                 print(f"corpus: {done}/{len(pending)} in {time.time() - started:.0f} s", flush=True)
     settings = {
         "utterances": n_utterances, "generated_sentences": args.generated_sentences,
-        "workers": args.workers, "piper": args.piper, "tempo_range": [0.8, 1.3],
+        "workers": args.workers, "piper": use_piper, "tempo_range": [0.8, 1.3],
         "tempo_share": 0.6, "pitch_cents_range": [-350, 350], "pitch_share": 0.5,
         "espeak_words_per_minute": [130, 230], "espeak_pitch": [25, 75],
-        "level_dbfs_range": [-26, -18],
+        "level_dbfs_range": [-26, -18], "lead_silence_s": list(LEAD_SILENCE_S),
+        "trail_silence_s": list(TRAIL_SILENCE_S),
     }
     previous = args.out / "manifest.json"
     previous_seconds = json.loads(previous.read_text()).get("build_seconds", 0.0) if previous.exists() else 0.0

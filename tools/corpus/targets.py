@@ -100,8 +100,11 @@ def segments_for(phones: list[Phone], releases: dict[int, float], articulation: 
                                0.035 * spread, 0.03 * spread, hold_gain=CLOSURE_HOLD_GAIN,
                                closing_dominance=0.3))
         elif p.label == SILENCE:
-            if duration > 0.2:  # a real pause: the face settles to rest
-                out.append(Segment(target, (p.start + 0.08, p.end - 0.08), 1.5, 1.5, 0.06, 0.06))
+            first, last = i == 0, i == len(phones) - 1
+            if duration > 0.2 or first or last:  # a real pause: the face settles to rest
+                c0 = p.start - 1.0 if first else p.start + min(0.08, 0.4 * duration)
+                c1 = p.end + 1.0 if last else p.end - min(0.08, 0.4 * duration)
+                out.append(Segment(target, (c0, c1), 1.5, 1.5, 0.06, 0.06))
             else:
                 out.append(Segment(target, _core_around_middle(p.start, p.end, 0.5), 0.4, 0.4, 0.04, 0.04))
         elif p.label in DIPHTHONG_OFFGLIDE:

@@ -3,6 +3,9 @@ with the audio?  Prints per-engine figures; with matplotlib installed, --plot wr
 
     .venv/bin/python -m tools.corpus.verify data/corpus [--limit 300] [--plot out/corpus_plots]
 
+Timing: where a vowel meets a voiceless stop, the level must drop near the labelled
+boundary (vowel_to_stop_gap_offset_ms: quartiles of audio drop minus label time).
+
 Measured on the target's lip aperture proxy (engine.phonemes.lip_aperture_proxy), with the
 shares defined as in the default-model issue: a P/B/M phone counts as closed when the aperture
 falls below 15 % of the clip's 95th-percentile aperture during it; an open vowel counts as
@@ -17,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.phonemes import BILABIALS, OPEN_VOWELS, SILENCE, lip_aperture_proxy
+from engine.phonemes import BILABIALS, OPEN_VOWELS, SILENCE, VOWELS, lip_aperture_proxy
 
 from . import prosody
 
@@ -29,6 +32,27 @@ def phone_frames(start: float, end: float, fps: float, n_frames: int) -> np.ndar
     if frames.size == 0:
         frames = np.array([min(n_frames - 1, int(round(0.5 * (start + end) * fps)))])
     return frames
+
+
+def stop_gap_offsets(labels, starts, ends, audio: np.ndarray, sr: int) -> list[float]:
+    """Timing check against the audio: for each vowel followed by a voiceless stop, the time
+    from the labelled vowel end to where the level drops 20 dB below the vowel's median."""
+    hop_s = 0.005
+    hop = int(sr * hop_s)
+    n = len(audio) // hop
+    level = 10 * np.log10(np.mean(audio[: n * hop].reshape(n, hop).astype(np.float64) ** 2, axis=1) + 1e-10)
+    offsets = []
+    for i in range(len(labels) - 1):
+        if labels[i] not in VOWELS or labels[i + 1] not in ("P", "T", "K"):
+            continue
+        mid, end = int(0.5 * (starts[i] + ends[i]) / hop_s), int(ends[i] / hop_s)
+        if end - mid < 2 or end + 30 >= n:
+            continue
+        vowel_level = np.median(level[mid:end])
+        below = np.nonzero(level[mid: end + 30] < vowel_level - 20)[0]
+        if below.size:
+            offsets.append((mid + below[0]) * hop_s - ends[i])
+    return offsets
 
 
 def utterance_stats(data) -> dict:
@@ -56,7 +80,9 @@ def utterance_stats(data) -> dict:
     loud_frames = np.nonzero(level > -25.0)[0]
     onset_offset = (loud_frames[0] / fps - speech[0]) if speech and loud_frames.size else np.nan
     meta = json.loads(str(data["meta_json"]))
+    gaps = stop_gap_offsets(labels, starts, ends, audio, sr)
     return {
+        "stop_gap_offsets": gaps,
         "engine": meta["engine"], "voice": str(data["voice"]), "duration": len(audio) / sr,
         "closed": closed, "opened": opened, "closure_level": closure_levels,
         "vowel_level": vowel_levels, "onset_offset": onset_offset,
@@ -86,6 +112,8 @@ def summarise(stats: list[dict]) -> dict:
             "pb_closure_level_db": round(float(np.median(closure_level)), 1),
             "open_vowel_level_db": round(float(np.median(vowel_level)), 1),
             "onset_offset_ms_median": round(1000 * float(np.nanmedian([s["onset_offset"] for s in items])), 1),
+            "vowel_to_stop_gap_offset_ms": [round(1000 * float(q), 1) for q in np.percentile(
+                np.concatenate([s["stop_gap_offsets"] for s in items]), [25, 50, 75])],
             "blinks_per_minute": round(sum(s["blinks"] for s in items) / minutes, 1),
             "head_std_deg": [round(float(v), 2) for v in head.std(axis=0)],
             "head_max_abs_deg": round(float(np.abs(head).max()), 2),
