@@ -1,0 +1,97 @@
+"""Reading pickles from user-supplied paths without letting them run code.
+
+FLAME model files, VOCASET and HDTF ship as pickles. Plain `pickle.load` executes whatever a
+file asks for, so we unpickle with an allow-list: numpy arrays and dtypes, scipy sparse
+matrices, and a stand-in for chumpy arrays (FLAME 2020 files hold chumpy objects; we only need
+their values). Anything else is refused with a clear message and nothing from the file runs.
+"""
+from __future__ import annotations
+
+import io
+import pickle
+from pathlib import Path
+
+import numpy as np
+
+from .errors import UserError
+
+
+class ChumpyArray:
+    """What a chumpy `Ch` object in a FLAME pickle becomes: its state, with the array in `.x`."""
+
+    def __init__(self, *args, **kwargs):
+        self.state = {}
+
+    def __setstate__(self, state):
+        self.state = state if isinstance(state, dict) else {"x": state}
+
+    @property
+    def x(self) -> np.ndarray:
+        return np.asarray(self.state.get("x"))
+
+
+def _numpy_reconstruct(*args):
+    return np.core.multiarray._reconstruct(*args)
+
+
+_NUMPY = {
+    ("numpy", "ndarray"): np.ndarray,
+    ("numpy", "dtype"): np.dtype,
+    ("numpy.core.multiarray", "_reconstruct"): _numpy_reconstruct,
+    ("numpy._core.multiarray", "_reconstruct"): _numpy_reconstruct,
+    ("numpy.core.multiarray", "scalar"): np.core.multiarray.scalar,
+    ("numpy._core.multiarray", "scalar"): np.core.multiarray.scalar,
+}
+_SPARSE_NAMES = {"csc_matrix", "csr_matrix", "coo_matrix"}
+_SPARSE_MODULES = {"scipy.sparse", "scipy.sparse.csc", "scipy.sparse.csr", "scipy.sparse.coo",
+                   "scipy.sparse._csc", "scipy.sparse._csr", "scipy.sparse._coo"}
+_CHUMPY_MODULES = {"chumpy", "chumpy.ch", "chumpy.reordering", "chumpy.ch_ops"}
+def _encode(text: str, encoding: str = "latin1") -> bytes:
+    # Protocol-2 pickles written by Python 3 store raw bytes as _codecs.encode(text, "latin1").
+    return text.encode(encoding)
+
+
+_BUILTINS = {("builtins", "set"): set, ("builtins", "frozenset"): frozenset, ("builtins", "slice"): slice,
+             ("__builtin__", "set"): set, ("_codecs", "encode"): _encode}
+
+
+class _RestrictedUnpickler(pickle.Unpickler):
+    def find_class(self, module: str, name: str):
+        if (module, name) in _NUMPY:
+            return _NUMPY[(module, name)]
+        if module in _SPARSE_MODULES and name in _SPARSE_NAMES:
+            import scipy.sparse
+
+            return getattr(scipy.sparse, name)
+        if module in _CHUMPY_MODULES:
+            return ChumpyArray
+        if (module, name) in _BUILTINS:
+            return _BUILTINS[(module, name)]
+        if (module, name) in (("copy_reg", "_reconstructor"), ("copyreg", "_reconstructor")):
+            return _reconstructor
+        raise pickle.UnpicklingError(f"{module}.{name} is not allowed")
+
+
+def _reconstructor(cls, base, state):
+    # Old-protocol object reconstruction, limited to classes this module already allowed.
+    if cls is ChumpyArray:
+        return ChumpyArray()
+    if cls is np.ndarray:
+        return np.ndarray.__new__(cls, state) if state is not None else np.ndarray.__new__(cls, 0)
+    raise pickle.UnpicklingError(f"reconstructing {cls!r} is not allowed")
+
+
+def load_pickle(path: str | Path, what: str = "file"):
+    """Load a pickle with the allow-list; a refused or broken file is one UserError sentence."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"The {what} {path} does not exist.")
+    data = path.read_bytes()
+    try:
+        # latin1 reads numpy arrays pickled by Python 2 (FLAME 2020, VOCASET).
+        return _RestrictedUnpickler(io.BytesIO(data), encoding="latin1").load()
+    except pickle.UnpicklingError as err:
+        raise UserError(f"The {what} {path} was refused: it asks to load {str(err).replace(' is not allowed', '')}, "
+                        "which a data file never needs.") from None
+    except (EOFError, ValueError, TypeError, AttributeError, IndexError, KeyError, MemoryError):
+        raise UserError(f"The {what} {path} is damaged or not a pickle file.") from None
