@@ -31,6 +31,7 @@ class SampleSettings:
     steps: int | None = DEFAULT_STEPS  # None: the paper's full 1000-step ancestral DDPM
     eta: float | None = None  # None: 1.0 for the full DDPM, 0.5 for respaced sampling
     style: str | None = None
+    batched_guidance: bool = True  # False: separate conditional and unconditional passes (the paper's code)
 
 
 @dataclass
@@ -55,13 +56,16 @@ class Inpainting:
     mask: torch.Tensor  # (T, C) or (T, 1) bool
 
 
-def _guided(net, x, t, audio, style, scale: float) -> torch.Tensor:
-    """Classifier-free guidance with the conditional and unconditional passes in one batch."""
+def _guided(net, x, t, audio, style, scale: float, batched: bool = True) -> torch.Tensor:
+    """Classifier-free guidance, the conditional and unconditional passes in one batch by default."""
     if scale == 1.0:
         return net(x, t, audio, style)
     silent = torch.zeros_like(audio)
     if scale == 0.0:
         return net(x, t, silent, style)
+    if not batched:
+        cond, uncond = net(x, t, audio, style), net(x, t, silent, style)
+        return uncond + scale * (cond - uncond)
     both = net(torch.cat([x, x]), torch.cat([t, t]), torch.cat([audio, silent]),
                None if style is None else torch.cat([style, style]))
     cond, uncond = both.chunk(2)
@@ -97,28 +101,30 @@ def sample_motion(model: TalkingHeadModel, face: Inpainting | None, head: Inpain
         t_prev = steps[i + 1] if i + 1 < total else -1
         tt = torch.full((k,), t, dtype=torch.long)
         if x is not None:
-            x = _face_step(model, face, x, tt, t, t_prev, eta, style, settings.guidance, schedule, gens)
+            x = _face_step(model, face, x, tt, t, t_prev, eta, style, settings, schedule, gens)
         if y is not None:
-            y = _head_step(model, head, y, tt, t, t_prev, eta, settings.head_guidance, schedule, gens)
+            y = _head_step(model, head, y, tt, t, t_prev, eta, settings, schedule, gens)
         yield Progress(i + 1, total)
     return x, y
 
 
-def _face_step(model, p: Inpainting, x, tt, t, t_prev, eta, style, scale, schedule, gens):
+def _face_step(model, p: Inpainting, x, tt, t, t_prev, eta, style, settings, schedule, gens):
     """Known entries enter x_t through the forward process and replace the x0 prediction."""
     known, mask = p.known.unsqueeze(0), p.mask.unsqueeze(0)
     audio = p.features.unsqueeze(0).expand(x.shape[0], -1, -1)
     if bool(p.mask.any()):
         x = torch.where(mask, schedule.q_sample(known.expand_as(x), tt, _randn(gens, tuple(x.shape[1:]))), x)
-    x0 = torch.where(mask, known, _guided(model.face, x, tt, audio, style, scale))
+    x0 = torch.where(mask, known, _guided(model.face, x, tt, audio, style, settings.guidance,
+                                          settings.batched_guidance))
     return schedule.step(x, x0, t, t_prev, eta, lambda: _randn(gens, tuple(x.shape[1:])))
 
 
-def _head_step(model, p: Inpainting, y, tt, t, t_prev, eta, scale, schedule, gens):
+def _head_step(model, p: Inpainting, y, tt, t, t_prev, eta, settings, schedule, gens):
     """SGDiff (Algorithm 2): known frames enter clean with flag 1 and replace the x0 prediction."""
     known, mask = p.known.unsqueeze(0), p.mask.unsqueeze(0)
     audio = p.features.unsqueeze(0).expand(y.shape[0], -1, -1)
     flag = mask.to(y.dtype).expand(y.shape[0], -1, -1)
     y = torch.where(mask, known, y)
-    y0 = torch.where(mask, known, _guided(model.head, torch.cat([y, flag], dim=2), tt, audio, None, scale))
+    y0 = torch.where(mask, known, _guided(model.head, torch.cat([y, flag], dim=2), tt, audio, None,
+                                          settings.head_guidance, settings.batched_guidance))
     return schedule.step(y, y0, t, t_prev, eta, lambda: _randn(gens, tuple(y.shape[1:])))
