@@ -1,0 +1,245 @@
+"""ARKit shape keys of the demo head as analytic deformation fields (pure numpy).
+
+Every key is a displacement times a smooth, compactly supported weight around its region
+(lips, mouth corners, cheeks, brows, eyelids), so it moves nothing outside that region.
+`_L` keys act on the character's left (+x); `_R` keys are their mirror images.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+
+import numpy as np
+
+from .head_shape import lips_distance
+
+JAW_PIVOT = np.array([0.0, 0.006, 0.196])   # temporomandibular joint, in front of the ear
+JAW_OPEN_ANGLE = np.radians(10.0)
+# mouthClose at weight 1 undoes this much jawOpen at the lips (ARKit: lips shut, jaw open).
+MOUTH_CLOSE_JAW = 0.3
+MOUTH_CLOSE_LOWER_SHARE = 0.65            # the lower lip travels most of the way
+
+
+def smoothstep(edge0, edge1, x):
+    t = np.clip((np.asarray(x, dtype=float) - edge0) / (edge1 - edge0), 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def bump(t):
+    """1 at 0, falling smoothly to exactly 0 at |t| = 1."""
+    return np.clip(1.0 - np.asarray(t) ** 2, 0.0, None) ** 3
+
+
+@dataclass
+class FaceRegions:
+    """Per-vertex facts the deformation fields are built from."""
+
+    points: np.ndarray
+    normals: np.ndarray
+    upper: np.ndarray        # 1 on the upper lip's side of the mouth, 0 on the jaw's side
+    lining: np.ndarray       # 1 on the skin, fading into the mouth bag, 0 on the teeth
+    is_skin: np.ndarray
+    lips: np.ndarray         # lips and the skin right around them
+    lip_red: np.ndarray      # the lips proper
+    jaw: np.ndarray          # lower face carried by the jaw (before splitting at the lips)
+    vermilion: np.ndarray    # colour weight of the red of the lips
+    eyebrow: np.ndarray      # colour weight of the eyebrows
+    lid_closing: np.ndarray  # (N, 3) how each vertex moves when the eyelids shut
+    mouth_centre: np.ndarray
+    mouth_corner_x: float
+
+    @classmethod
+    def compute(cls, points, normals, upper, depth, is_teeth, lid_closing, mouth_centre, mouth_corner_x):
+        x, y, z = points.T
+        is_skin = (depth == 0.0) & ~is_teeth
+        lining = np.where(is_teeth, 0.0, bump(depth / 0.012))
+        front = smoothstep(mouth_centre[1] + 0.05, mouth_centre[1] + 0.035, y)
+        dz = z - mouth_centre[2]
+        reach_x = mouth_corner_x / 0.6
+        around = np.hypot(x / reach_x, dz / np.where(dz > 0, 0.017, 0.020))
+        lips = smoothstep(1.0, 0.6, around) * front * lining
+        red = np.hypot(x / reach_x, dz / 0.010)
+        lip_red = smoothstep(1.0, 0.6, red) * front * lining
+        jaw = smoothstep(0.015, -0.02, y) * smoothstep(0.07, 0.112, z)
+        vermilion = smoothstep(0.0012, 0.0, lips_distance(points)) * is_skin * front
+        return cls(points, normals, upper, lining, is_skin, lips, lip_red, jaw, vermilion,
+                   _eyebrow(points) * is_skin, lid_closing, mouth_centre, mouth_corner_x)
+
+
+def _eyebrow(points):
+    """An arch above each eye, thick at the inner end and tapering outward."""
+    ax = np.abs(points[:, 0])
+    u = (ax - 0.011) / 0.043
+    centre = 0.2355 + 0.0065 * np.sin(np.pi * np.clip(u, 0.0, 1.0) ** 0.8)
+    half = 0.0048 * (1.0 - 0.55 * np.clip(u, 0.0, 1.0))
+    across = smoothstep(1.4 * half, 0.2 * half, np.abs(points[:, 2] - centre))
+    along = smoothstep(-0.05, 0.08, u) * smoothstep(1.05, 0.9, u)
+    return 0.75 * across * along * smoothstep(-0.05, -0.065, points[:, 1])
+
+
+def _rotate_x(v, angle):
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([v[..., 0], c * v[..., 1] - s * v[..., 2], s * v[..., 1] + c * v[..., 2]], axis=-1)
+
+
+def jaw_displacement(points):
+    """Where the jaw's full rotation would carry each point (pivot at the jaw joint)."""
+    rel = points - JAW_PIVOT
+    return _rotate_x(rel, JAW_OPEN_ANGLE) - rel
+
+
+def _side(r: FaceRegions, sign: float):
+    """Weight of the character's left (sign +1) or right (-1) half, soft across the midline."""
+    return smoothstep(-0.004, 0.004, sign * r.points[:, 0])
+
+
+def _mouth_corner_weight(r: FaceRegions, sign: float, radius: float):
+    corner = np.array([sign * r.mouth_corner_x, r.mouth_centre[2]])
+    d = np.hypot(r.points[:, 0] - corner[0], r.points[:, 2] - corner[1])
+    front = smoothstep(r.mouth_centre[1] + 0.05, r.mouth_centre[1] + 0.035, r.points[:, 1])
+    return bump(d / radius) * _side(r, sign) * front * r.lining
+
+
+def _mirror(delta, sign):
+    return delta * np.array([sign, 1.0, 1.0])
+
+
+def _lips_apart(r: FaceRegions):
+    """+1 on the upper lip, -1 on the lower: the direction that opens the lips."""
+    return 2.0 * r.upper - 1.0
+
+
+def _across_mouth(r: FaceRegions):
+    """1 at the middle of the mouth, 0 at and beyond the corners."""
+    return np.clip(1.0 - (r.points[:, 0] / r.mouth_corner_x) ** 2, 0.0, 1.0)
+
+
+def _col(*values):
+    return np.array(values)
+
+
+def _jaw_open(r: FaceRegions):
+    return jaw_displacement(r.points) * (r.jaw * (1.0 - r.upper))[:, None]
+
+
+def _mouth_close(r: FaceRegions):
+    lower = -_jaw_open(r) * MOUTH_CLOSE_JAW * MOUTH_CLOSE_LOWER_SHARE * (r.lips * (1.0 - r.upper))[:, None]
+    lip_gap = jaw_displacement(r.mouth_centre[None, :])[0] * MOUTH_CLOSE_JAW
+    upper = lip_gap * (1.0 - MOUTH_CLOSE_LOWER_SHARE) * (r.lips * r.upper)[:, None]
+    return lower + upper
+
+
+def _mouth_funnel(r: FaceRegions):
+    across = _across_mouth(r)
+    d = np.stack([-0.20 * r.points[:, 0], -0.0055 * (0.6 + 0.4 * across), 0.0030 * _lips_apart(r) * across], axis=1)
+    return d * r.lips[:, None]
+
+
+def _mouth_pucker(r: FaceRegions):
+    n = len(r.points)
+    d = np.stack([-0.32 * r.points[:, 0], np.full(n, -0.0075), -0.0008 * _lips_apart(r)], axis=1)
+    return d * r.lips[:, None]
+
+
+def _mouth_smile(r: FaceRegions, sign: float):
+    corner = _mouth_corner_weight(r, sign, 0.022)[:, None]
+    cheek_centre = _mirror(_col(0.036, -0.068, 0.172), sign)
+    cheek = bump(np.linalg.norm(r.points - cheek_centre, axis=1) / 0.022) * _side(r, sign) * r.is_skin
+    return corner * _mirror(_col(0.0055, 0.0035, 0.0060), sign) + cheek[:, None] * _col(0.0, -0.0015, 0.0025)
+
+
+def _mouth_stretch(r: FaceRegions, sign: float):
+    return _mouth_corner_weight(r, sign, 0.022)[:, None] * _mirror(_col(0.0065, 0.0020, -0.0035), sign)
+
+
+def _mouth_press(r: FaceRegions, sign: float):
+    """Lips pressed together: they meet, thin out toward the lip line and draw back a little."""
+    half = r.lip_red * _side(r, sign)
+    from_line = r.points[:, 2] - r.mouth_centre[2]
+    squeeze = -(0.00045 * _lips_apart(r) + 0.22 * from_line)
+    d = np.stack([np.zeros(len(half)), np.full(len(half), 0.0010), squeeze], axis=1)
+    return d * half[:, None]
+
+
+def _lateral_lip(r: FaceRegions, sign: float):
+    """One half of a lip, strongest between the middle and the corner."""
+    return bump((r.points[:, 0] - sign * 0.011) / 0.016) * _side(r, sign)
+
+
+def _mouth_upper_up(r: FaceRegions, sign: float):
+    return (r.lips * r.upper * _lateral_lip(r, sign))[:, None] * _col(0.0, -0.0010, 0.0045)
+
+
+def _mouth_lower_down(r: FaceRegions, sign: float):
+    return (r.lips * (1.0 - r.upper) * _lateral_lip(r, sign))[:, None] * _col(0.0, -0.0010, -0.0045)
+
+
+def _mouth_roll(r: FaceRegions, upper: bool):
+    side = r.upper if upper else 1.0 - r.upper
+    w = r.lip_red * np.sqrt(_across_mouth(r)) * side
+    return w[:, None] * _col(0.0, 0.0035, -0.0018 if upper else 0.0018)
+
+
+def _mouth_shrug_upper(r: FaceRegions):
+    return (r.lips * r.upper)[:, None] * _col(0.0, -0.0015, 0.0022)
+
+
+def _mouth_shrug_lower(r: FaceRegions):
+    chin = bump(np.linalg.norm(r.points - (r.mouth_centre + _col(0.0, 0.004, -0.027)), axis=1) / 0.018)
+    lower = 1.0 - r.upper
+    return (r.lips * lower)[:, None] * _col(0.0, -0.0025, 0.0030) \
+        + (chin * lower * r.is_skin)[:, None] * _col(0.0, -0.0015, 0.0025)
+
+
+def _cheek_puff(r: FaceRegions):
+    puff = sum(bump(np.linalg.norm(r.points - _col(s * 0.040, -0.060, 0.152), axis=1) / 0.026) for s in (1.0, -1.0))
+    return r.normals * (0.0075 * puff * r.is_skin)[:, None]
+
+
+def _brow_inner_up(r: FaceRegions):
+    inner = sum(bump(np.linalg.norm(r.points - _col(s * 0.014, -0.086, 0.240), axis=1) / 0.018) for s in (1.0, -1.0))
+    return (np.minimum(inner, 1.0) * r.is_skin)[:, None] * _col(0.0, 0.0, 0.0050)
+
+
+def _brow_down(r: FaceRegions, sign: float):
+    brow = bump(np.linalg.norm(r.points - _col(sign * 0.027, -0.083, 0.241), axis=1) / 0.020) * _side(r, sign)
+    return (brow * r.is_skin)[:, None] * _mirror(_col(-0.0018, -0.0008, -0.0045), sign)
+
+
+def _eye_blink(r: FaceRegions, sign: float):
+    return r.lid_closing * (sign * r.points[:, 0] > 0.0)[:, None]
+
+
+LEFT, RIGHT = 1.0, -1.0
+# The head's shape keys, in the order of the engine's ARKit speech channels.
+SHAPE_KEYS = {
+    "jawOpen": _jaw_open,
+    "mouthClose": _mouth_close,
+    "mouthFunnel": _mouth_funnel,
+    "mouthPucker": _mouth_pucker,
+    "mouthSmile_L": partial(_mouth_smile, sign=LEFT),
+    "mouthSmile_R": partial(_mouth_smile, sign=RIGHT),
+    "mouthStretch_L": partial(_mouth_stretch, sign=LEFT),
+    "mouthStretch_R": partial(_mouth_stretch, sign=RIGHT),
+    "mouthPress_L": partial(_mouth_press, sign=LEFT),
+    "mouthPress_R": partial(_mouth_press, sign=RIGHT),
+    "mouthRollUpper": partial(_mouth_roll, upper=True),
+    "mouthRollLower": partial(_mouth_roll, upper=False),
+    "mouthUpperUp_L": partial(_mouth_upper_up, sign=LEFT),
+    "mouthUpperUp_R": partial(_mouth_upper_up, sign=RIGHT),
+    "mouthLowerDown_L": partial(_mouth_lower_down, sign=LEFT),
+    "mouthLowerDown_R": partial(_mouth_lower_down, sign=RIGHT),
+    "mouthShrugUpper": _mouth_shrug_upper,
+    "mouthShrugLower": _mouth_shrug_lower,
+    "cheekPuff": _cheek_puff,
+    "browInnerUp": _brow_inner_up,
+    "browDown_L": partial(_brow_down, sign=LEFT),
+    "browDown_R": partial(_brow_down, sign=RIGHT),
+    "eyeBlink_L": partial(_eye_blink, sign=LEFT),
+    "eyeBlink_R": partial(_eye_blink, sign=RIGHT),
+}
+
+
+def shape_key_deltas(r: FaceRegions) -> dict[str, np.ndarray]:
+    """(N, 3) displacement at weight 1 of every shape key."""
+    return {name: build(r) for name, build in SHAPE_KEYS.items()}
