@@ -4,6 +4,7 @@ from ..registration import collect_classes
 # Operator modules, each exposing a `classes` tuple. Add a module with one line here.
 SUBMODULES = (
     "dependencies",
+    "demo_head",
 )
 
 classes = collect_classes(__name__, SUBMODULES)
