@@ -244,7 +244,10 @@ def install(requirements: list[str] | None = None, *, wheel_dir: str = "", index
 
 
 def run_cli(args: list[str]) -> int:
-    """`blender --command threediface deps [--install [--wheels DIR] [--index-url URL] [PACKAGE ...]]`."""
+    """`blender --command threediface deps [--install [--wheels DIR] [--index-url URL] [PACKAGE ...]]`.
+
+    Exit status: 0 when every dependency is present, 2 when some are missing, 1 when installing failed.
+    """
     import argparse
 
     parser = argparse.ArgumentParser(prog="blender --command threediface deps",
@@ -264,4 +267,4 @@ def run_cli(args: list[str]) -> int:
         where = " (extension folder)" if status.in_extension_folder else ""
         print(f"{status.dependency.import_name:12} {status.version or 'missing'}{where}")
     print(f"site-packages: {user_site_packages()}")
-    return 0 if all(status.present for status in dependency_report()) else 2
+    return 2 if missing_dependencies() else 0

@@ -17,8 +17,8 @@ class THREEDIFACE_OT_install_dependencies(bpy.types.Operator):
     bl_idname = "threediface.install_dependencies"
     bl_label = "Install Dependencies"
     bl_description = ("Install PyTorch, soundfile, soxr and safetensors with Blender's own Python "
-                      "into this extension's user folder (downloads about 1 GB unless a local "
-                      "wheel folder is set)")
+                      "into this extension's user folder (PyTorch downloads can reach a few GB "
+                      "unless a local wheel folder or a CPU-only package index is set)")
     bl_options = {'REGISTER'}  # changes no Blender data, so nothing to undo
 
     packages: bpy.props.StringProperty(
