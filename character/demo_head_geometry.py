@@ -52,6 +52,7 @@ class DemoHeadGeometry:
     eyes: tuple[Eyeball, Eyeball]   # left, right
     lip_upper_inner: int
     lip_lower_inner: int
+    lid_rims: Mapping[str, tuple[np.ndarray, np.ndarray]]  # "L"/"R" -> (upper, lower) lid edge vertices
 
 
 def _freeze(geometry: "DemoHeadGeometry") -> None:
@@ -59,6 +60,7 @@ def _freeze(geometry: "DemoHeadGeometry") -> None:
     arrays = [geometry.vertices, geometry.face_sizes, geometry.face_vertices, geometry.face_material,
               geometry.colors, *geometry.shape_keys.values()]
     arrays += [a for pair in geometry.vertex_groups.values() for a in pair]
+    arrays += [a for pair in geometry.lid_rims.values() for a in pair]
     for eye in geometry.eyes:
         arrays += [eye.points, eye.face_part, eye.centre]
     for a in arrays:
@@ -188,7 +190,8 @@ def build_geometry() -> DemoHeadGeometry:
         vertices=vertices, face_sizes=sizes, face_vertices=flat, face_material=np.array(mesh.material),
         colors=_colors(part, regions), shape_keys=shape_key_deltas(regions), vertex_groups=groups,
         bones=bones, eyes=(build_eyeball("L"), build_eyeball("R")),
-        lip_upper_inner=upper_marker, lip_lower_inner=lower_marker)
+        lip_upper_inner=upper_marker, lip_lower_inner=lower_marker,
+        lid_rims={side: (slit.upper[1:-1], slit.lower[1:-1]) for side, slit in (("L", skin.eye_l), ("R", skin.eye_r))})
     _freeze(geometry)
     return geometry
 

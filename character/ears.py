@@ -57,7 +57,7 @@ def build_ear(side: str, first: int):
     back_centre = centre - 0.0040 * normal
     points = np.concatenate([[front_centre], *rings, [back_centre]])
     loops = [first + 1 + k * N_AROUND + np.arange(N_AROUND) for k in range(len(rings))]
-    faces = [(first, int(loops[0][(i + 1) % N_AROUND]), int(loops[0][i])) for i in range(N_AROUND)]
+    faces = [(first, int(loops[0][i]), int(loops[0][(i + 1) % N_AROUND])) for i in range(N_AROUND)]
     for a, b in zip(loops[:-1], loops[1:]):
         faces += loop_strip(a, b)
     faces += loop_cap(loops[-1], first + len(points) - 1)

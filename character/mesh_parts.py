@@ -29,8 +29,8 @@ def swept_tube(path: np.ndarray, section: np.ndarray, frames: np.ndarray, first:
         faces += loop_strip(idx[p + 1], idx[p])
     ends = np.stack([path[0], path[-1]])
     start_centre, end_centre = first + n_path * n_sec, first + n_path * n_sec + 1
-    faces += loop_cap(idx[0][::-1], start_centre)
-    faces += loop_cap(idx[-1], end_centre)
+    faces += loop_cap(idx[0], start_centre)
+    faces += loop_cap(idx[-1][::-1], end_centre)
     points = np.concatenate([pts.reshape(-1, 3), ends])
     return points, outward_faces(points, faces, first)
 

@@ -1,0 +1,172 @@
+"""The demo head's geometry without Blender: mesh soundness, shape keys, rig weights, lip aperture."""
+import time
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from character import demo_head_geometry
+from character.demo_head_geometry import build_geometry, lip_aperture_from_weights
+from engine.channels import ARKIT_SPEECH_CHANNELS
+
+
+@pytest.fixture(scope="module")
+def geometry():
+    return build_geometry()
+
+
+def faces_of(g):
+    starts = np.concatenate([[0], np.cumsum(g.face_sizes)[:-1]])
+    return [tuple(g.face_vertices[s:s + n]) for s, n in zip(starts, g.face_sizes)]
+
+
+def mirror_index(g) -> np.ndarray:
+    """For every vertex, the vertex at its mirror image across x = 0."""
+    key = {tuple(np.round(v * np.array([-1, 1, 1]), 7)): i for i, v in enumerate(g.vertices)}
+    return np.array([key[tuple(np.round(v, 7))] for v in g.vertices])
+
+
+def test_has_exactly_the_engine_speech_channels_in_order(geometry):
+    assert tuple(geometry.shape_keys) == ARKIT_SPEECH_CHANNELS
+
+
+def test_mesh_size_and_faces(geometry):
+    g = geometry
+    assert 3000 <= len(g.vertices) <= 20000
+    assert set(np.unique(g.face_sizes)) <= {3, 4}
+    assert g.face_vertices.min() == 0 and g.face_vertices.max() == len(g.vertices) - 1
+    assert len(np.unique(g.face_vertices)) == len(g.vertices)  # no stray vertices
+    for face in faces_of(g):
+        assert len(set(face)) == len(face)
+    assert len(g.face_material) == len(g.face_sizes)
+
+
+def test_surface_is_closed_and_consistently_wound_except_the_neck_cut(geometry):
+    g = geometry
+    directed = Counter()
+    for face in faces_of(g):
+        for a, b in zip(face, face[1:] + face[:1]):
+            directed[(int(a), int(b))] += 1
+    assert max(directed.values()) == 1, "a directed edge is used twice: flipped faces"
+    boundary = [e for e in directed if (e[1], e[0]) not in directed]
+    ends = g.vertices[np.unique(np.array(boundary))]
+    # Open edges: the flat cut at the neck base, and the lid linings tucked inside the eyeballs.
+    near_eye = np.min([np.linalg.norm(ends - eye.centre, axis=1) for eye in g.eyes], axis=0) < 0.0125
+    assert np.all((np.abs(ends[:, 2]) < 1e-9) | near_eye)
+    assert (np.abs(ends[:, 2]) < 1e-9).sum() >= 64
+
+
+def test_proportions_are_a_human_head_in_metres(geometry):
+    v = geometry.vertices
+    head = v[v[:, 2] > 0.09]
+    crown, chin = head[:, 2].max(), v[np.argmin(np.where(np.abs(v[:, 0]) < 0.005, v[:, 2], 1.0) +
+                                              np.where(v[:, 1] < -0.06, 0.0, 1.0)), 2]
+    assert 0.20 <= crown - chin <= 0.26          # head height, chin to crown
+    assert 0.13 <= np.ptp(head[:, 0]) <= 0.19    # width, ears included
+    assert 0.18 <= np.ptp(head[:, 1]) <= 0.23    # depth, nose tip to the back of the skull
+
+
+def test_lips_rest_nearly_closed_and_jaw_open_opens_them():
+    assert 0.0 <= lip_aperture_from_weights({}) <= 2.0
+    assert 15.0 <= lip_aperture_from_weights({"jawOpen": 1.0}) <= 25.0
+    partly = lip_aperture_from_weights({"jawOpen": 0.3})
+    assert lip_aperture_from_weights({"jawOpen": 0.3, "mouthClose": 1.0}) < min(2.0, partly - 3.0)
+    assert lip_aperture_from_weights({"mouthFunnel": 1.0}) > lip_aperture_from_weights({"mouthPucker": 1.0})
+    assert lip_aperture_from_weights({"mouthPress_L": 1.0, "mouthPress_R": 1.0}) < lip_aperture_from_weights({})
+
+
+def test_aperture_clamps_weights_like_blender_sliders_and_rejects_unknown_keys():
+    assert lip_aperture_from_weights({"jawOpen": 2.0}) == lip_aperture_from_weights({"jawOpen": 1.0})
+    assert lip_aperture_from_weights({"jawOpen": -1.0}) == lip_aperture_from_weights({})
+    with pytest.raises(KeyError):
+        lip_aperture_from_weights({"jawOpenn": 1.0})
+
+
+def test_aperture_is_the_marker_distance_with_linear_keys(geometry):
+    g = geometry
+    weights = {"jawOpen": 0.6, "mouthSmile_L": 0.4, "mouthFunnel": 0.3}
+    moved = g.vertices + sum(w * g.shape_keys[k] for k, w in weights.items())
+    expected = 1000 * np.linalg.norm(moved[g.lip_upper_inner] - moved[g.lip_lower_inner])
+    assert lip_aperture_from_weights(weights) == pytest.approx(expected)
+    for name in ("lip_upper_inner", "lip_lower_inner"):
+        indices, weights_ = g.vertex_groups[name]
+        assert len(indices) == 1 and weights_[0] == 1.0
+    assert g.vertex_groups["lip_upper_inner"][0][0] == g.lip_upper_inner
+    assert g.vertices[g.lip_upper_inner][0] == 0.0  # on the midline
+
+
+def test_left_and_right_keys_are_mirror_images(geometry):
+    g = geometry
+    mirror = mirror_index(g)
+    flip = np.array([-1.0, 1.0, 1.0])
+    for name in ARKIT_SPEECH_CHANNELS:
+        if name.endswith("_L"):
+            left, right = g.shape_keys[name], g.shape_keys[name[:-2] + "_R"]
+            assert np.allclose(right[mirror] * flip, left, atol=1e-9), name
+            assert np.abs(left[g.vertices[:, 0] < -0.005]).max() == 0.0, f"{name} moves the right side"
+
+
+def test_symmetric_keys_are_symmetric(geometry):
+    g = geometry
+    mirror = mirror_index(g)
+    flip = np.array([-1.0, 1.0, 1.0])
+    for name in ARKIT_SPEECH_CHANNELS:
+        if not name.endswith(("_L", "_R")):
+            assert np.allclose(g.shape_keys[name][mirror] * flip, g.shape_keys[name], atol=1e-9), name
+
+
+def test_every_key_is_a_noticeable_local_deformation(geometry):
+    g = geometry
+    for name, delta in g.shape_keys.items():
+        moved = np.linalg.norm(delta, axis=1)
+        assert 0.0015 <= moved.max() <= 0.03, name           # a few mm to a few cm
+        assert (moved > 1e-4).mean() < 0.3, f"{name} moves much of the head"
+        assert moved[g.vertices[:, 2] < 0.05].max() == 0.0, f"{name} moves the neck"
+
+
+def test_eye_blink_closes_the_lids(geometry):
+    g = geometry
+    for side in "LR":
+        upper, lower = g.lid_rims[side]
+        rest = np.linalg.norm(g.vertices[upper] - g.vertices[lower], axis=1)
+        delta = g.shape_keys["eyeBlink_" + side]
+        shut = np.linalg.norm(g.vertices[upper] + delta[upper] - g.vertices[lower] - delta[lower], axis=1)
+        assert 8e-3 <= rest.max() <= 12e-3
+        assert shut.max() < 1e-4
+
+
+def test_bone_weights_blend_the_neck_from_its_fixed_base(geometry):
+    g = geometry
+    total = np.zeros(len(g.vertices))
+    for name in demo_head_geometry.BONES:
+        idx, w = g.vertex_groups[name]
+        assert np.all((w > 0) & (w <= 1))
+        total[idx] += w
+    assert np.allclose(total, 1.0, atol=3e-4)  # weights under 1e-4 are left out
+    root = np.zeros(len(g.vertices))
+    root[g.vertex_groups["root"][0]] = g.vertex_groups["root"][1]
+    head = np.zeros(len(g.vertices))
+    head[g.vertex_groups["head"][0]] = g.vertex_groups["head"][1]
+    assert np.all(root[g.vertices[:, 2] < 1e-9] == 1.0)
+    assert np.all(head[g.vertices[:, 2] > 0.2] == 1.0)
+    assert g.bones["head"].parent == "neck" and g.bones["neck"].parent == "root"
+    assert g.bones["neck"].head[2] < 0.02  # the neck turns from its base
+
+
+def test_build_is_deterministic_and_quick():
+    first = build_geometry()
+    demo_head_geometry.build_geometry.cache_clear()
+    started = time.perf_counter()
+    second = build_geometry()
+    elapsed = time.perf_counter() - started
+    assert np.array_equal(first.vertices, second.vertices)
+    assert all(np.array_equal(first.shape_keys[k], second.shape_keys[k]) for k in first.shape_keys)
+    assert np.array_equal(first.face_vertices, second.face_vertices)
+    assert elapsed < 2.0  # about 0.3 s on an idle core; the bound only catches gross slowdowns
+
+
+def test_cached_arrays_are_read_only(geometry):
+    with pytest.raises(ValueError):
+        geometry.vertices[0, 0] = 1.0
+    with pytest.raises(ValueError):
+        geometry.shape_keys["jawOpen"][0, 0] = 1.0
