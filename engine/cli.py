@@ -48,24 +48,28 @@ def _train(args) -> int:
     cfg = TrainConfig(part=args.part, steps=args.steps, batch=args.batch, window=args.window, lr=args.lr,
                       seed=args.seed, closure_weight=args.closure_weight, augment=args.augment,
                       threads=args.threads, save_every=args.save_every, log_every=args.log_every)
-    train_clips, val_clips, styles = load_corpus(args.data)
     out = Path(args.out)
-    model = _model_for_training(out, args, styles)
+    continued = _existing_model(out)
+    train_clips, val_clips, styles = load_corpus(args.data, styles=continued.styles if continued else None)
+    model = continued or _new_model(args, styles)
     trainer = Trainer(model, train_clips, val_clips, cfg, out, log=log_to(out / f"train_{args.part}.log"))
     print(json.dumps(trainer.run()))
     return 0
 
 
-def _model_for_training(out: Path, args, styles: list[str]):
-    """Continue the model in `out` when it exists (the head trains on the face model's encoder)."""
-    from .channels import ARKIT_LAYOUT
+def _existing_model(out: Path):
+    """The model being continued in `out` (the head trains on the face model's encoder), if any."""
     from .checkpoint import CARD_NAME, load_model
+
+    return load_model(out) if (out / CARD_NAME).is_file() else None
+
+
+def _new_model(args, styles: list[str]):
+    from .channels import ARKIT_LAYOUT
     from .model import TalkingHeadModel
 
-    if (out / CARD_NAME).is_file():
-        return load_model(out)
     if args.part == "head":
-        raise UserError(f"Train the face model into {out} first: the head model uses its audio encoder.")
+        raise UserError(f"Train the face model into {args.out} first: the head model uses its audio encoder.")
     encoder = json.loads(args.encoder) if args.encoder else {"kind": "mel"}
     face = json.loads(args.face_config) if args.face_config else None
     return TalkingHeadModel.create(ARKIT_LAYOUT, styles, encoder_config=encoder, face_config=face)

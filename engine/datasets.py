@@ -68,13 +68,20 @@ def load_split(folder: str | Path, split: str, limit: int | None = None) -> list
     return out
 
 
-def load_corpus(folder: str | Path, max_clips: int | None = None) -> tuple[list[Clip], list[Clip], list[str]]:
-    """Training clips, validation clips and the style names (the training voices, sorted)."""
+def load_corpus(folder: str | Path, max_clips: int | None = None,
+                styles: list[str] | None = None) -> tuple[list[Clip], list[Clip], list[str]]:
+    """Training clips, validation clips and the style names (the training voices, sorted).
+
+    `styles` continues a model: its style list is kept and training utterances of other voices
+    are left out, so every style index keeps its meaning.
+    """
     train = load_split(folder, "train", max_clips)
+    if styles is not None:
+        train = [u for u in train if u.voice in styles]
     val = load_split(folder, "val", max_clips and max(1, max_clips // 10))
     if not train:
-        raise UserError(f"The corpus in {folder} has no training utterances.")
-    styles = sorted({u.voice for u in train})
+        raise UserError(f"The corpus in {folder} has no training utterances for these styles.")
+    styles = list(styles) if styles is not None else sorted({u.voice for u in train})
 
     def clip(u: Utterance) -> Clip:
         return Clip(u.samples, u.face, u.head, styles.index(u.voice) if u.voice in styles else 0)

@@ -49,7 +49,30 @@ def loudness_baseline(samples: np.ndarray, n_frames: int, rest: np.ndarray, jaw_
     return face.astype(np.float32)
 
 
-def evaluate(model_dir: Path, corpus: Path, n_clips: int, n_div_clips: int, steps: int, log=print) -> dict:
+def lip_sync_scores(aperture: DemoHeadAperture, clips, faces) -> dict:
+    """Closure share, open-vowel share and lip DTW of predicted faces against their clips."""
+    from engine import metrics
+
+    closure, opened, dtw = [], [], []
+    for u, face in zip(clips, faces):
+        ap_pred = aperture(face)
+        closure.append(metrics.bilabial_closure_share(ap_pred, u.phones))
+        opened.append(metrics.open_vowel_share(ap_pred, u.phones))
+        dtw.append(metrics.lip_sync_dtw(aperture(u.face), ap_pred))
+    return {"bilabial_closure_share": float(np.nanmean(closure)), "open_vowel_share": float(np.nanmean(opened)),
+            "lip_dtw_mm": float(np.mean(dtw))}
+
+
+def generate_faces(model, clips, settings_for):
+    """One take per clip; settings_for(i) gives the SampleSettings of clip i. Returns (faces, heads)."""
+    from engine.pipeline import GenerationJob, GenerationRequest, run
+
+    takes = [run(GenerationJob(model, GenerationRequest(u.samples, 30.0, u.face.shape[0], settings_for(i))))[0]
+             for i, u in enumerate(clips)]
+    return [t.face for t in takes], [t.head for t in takes]
+
+
+def evaluate(model_dir: Path, corpus: Path, n_clips: int, n_div_clips: int, steps: int) -> dict:
     import torch
 
     from engine import metrics
@@ -66,27 +89,18 @@ def evaluate(model_dir: Path, corpus: Path, n_clips: int, n_div_clips: int, step
     rest = model.face_norm.mean.copy()
     rest[jaw] = 0.0
     jaw_p95 = float(np.percentile(np.concatenate([u.face[:, jaw] for u in clips]), 95))
-    rows: dict[str, dict[str, list]] = {}
-
-    def score(name, face, u):
-        ap_pred, ap_gt = aperture(face), aperture(u.face)
-        r = rows.setdefault(name, {"closure": [], "open": [], "dtw": []})
-        r["closure"].append(metrics.bilabial_closure_share(ap_pred, u.phones))
-        r["open"].append(metrics.open_vowel_share(ap_pred, u.phones))
-        r["dtw"].append(metrics.lip_sync_dtw(ap_gt, ap_pred))
-
     started = time.perf_counter()
+    results = {
+        "target": lip_sync_scores(aperture, clips, [u.face for u in clips]),
+        "loudness_baseline": lip_sync_scores(aperture, clips, [
+            loudness_baseline(u.samples, u.face.shape[0], rest, jaw, jaw_p95) for u in clips]),
+    }
     ba = []
-    for i, u in enumerate(clips):
-        n = u.face.shape[0]
-        score("target", u.face, u)
-        score("loudness_baseline", loudness_baseline(u.samples, n, rest, jaw, jaw_p95), u)
-        for s in GUIDANCE_SCALES:
-            take = run(GenerationJob(model, GenerationRequest(u.samples, 30.0, n, SampleSettings(
-                steps=steps, guidance=s, seed=i))))[0]
-            score(f"model_s{s}", take.face, u)
-            if s == 0.5:
-                ba.append(metrics.beat_alignment(take.head, metrics.speech_onsets(u.samples, 16000, 30.0)))
+    for s in GUIDANCE_SCALES:
+        faces, heads = generate_faces(model, clips, lambda i: SampleSettings(steps=steps, guidance=s, seed=i))
+        results[f"model_s{s}"] = lip_sync_scores(aperture, clips, faces)
+        if s == 0.5:
+            ba = [metrics.beat_alignment(h, metrics.speech_onsets(u.samples, 16000, 30.0)) for u, h in zip(clips, heads)]
     gen_seconds = time.perf_counter() - started
     div = {}
     for s in GUIDANCE_SCALES:
@@ -97,10 +111,7 @@ def evaluate(model_dir: Path, corpus: Path, n_clips: int, n_div_clips: int, step
             dl.append(metrics.diversity(np.stack([aperture(t.face) for t in takes])[:, :, None]))
             dh.append(metrics.diversity(np.stack([t.head for t in takes])))
         div[f"s{s}"] = {"div_l_mm": float(np.mean(dl)), "div_h_rad": float(np.mean(dh))}
-    summary = {name: {"bilabial_closure_share": float(np.nanmean(r["closure"])),
-                      "open_vowel_share": float(np.nanmean(r["open"])),
-                      "lip_dtw_mm": float(np.mean(r["dtw"]))} for name, r in rows.items()}
-    return {"clips": len(clips), "steps": steps, "results": summary, "diversity": div,
+    return {"clips": len(clips), "steps": steps, "results": results, "diversity": div,
             "beat_alignment": float(np.nanmean(ba)), "seconds": round(gen_seconds, 1),
             "split": "test (held-out sentences; held-out voice flite/awb included)"}
 

@@ -38,8 +38,8 @@ def main(argv=None) -> int:
     p.add_argument("--corpus", type=Path, default=ROOT / "data" / "corpus")
     p.add_argument("--utterances", type=int, default=3000)
     p.add_argument("--work", type=Path, default=ROOT / "out" / "models" / "default")
-    p.add_argument("--face-steps", type=int, default=6000)
-    p.add_argument("--head-steps", type=int, default=3000)
+    p.add_argument("--face-steps", type=int, default=4000)
+    p.add_argument("--head-steps", type=int, default=2000)
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
 
