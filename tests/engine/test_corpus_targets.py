@@ -68,6 +68,13 @@ def test_bilabials_close_for_their_whole_span_between_open_vowels():
             assert aperture[frames_in(phone)].max() > 0.6 * p95, phone
 
 
+def test_a_short_open_vowel_between_closures_still_opens():
+    phones, face = face_for("SIL:0.3 AA:0.2 B:0.07 AH:0.07 M:0.07 AA:0.2 SIL:0.3")
+    aperture = lip_aperture_proxy(face)
+    ah = next(ph for ph in phones if ph.label == "AH")
+    assert aperture[frames_in(ah)].max() > 0.4 * np.percentile(aperture, 95)
+
+
 def test_labiodentals_tuck_the_lip_between_vowels():
     phones, face = face_for("SIL:0.3 AA:0.15 F:0.09 AA:0.15 V:0.07 AA:0.15 SIL:0.3")
     aperture = lip_aperture_proxy(face)

@@ -92,7 +92,7 @@ def make_plan(n_utterances: int, seed: int, pool: list[str], train_sentences: li
         plan.append(PlanItem(
             index=k, split=split, voice_id=voice.id, sentence_index=sentence_index,
             text=pool[sentence_index], tempo=round(tempo, 3), cents=round(cents, 1),
-            words_per_minute=int(rng.integers(130, 231)), espeak_pitch=int(rng.integers(25, 76)),
+            words_per_minute=int(rng.integers(120, 201)), espeak_pitch=int(rng.integers(25, 76)),
             seed=int(rng.integers(2**31)),
         ))
     return plan
@@ -274,7 +274,7 @@ def main(argv=None) -> int:
         "utterances": n_utterances, "generated_sentences": args.generated_sentences,
         "workers": args.workers, "piper": use_piper, "tempo_range": [0.8, 1.3],
         "tempo_share": 0.6, "pitch_cents_range": [-350, 350], "pitch_share": 0.5,
-        "espeak_words_per_minute": [130, 230], "espeak_pitch": [25, 75],
+        "espeak_words_per_minute": [120, 200], "espeak_pitch": [25, 75],
         "level_dbfs_range": [-26, -18], "lead_silence_s": list(LEAD_SILENCE_S),
         "trail_silence_s": list(TRAIL_SILENCE_S),
     }

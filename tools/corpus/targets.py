@@ -10,6 +10,8 @@ separate dominances, which is how tongue-only phones leave the lips to their nei
   the blend reaches their target (lips sealed, aperture 0) for the whole span.
 - P and B close from 40-120 ms before their release (the release is found in the audio).
 - Lip-heavy phones (UW OW OY W SH ZH CH JH) spread wider: they start early and end late.
+- Open vowels (AA AE AH AO AW AY) hold their core too, more weakly, so short ones squeezed
+  between closures still open the jaw.
 - Jaw and lip intensity follow loudness (JALI): loud speech opens wider.
 - Silence relaxes to the rest pose (lips closed, jaw barely open).
 """
@@ -46,6 +48,8 @@ _REST_JAW = float(viseme_controls(SILENCE)[_JAW])
 # extra dominance fades within HOLD_EDGE_S of the core, so it does not seal the neighbours.
 CLOSURE_HOLD_GAIN, HOLD_EDGE_S = 40.0, 0.012
 MIN_CLOSURE_S = 0.045  # every closure covers at least one 30 fps frame centre
+# Open vowels hold their core a little too, so short ones between closures still open.
+OPEN_HOLD_GAIN, MIN_OPEN_CORE_S = 3.0, 0.035
 PRE_CLOSURE_S = (0.04, 0.12)  # lips close this long before a plosive's release
 
 
@@ -109,8 +113,9 @@ def segments_for(phones: list[Phone], releases: dict[int, float], articulation: 
                 out.append(Segment(target, _core_around_middle(p.start, p.end, 0.5), 0.4, 0.4, 0.04, 0.04))
         elif p.label in DIPHTHONG_OFFGLIDE:
             glide_at = p.start + 0.55 * duration
-            out.append(Segment(target, _core_around_middle(p.start, glide_at, 0.6), 1.6, 0.9,
-                               0.05 * spread, 0.04 * spread))
+            out.append(Segment(target, _widen(_core_around_middle(p.start, glide_at, 0.6), MIN_OPEN_CORE_S),
+                               1.6, 0.9, 0.05 * spread, 0.04 * spread,
+                               hold_gain=OPEN_HOLD_GAIN if p.label in OPEN_VOWELS else 1.0))
             out.append(Segment(viseme_controls(DIPHTHONG_OFFGLIDE[p.label]),
                                _core_around_middle(glide_at, p.end, 0.5), 0.6, 0.7,
                                0.04 * spread, 0.05 * spread))
@@ -127,9 +132,12 @@ def segments_for(phones: list[Phone], releases: dict[int, float], articulation: 
             out.append(Segment(target, _core_around_middle(p.start, p.end, 0.4), 0.5, 0.4,
                                0.04 * spread, 0.035 * spread))
         elif p.label in VOWELS:
-            jaw_dominance = 1.6 if p.label in OPEN_VOWELS else 1.0  # the jaw makes these vowels
-            out.append(Segment(target, _core_around_middle(p.start, p.end, 0.5), jaw_dominance, 0.8,
-                               0.05 * spread, 0.045 * spread))
+            if p.label in OPEN_VOWELS:  # the jaw makes these vowels: even short ones open
+                out.append(Segment(target, _widen(_core_around_middle(p.start, p.end, 0.5), MIN_OPEN_CORE_S),
+                                   1.6, 0.8, 0.05 * spread, 0.045 * spread, hold_gain=OPEN_HOLD_GAIN))
+            else:
+                out.append(Segment(target, _core_around_middle(p.start, p.end, 0.5), 1.0, 0.8,
+                                   0.05 * spread, 0.045 * spread))
         else:
             out.append(Segment(target, _core_around_middle(p.start, p.end, 0.4), 0.6, 0.5,
                                0.045 * spread, 0.04 * spread))
