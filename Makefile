@@ -4,11 +4,14 @@
 #   make test         the whole suite on .venv, then the Blender tests again on .venv45
 #   make demo         the end-to-end path that exists so far (see tools/demo.py)
 #   make zip          the installable extension zip, built by Blender's own builder, in out/
+#   make quality      the default model's lip-sync table on the held-out split -> out/quality.json
+#   make bench        speed and memory, the paper's sampler beside ours -> out/bench.json
+#   make model        regenerate corpus and default model from nothing (hours on a CPU)
 #   make corpus-deps  Debian speech tools used by the synthetic corpus generator (tools/corpus)
 SHELL := /bin/bash
 PYTEST_ARGS ?=
 
-.PHONY: setup test demo zip corpus-deps
+.PHONY: setup test demo zip corpus-deps quality bench model corpus
 
 # The corpus tests skip without the speech tools, so setup installs them: CI must run them.
 setup:
@@ -27,3 +30,16 @@ zip:
 # The package list lives with the corpus tool (tools/corpus/install.py), which also installs on use.
 corpus-deps:
 	.venv/bin/python -c "from tools.corpus.install import ensure_tts_installed; ensure_tts_installed()"
+
+# The held-out split comes from the synthetic corpus: built (minutes) when missing.
+corpus: corpus-deps
+	.venv/bin/python -m tools.corpus.build --out data/corpus --utterances 3000
+
+quality: corpus
+	.venv/bin/python -m tools.quality
+
+bench: corpus
+	.venv/bin/python -m tools.bench
+
+model: corpus
+	.venv/bin/python -m tools.train_default

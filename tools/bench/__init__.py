@@ -1,0 +1,1 @@
+"""Benchmarks: side-by-side ratios measured in one run (`make bench`)."""
