@@ -145,11 +145,11 @@ def _mouth_smile(r: FaceRegions, sign: float):
     corner = _mouth_corner_weight(r, sign, 0.022)[:, None]
     cheek_centre = _mirror(_col(0.036, -0.068, 0.172), sign)
     cheek = bump(np.linalg.norm(r.points - cheek_centre, axis=1) / 0.022) * _side(r, sign) * r.is_skin
-    return corner * _mirror(_col(0.0055, 0.0035, 0.0060), sign) + cheek[:, None] * _col(0.0, -0.0015, 0.0025)
+    return corner * _mirror(_col(0.0065, 0.0045, 0.0075), sign) + cheek[:, None] * _col(0.0, -0.0025, 0.0040)
 
 
 def _mouth_stretch(r: FaceRegions, sign: float):
-    return _mouth_corner_weight(r, sign, 0.022)[:, None] * _mirror(_col(0.0065, 0.0020, -0.0035), sign)
+    return _mouth_corner_weight(r, sign, 0.022)[:, None] * _mirror(_col(0.0080, 0.0025, -0.0040), sign)
 
 
 def _mouth_press(r: FaceRegions, sign: float):
@@ -177,7 +177,7 @@ def _mouth_lower_down(r: FaceRegions, sign: float):
 def _mouth_roll(r: FaceRegions, upper: bool):
     side = r.upper if upper else 1.0 - r.upper
     w = r.lip_red * np.sqrt(_across_mouth(r)) * side
-    return w[:, None] * _col(0.0, 0.0035, -0.0018 if upper else 0.0018)
+    return w[:, None] * _col(0.0, 0.0030, -0.0018 if upper else 0.0018)
 
 
 def _mouth_shrug_upper(r: FaceRegions):

@@ -63,7 +63,7 @@ def head_sdf(points: np.ndarray) -> np.ndarray:
     """Signed distance (approximate, metres) of points (..., 3) to the head-and-neck skin."""
     p = _coords(points)
     m = (np.abs(p[0]), p[1], p[2])  # folded onto the left side, for primitives in pairs
-    cranium = ellipsoid(p, (0.0, 0.014, 0.252), (0.074, 0.097, 0.086))
+    cranium = ellipsoid(p, (0.0, 0.010, 0.252), (0.074, 0.094, 0.086))
     forehead = ellipsoid(p, (0.0, -0.030, 0.262), (0.061, 0.058, 0.062))
     d = smooth_min(cranium, forehead, 0.02)
     face = ellipsoid(p, (0.0, -0.016, 0.178), (0.064, 0.072, 0.072))
@@ -74,13 +74,12 @@ def head_sdf(points: np.ndarray) -> np.ndarray:
     d = smooth_min(d, cheekbone, 0.016)
     cheek = ellipsoid(m, (0.032, -0.064, 0.182), (0.018, 0.016, 0.017))
     d = smooth_min(d, cheek, 0.014)
-    jaw = round_cone(m, (0.047, 0.004, 0.138), (0.014, -0.070, 0.110), 0.011, 0.011)
-    d = smooth_min(d, jaw, 0.018)
-    chin = ellipsoid(p, (0.0, -0.079, 0.113), (0.015, 0.013, 0.014))
-    d = smooth_min(d, chin, 0.010)
-    muzzle = ellipsoid(p, (0.0, -0.069, 0.150), (0.032, 0.026, 0.028))
+    d = smooth_min(d, _jaw(p), 0.02)
+    chin = ellipsoid(p, (0.0, -0.0805, 0.1145), (0.019, 0.0125, 0.0125))
+    d = smooth_min(d, chin, 0.02)
+    muzzle = ellipsoid(p, (0.0, -0.069, 0.150), (0.036, 0.024, 0.028))
     d = smooth_min(d, muzzle, 0.012)
-    philtrum = round_cone(m, (0.0050, -0.0932, 0.1515), (0.0062, -0.0915, 0.1600), 0.0018, 0.0016)
+    philtrum = round_cone(m, (0.0048, -0.0928, 0.1520), (0.0058, -0.0912, 0.1590), 0.0014, 0.0012)
     d = smooth_min(d, philtrum, 0.003)
     brow = round_cone(m, (0.045, -0.072, 0.241), (0.0, -0.082, 0.239), 0.005, 0.0075)
     d = smooth_min(d, brow, 0.012)
@@ -92,8 +91,17 @@ def head_sdf(points: np.ndarray) -> np.ndarray:
     d = smooth_min(d, _lips(p, m), 0.004)
     nape = ellipsoid(m, (0.040, 0.022, 0.150), (0.020, 0.030, 0.040))
     d = smooth_min(d, nape, 0.02)
-    neck = round_cone(p, NECK_AXIS_BOTTOM, NECK_AXIS_TOP, 0.058, 0.049)
-    return smooth_min(d, neck, 0.04)
+    neck = round_cone(p, NECK_AXIS_BOTTOM, NECK_AXIS_TOP, 0.055, 0.046)
+    return smooth_min(d, neck, 0.024)
+
+
+def _jaw(p):
+    """The lower face: an ellipsoid narrowed toward the chin (space squeezed in x below the
+    mouth), so the jaw line tapers smoothly into the chin with no crease at the midline."""
+    t = np.clip((p[2] - 0.095) / 0.065, 0.0, 1.0)
+    taper = 0.58 + 0.42 * t * t * (3.0 - 2.0 * t)
+    d = ellipsoid((p[0] / taper, p[1], p[2]), (0.0, -0.025, 0.140), (0.054, 0.058, 0.040))
+    return d * taper
 
 
 def _nose(p, m):
@@ -107,11 +115,10 @@ def _nose(p, m):
 
 
 def _lips(p, m):
-    """Each lip is two mirrored lobes; the upper one adds a small central tubercle, and the
-    dip where its lobes meet makes the cupid's bow."""
-    upper = ellipsoid(m, (0.0085, -0.0875, 0.1450), (0.0150, 0.0088, 0.0056))
+    """Upper lip with a small central tubercle, and a fuller lower lip."""
+    upper = ellipsoid(p, (0.0, -0.0877, 0.1452), (0.0240, 0.0094, 0.0060))
     tubercle = ellipsoid(p, (0.0, -0.0898, 0.1437), (0.0055, 0.0055, 0.0042))
-    lower = ellipsoid(m, (0.0070, -0.0858, 0.1342), (0.0135, 0.0092, 0.0062))
+    lower = ellipsoid(p, (0.0, -0.0858, 0.1342), (0.0215, 0.0094, 0.0064))
     return np.minimum(smooth_min(upper, tubercle, 0.002), lower)
 
 

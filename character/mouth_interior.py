@@ -93,8 +93,8 @@ def build_mouth_interior(rim_points: np.ndarray, rim_side: np.ndarray, rim_u: np
     pts = [bag_pts]
     lip_line = rim_points[len(rim_points) // 4]
     rows = (  # (side, front of the arch behind the lip line, top, bottom)
-        (1, 0.0065, lip_line[2] + 0.0100, lip_line[2] + 0.0004),
-        (-1, 0.0085, lip_line[2] - 0.0012, lip_line[2] - 0.0100),
+        (1, 0.0080, lip_line[2] + 0.0100, lip_line[2] + 0.0010),
+        (-1, 0.0100, lip_line[2] - 0.0025, lip_line[2] - 0.0110),
     )
     start = first + len(bag_pts)
     for row_side, back, top, bottom in rows:

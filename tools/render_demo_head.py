@@ -20,7 +20,7 @@ from mathutils import Euler, Quaternion, Vector
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from character.demo_head import build_demo_head  # noqa: E402
 
-FACE_TARGET = Vector((0.0, -0.05, 0.185))
+FACE_TARGET = Vector((0.0, -0.05, 0.178))
 HEAD_TARGET = Vector((0.0, 0.0, 0.19))
 SHEET_COLUMNS = 5
 
