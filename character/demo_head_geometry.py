@@ -67,20 +67,20 @@ def _freeze(geometry: "DemoHeadGeometry") -> None:
         a.setflags(write=False)
 
 
-def _upper_side(skin: Skin, part: np.ndarray, interior_side: np.ndarray, interior_u: np.ndarray) -> np.ndarray:
+def _upper_side(skin: Skin, skin_points: np.ndarray, mouth_height: float, part: np.ndarray,
+                interior_side: np.ndarray, interior_u: np.ndarray) -> np.ndarray:
     """How much each vertex belongs to the upper (skull-fixed) side of the mouth, 0..1.
 
     Along the lip opening the two lips are told apart by which copy of the row a vertex is;
     toward the corners and beyond them, where the skin is whole, the split fades into a
-    smooth gradient across the mouth line so cheeks stretch instead of tearing."""
+    smooth gradient across the mouth's height so cheeks stretch instead of tearing."""
     thetas = skin.profiles.thetas[skin.column]
     corner = mouth_corner_theta()
     inside = smoothstep(0.0, 0.45 * corner, corner - np.abs(thetas))
     label = np.sign(MOUTH_ROW - skin.row).astype(float)
     on_line = skin.row == MOUTH_ROW
     label[on_line] = skin.lip_side[on_line]
-    line_arc = skin.rows[skin.column, MOUTH_ROW]
-    across = 2.0 * smoothstep(-0.02, 0.02, line_arc - skin.arc) - 1.0
+    across = 2.0 * smoothstep(-0.02, 0.02, skin_points[:, 2] - mouth_height) - 1.0
     side = np.ones(len(part))
     side[part == SKIN] = label * inside + (1.0 - inside) * across
     side[(part == MOUTH) | (part == TEETH)] = interior_side * smoothstep(0.0, 0.45, 1.0 - np.abs(interior_u))
@@ -165,10 +165,10 @@ def build_geometry() -> DemoHeadGeometry:
     closing[: len(lid_closing)] = lid_closing
     depth = np.zeros(n)
     depth[(part == MOUTH) | (part == TEETH)] = interior.depth
-    upper = _upper_side(skin, part, interior.side, interior.mouth_u)
     centre = skin.mouth.columns.tolist().index(0)
     upper_marker, lower_marker = int(skin.mouth.upper[centre]), int(skin.mouth.lower[centre])
     mouth_centre = 0.5 * (vertices[upper_marker] + vertices[lower_marker])
+    upper = _upper_side(skin, skin_open, mouth_centre[2], part, interior.side, interior.mouth_u)
     regions = FaceRegions.compute(vertices, vertex_normals(vertices, mesh.faces), upper, depth,
                                   part == TEETH, closing, mouth_centre, corner_x)
 
