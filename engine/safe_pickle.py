@@ -4,6 +4,8 @@ FLAME model files, VOCASET and HDTF ship as pickles. Plain `pickle.load` execute
 file asks for, so we unpickle with an allow-list: numpy arrays and dtypes, scipy sparse
 matrices, and a stand-in for chumpy arrays (FLAME 2020 files hold chumpy objects; we only need
 their values). Anything else is refused with a clear message and nothing from the file runs.
+Where scipy is not installed (Blender ships numpy only), sparse matrices load as SparseMatrix
+stand-ins that hold their pickled state and convert to dense arrays.
 """
 from __future__ import annotations
 
@@ -28,6 +30,47 @@ class ChumpyArray:
     @property
     def x(self) -> np.ndarray:
         return np.asarray(self.state.get("x"))
+
+
+class SparseMatrix:
+    """A scipy sparse matrix read without scipy: its pickled state; `toarray()` gives the values."""
+
+    format = ""
+
+    def __init__(self, *args, **kwargs):
+        self.state = {}
+
+    def __setstate__(self, state):
+        self.state = dict(state)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return tuple(int(n) for n in self.state.get("_shape", self.state.get("shape")))
+
+    def toarray(self) -> np.ndarray:
+        state = self.state
+        out = np.zeros(self.shape, np.asarray(state["data"]).dtype)
+        if self.format == "coo":
+            rows, cols = state["coords"] if "coords" in state else (state["row"], state["col"])
+        else:
+            indptr = np.asarray(state["indptr"], np.int64)
+            major = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
+            minor = np.asarray(state["indices"], np.int64)
+            rows, cols = (minor, major) if self.format == "csc" else (major, minor)
+        np.add.at(out, (np.asarray(rows, np.int64), np.asarray(cols, np.int64)), state["data"])  # duplicates add up, as in scipy
+        return out
+
+
+_SPARSE_STAND_INS = {f"{fmt}_matrix": type(f"{fmt.upper()}Matrix", (SparseMatrix,), {"format": fmt})
+                     for fmt in ("csc", "csr", "coo")}
+
+
+def _sparse_class(name: str):
+    try:
+        import scipy.sparse
+    except ImportError:
+        return _SPARSE_STAND_INS[name]
+    return getattr(scipy.sparse, name)
 
 
 def _numpy_reconstruct(*args):
@@ -60,9 +103,7 @@ class _RestrictedUnpickler(pickle.Unpickler):
         if (module, name) in _NUMPY:
             return _NUMPY[(module, name)]
         if module in _SPARSE_MODULES and name in _SPARSE_NAMES:
-            import scipy.sparse
-
-            return getattr(scipy.sparse, name)
+            return _sparse_class(name)
         if module in _CHUMPY_MODULES:
             return ChumpyArray
         if (module, name) in _BUILTINS:

@@ -1,0 +1,232 @@
+"""FLAME: loading the 2020 / 2023 pickles and .npz exports safely, decoding, and the inverse fit.
+
+The model files are synthetic but in the exact FLAME layout (tests/synthetic_flame.py).
+"""
+import dataclasses
+import os
+import pickle
+import sys
+import time
+
+import numpy as np
+import pytest
+import scipy.sparse
+from scipy.spatial.transform import Rotation
+
+from engine.errors import UserError
+from engine.flame import decode, load_flame, rest_vertices, rodrigues, save_npz
+from engine.flame_fit import fit_expression_jaw, vertex_motion_to_flame
+from engine.flame_layout import JAW_CHANNELS, flame_layout, jaw_columns, join_face, split_face
+from engine.motion import Motion
+from engine.safe_pickle import ChumpyArray, load_pickle
+from tests.synthetic_flame import synthetic_flame, write_2020_pickle, write_2023_pickle, write_npz
+
+
+@pytest.fixture(scope="module")
+def arrays():
+    return synthetic_flame()
+
+
+@pytest.fixture(scope="module")
+def files(arrays, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("flame")
+    return {"2020": write_2020_pickle(arrays, folder / "generic_model.pkl"),
+            "2023": write_2023_pickle(arrays, folder / "flame2023.pkl"),
+            "npz": write_npz(arrays, folder / "flame.npz")}
+
+
+@pytest.fixture(scope="module")
+def small_arrays():
+    return synthetic_flame(small=True)
+
+
+@pytest.fixture(scope="module")
+def model(files):
+    return load_flame(files["2023"])
+
+
+def test_fixture_files_have_the_flame_layout(files):
+    raw = load_pickle(files["2020"])
+    assert set(raw) == {"v_template", "f", "shapedirs", "posedirs", "J_regressor", "weights", "kintree_table",
+                        "J", "bs_style", "bs_type"}
+    assert isinstance(raw["shapedirs"], ChumpyArray) and isinstance(raw["v_template"], ChumpyArray)
+    assert b"chumpy.ch" in files["2020"].read_bytes()
+    shapes = {"v_template": (5023, 3), "shapedirs": (5023, 3, 400)}
+    assert {k: raw[k].x.shape for k in shapes} == shapes
+    assert raw["f"].shape == (9976, 3) and raw["f"].dtype == np.uint32
+    assert raw["posedirs"].shape == (5023, 3, 36) and raw["weights"].shape == (5023, 5)
+    assert scipy.sparse.isspmatrix_csc(raw["J_regressor"]) and raw["J_regressor"].shape == (5, 5023)
+    assert raw["kintree_table"].tolist() == [[4294967295, 0, 1, 1, 1], [0, 1, 2, 3, 4]]
+
+
+@pytest.mark.parametrize("kind", ["2020", "2023", "npz"])
+def test_every_file_kind_loads_the_same_arrays(files, arrays, kind, tmp_path):
+    m = load_flame(files[kind])
+    assert np.array_equal(m.v_template, arrays["v_template"]) and np.array_equal(m.faces, arrays["f"])
+    assert np.array_equal(m.shape_dirs, arrays["shapedirs"][:, :, :300])
+    assert np.array_equal(m.expression_dirs, arrays["shapedirs"][:, :, 300:])
+    assert np.array_equal(m.pose_dirs, arrays["posedirs"]) and np.array_equal(m.weights, arrays["weights"])
+    assert np.array_equal(m.j_regressor, arrays["J_regressor"].toarray())
+    assert m.parents.tolist() == [-1, 0, 1, 1, 1]
+    again = load_flame(save_npz(m, tmp_path / "export.npz"))
+    assert all(np.array_equal(getattr(m, f.name), getattr(again, f.name)) for f in dataclasses.fields(m))
+
+
+def test_sparse_regressor_loads_without_scipy(files, arrays, monkeypatch):
+    # Blender ships numpy but not scipy: the csc matrix must still come out right.
+    monkeypatch.setitem(sys.modules, "scipy", None)
+    monkeypatch.setitem(sys.modules, "scipy.sparse", None)
+    m = load_flame(files["2020"])
+    assert np.array_equal(m.j_regressor, arrays["J_regressor"].toarray())
+
+
+def test_code_in_a_crafted_model_file_never_runs(small_arrays, tmp_path):
+    arrays = small_arrays
+    marker = tmp_path / "ran"
+
+    class Payload:
+        def __reduce__(self):
+            return (os.system, (f"touch {marker}",))
+
+    path = tmp_path / "generic_model.pkl"
+    path.write_bytes(pickle.dumps({**arrays, "weights": Payload()}, protocol=2))
+    with pytest.raises(UserError, match="refused"):
+        load_flame(path)
+    assert not marker.exists()
+    objects = tmp_path / "objects.npz"
+    np.savez(objects, **{k: np.asarray(v, dtype=object) for k, v in arrays.items() if k != "J_regressor"})
+    with pytest.raises(UserError, match="refused"):
+        load_flame(objects)
+
+
+def test_files_that_are_not_flame_models_are_one_clear_sentence(small_arrays, tmp_path):
+    arrays = small_arrays
+    cases = {
+        "missing": ({k: v for k, v in arrays.items() if k != "posedirs"}, "lacks posedirs"),
+        "shape": ({**arrays, "weights": arrays["weights"][:, :4]}, "weights has shape"),
+        "faces": ({**arrays, "f": arrays["f"] + 10}, "vertex indices"),
+        "nan": ({**arrays, "posedirs": np.full_like(arrays["posedirs"], np.nan)}, "non-finite"),
+        "tree": ({**arrays, "kintree_table": np.array([[4294967295, 2, 0, 1, 1], [0, 1, 2, 3, 4]])}, "kintree_table"),
+        "list": ([1, 2, 3], "no named arrays"),
+    }
+    for name, (content, message) in cases.items():
+        path = tmp_path / f"{name}.pkl"
+        path.write_bytes(pickle.dumps(content, protocol=2))
+        with pytest.raises(UserError, match=message):
+            load_flame(path)
+    with pytest.raises(UserError, match="does not exist"):
+        load_flame(tmp_path / "none.npz")
+
+
+def reference_vertices(arrays, expression, pose, shape):
+    """FLAME written out plainly: one frame, 4x4 joint matrices, scipy rotations, a vertex loop."""
+    v_template = arrays["v_template"]
+    dirs = arrays["shapedirs"]
+    v_shaped = v_template + dirs[:, :, :len(shape)] @ shape + dirs[:, :, 300:300 + len(expression)] @ expression
+    regressor = arrays["J_regressor"].toarray()
+    joints = regressor @ v_shaped
+    rot = [Rotation.from_rotvec(p).as_matrix() for p in pose.reshape(5, 3)]
+    feature = np.concatenate([(r - np.eye(3)).ravel() for r in rot[1:]])
+    v_posed = v_shaped + arrays["posedirs"] @ feature
+    parents = [None, 0, 1, 1, 1]
+    world = []
+    for j in range(5):
+        local = np.eye(4)
+        local[:3, :3] = rot[j]
+        local[:3, 3] = joints[j] - (joints[parents[j]] if parents[j] is not None else 0)
+        world.append(local if parents[j] is None else world[parents[j]] @ local)
+    skinning = []
+    for j in range(5):
+        rest = np.eye(4)
+        rest[:3, 3] = joints[j]
+        skinning.append(world[j] @ np.linalg.inv(rest))
+    out = np.empty_like(v_posed)
+    for i, point in enumerate(v_posed):
+        blended = sum(arrays["weights"][i, j] * skinning[j] for j in range(5))
+        out[i] = (blended @ np.append(point, 1.0))[:3]
+    return out
+
+
+def test_decoding_matches_a_plain_reference(model, arrays):
+    rng = np.random.default_rng(3)
+    expression = rng.normal(size=(2, 50))
+    pose = rng.normal(scale=0.3, size=(2, 15))
+    shape = rng.normal(size=20)
+    got = decode(model, expression, jaw=pose[:, 6:9], neck=pose[:, 3:6], root=pose[:, :3], eyes=pose[:, 9:],
+                 shape=shape)
+    for t in range(2):
+        assert np.abs(got[t] - reference_vertices(arrays, expression[t], pose[t], shape)).max() < 1e-12
+
+
+def test_rodrigues_agrees_with_scipy_at_every_angle():
+    rng = np.random.default_rng(0)
+    vectors = rng.normal(size=(200, 3)) * np.logspace(-9, 0.5, 200)[:, None]
+    assert np.abs(rodrigues(vectors) - Rotation.from_rotvec(vectors).as_matrix()).max() < 1e-14
+    assert np.array_equal(rodrigues(np.zeros(3)), np.eye(3))
+
+
+def test_root_rotation_is_rigid_and_jaw_moves_only_jaw_weighted_vertices(model):
+    assert np.abs(decode(model)[0] - model.v_template).max() < 1e-15
+    turn = np.array([[0.0, 0.4, 0.1]])
+    joint = model.j_regressor[0] @ model.v_template
+    rigid = (model.v_template - joint) @ rodrigues(turn[0]).T + joint
+    assert np.abs(decode(model, root=turn)[0] - rigid).max() < 1e-14
+    no_correctives = dataclasses.replace(model, pose_dirs=np.zeros_like(model.pose_dirs))
+    moved = np.linalg.norm(decode(no_correctives, jaw=[[0.3, 0, 0]])[0] - model.v_template, axis=1) > 1e-12
+    assert np.array_equal(moved, model.weights[:, 2] > 0)
+
+
+def known_parameters(n_frames, n_expression, seed=0):
+    rng = np.random.default_rng(seed)
+    expression = rng.normal(size=(n_frames, n_expression)) * 1.5
+    jaw = np.stack([rng.uniform(0.02, 0.35, n_frames), rng.normal(0, 0.03, n_frames), rng.normal(0, 0.03, n_frames)], 1)
+    return expression, jaw
+
+
+def test_fit_recovers_known_expression_and_jaw(model):
+    expression, jaw = known_parameters(4, 50)
+    shape = np.random.default_rng(1).normal(size=10)
+    displacements = decode(model, expression, jaw=jaw, shape=shape) - rest_vertices(model, shape)
+    started = time.perf_counter()
+    fit = fit_expression_jaw(model, displacements, 50, shape, ridge=0.0)
+    per_frame = (time.perf_counter() - started) / 4
+    assert np.abs(fit.expression - expression).max() < 1e-4
+    assert np.abs(fit.jaw - jaw).max() < 1e-6
+    assert fit.rms_error.max() < 1e-8 and fit.max_error.max() < 1e-7  # float32 parameters
+    assert per_frame < 2.0, per_frame
+
+
+def test_fit_error_is_the_true_residual_for_motion_outside_the_model(model):
+    expression, jaw = known_parameters(2, 20, seed=5)
+    rng = np.random.default_rng(2)
+    noise = rng.normal(scale=5e-4, size=(2, model.n_vertices, 3))
+    target = decode(model, expression, jaw=jaw) - model.v_template + noise
+    fit = fit_expression_jaw(model, target.reshape(2, -1), 20)
+    residual = np.linalg.norm(decode(model, fit.expression, jaw=fit.jaw) - model.v_template - target, axis=2)
+    assert np.allclose(fit.rms_error, np.sqrt((residual ** 2).mean(axis=1)), rtol=1e-4)
+    assert np.allclose(fit.max_error, residual.max(axis=1), rtol=1e-4)
+    assert 0.5 * 5e-4 * np.sqrt(3) < fit.rms_error.min()  # noise off the 23-dim model space stays
+    assert np.abs(fit.jaw - jaw).max() < 0.02 and "RMS vertex error" in fit.summary()
+
+
+def test_vertex_motion_drives_a_flame_layout_through_the_fit(model):
+    layout = flame_layout(30)
+    expression, jaw = known_parameters(3, 30, seed=7)
+    face = (decode(model, expression, jaw=jaw) - model.v_template).reshape(3, -1).astype(np.float32)
+    head = np.full((3, 3), 0.05, np.float32)
+    converted, fit = vertex_motion_to_flame(Motion(30.0, face, head), model, layout)
+    assert converted.face.shape == (3, 33) and np.array_equal(converted.head, head)
+    got_expression, got_jaw = split_face(layout, converted.face)
+    # float32 displacements limit the recovery to about 1e-7 m on vertices.
+    assert np.abs(got_expression - expression).max() < 5e-3 and np.abs(got_jaw - jaw).max() < 1e-4
+    assert fit.rms_error.max() < 1e-6
+
+
+def test_flame_layout_names_and_columns():
+    layout = flame_layout(3)
+    assert layout.kind == "flame" and layout.face == ("Exp1", "Exp2", "Exp3") + JAW_CHANNELS
+    assert jaw_columns(layout) == (3, 4, 5)
+    expression, jaw = np.arange(6.0).reshape(2, 3), -np.arange(6.0).reshape(2, 3)
+    assert [np.array_equal(a, b) for a, b in zip(split_face(layout, join_face(layout, expression, jaw)), (expression, jaw))] == [True, True]
+    with pytest.raises(ValueError):
+        flame_layout(101)
