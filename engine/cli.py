@@ -2,7 +2,10 @@
 
   python -m engine generate AUDIO [--model DIR] --out FILE.{npz,json,csv} [--fps 30] [--takes K]
                                   [--seed S] [--guidance s] [--steps N] [--style NAME]
-  python -m engine train --data CORPUS --out MODEL_DIR --part face|head [--steps N] ...
+  python -m engine train --data DIR --out MODEL_DIR [--config configs/X.json [--small]]
+                         [--dataset vocaset|hdtf|corpus] [--part face|head] [--steps N] ...
+  python -m engine evaluate --model DIR --data DIR [--dataset ...] [--clips N] [--samples K]
+                            [--steps N] [--lips FILE] [--out FILE.json]
 """
 from __future__ import annotations
 
@@ -13,6 +16,7 @@ import time
 from pathlib import Path
 
 from .errors import UserError
+from .recipes import DATASET_KINDS
 
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "assets" / "models" / "default"
 
@@ -40,19 +44,40 @@ def _generate(args) -> int:
     return 0
 
 
+_TRAIN_FLAGS = ("steps", "batch", "window", "lr", "seed", "closure_weight", "augment", "threads", "save_every",
+                "log_every")
+
+
 def _train(args) -> int:
-    from .datasets import load_corpus
+    from .evaluation import detect_dataset
+    from .recipes import Recipe, load_recipe, training_data
     from .training import TrainConfig, Trainer, log_to, setup_distributed
 
     setup_distributed()
-    cfg = TrainConfig(part=args.part, steps=args.steps, batch=args.batch, window=args.window, lr=args.lr,
-                      seed=args.seed, closure_weight=args.closure_weight, augment=args.augment,
-                      threads=args.threads, save_every=args.save_every, log_every=args.log_every)
+    recipe = load_recipe(args.config, args.small) if args.config else Recipe()
+    if args.small and not args.config:
+        raise UserError("--small needs --config: it selects the small version of a training recipe.")
+    part = args.part or recipe.part or "face"
+    # Precedence: flags given on the command line, then the recipe, then TrainConfig's defaults.
+    given = {name: getattr(args, name) for name in _TRAIN_FLAGS if getattr(args, name) is not None}
+    cfg = TrainConfig(**{**recipe.train, **given, "part": part})
+    kind = args.dataset or recipe.dataset or detect_dataset(args.data)
     out = Path(args.out)
     continued = _existing_model(out)
-    train_clips, val_clips, styles = load_corpus(args.data, styles=continued.styles if continued else None)
-    model = continued or _new_model(args, styles)
-    trainer = Trainer(model, train_clips, val_clips, cfg, out, log=log_to(out / f"train_{args.part}.log"))
+    max_clips = args.max_clips if args.max_clips is not None else recipe.data.get("max_clips")
+    train_clips, val_clips, styles, layout = training_data(
+        kind, args.data, part, max_clips, recipe.data.get("smooth_sigma"),
+        styles=continued.styles if continued else None)
+    model = continued or _new_model(args, part, styles, layout, recipe.model)
+    if part == "face" and tuple(model.layout.face) != tuple(layout.face):
+        raise UserError(f"The model in {out} has other face channels than the {kind} data; train into a new folder.")
+    trainer = Trainer(model, train_clips, val_clips, cfg, out, log=log_to(out / f"train_{part}.log"))
+    if part == "head" and recipe.data.get("pose_norm") == "paper":
+        from .hdtf import paper_pose_normaliser
+
+        # The paper standardises HDTF poses with fixed statistics; the Trainer fits its own, so
+        # they are replaced before the first step (and saved with the model).
+        model.head_norm = paper_pose_normaliser()
     print(json.dumps(trainer.run()))
     return 0
 
@@ -64,15 +89,43 @@ def _existing_model(out: Path):
     return load_model(out) if (out / CARD_NAME).is_file() else None
 
 
-def _new_model(args, styles: list[str]):
-    from .channels import ARKIT_LAYOUT
+def _new_model(args, part: str, styles: list[str], layout, recipe_model: dict):
     from .model import TalkingHeadModel
 
-    if args.part == "head":
+    if part == "head":
         raise UserError(f"Train the face model into {args.out} first: the head model uses its audio encoder.")
-    encoder = json.loads(args.encoder) if args.encoder else {"kind": "mel"}
-    face = json.loads(args.face_config) if args.face_config else None
-    return TalkingHeadModel.create(ARKIT_LAYOUT, styles, encoder_config=encoder, face_config=face)
+    encoder = json.loads(args.encoder) if args.encoder else dict(recipe_model.get("encoder") or {"kind": "mel"})
+    if args.wav2vec2:
+        encoder = {"kind": "wav2vec2", "path": str(args.wav2vec2), "out_dim": encoder.get("out_dim", 64)}
+    if encoder.get("kind") == "wav2vec2" and not encoder.get("path"):
+        raise UserError("This recipe uses wav2vec2: pass --wav2vec2 DIR (a local facebook/wav2vec2-base-960h folder).")
+    face = json.loads(args.face_config) if args.face_config else recipe_model.get("face")
+    return TalkingHeadModel.create(layout, styles, encoder_config=encoder, face_config=face,
+                                   head_config=recipe_model.get("head"), with_head=recipe_model.get("with_head", True))
+
+
+def _evaluate(args) -> int:
+    from .checkpoint import load_model
+    from .evaluation import detect_dataset, evaluate, format_report, load_eval_data, write_json
+
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    model = load_model(args.model)
+    kind = args.dataset or detect_dataset(args.data)
+    data = load_eval_data(kind, args.data, args.clips, args.lips)
+    try:
+        tables = tuple(int(t) for t in args.tables.split(","))
+    except ValueError:
+        raise UserError("--tables takes a comma-separated list of 1 and 4.") from None
+    result = evaluate(model, data, samples=args.samples, steps=None if args.steps == 0 else args.steps,
+                      seed=args.seed, style=args.style, tables=tables, log=lambda line: print(line, file=sys.stderr))
+    result.update({"model": str(args.model), "data": str(args.data)})
+    print(format_report(result))
+    if args.out:
+        write_json(result, args.out)
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -89,23 +142,44 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--steps", type=int, default=20, help="sampling steps; 0 = the full 1000-step DDPM")
     g.add_argument("--style", default=None)
     g.set_defaults(func=_generate)
-    t = sub.add_parser("train", help="train the face or head model on a corpus folder")
-    t.add_argument("--data", type=Path, required=True)
+    t = sub.add_parser("train", help="train the face or head model on a dataset folder")
+    t.add_argument("--data", type=Path, required=True, help="a synthetic corpus, VOCASET or HDTF folder")
     t.add_argument("--out", type=Path, required=True)
-    t.add_argument("--part", choices=["face", "head"], default="face")
-    t.add_argument("--steps", type=int, default=2000)
-    t.add_argument("--batch", type=int, default=64)
-    t.add_argument("--window", type=int, default=30)
-    t.add_argument("--lr", type=float, default=1e-3)
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--closure-weight", type=float, default=0.0)
-    t.add_argument("--augment", type=float, default=1.0)
-    t.add_argument("--threads", type=int, default=0)
-    t.add_argument("--save-every", type=int, default=500)
-    t.add_argument("--log-every", type=int, default=50)
+    t.add_argument("--config", type=Path, default=None, help="a training recipe (configs/*.json or .toml)")
+    t.add_argument("--small", action="store_true", help="the recipe's small (CPU) version")
+    t.add_argument("--dataset", choices=DATASET_KINDS, default=None, help="default: the recipe's, else detected")
+    t.add_argument("--max-clips", type=int, default=None, help="train on the first N sequences only")
+    t.add_argument("--wav2vec2", type=Path, default=None, help="local wav2vec2-base-960h folder for the encoder")
+    # None = not given: the recipe's value, else TrainConfig's default, applies.
+    t.add_argument("--part", choices=["face", "head"], default=None)
+    t.add_argument("--steps", type=int, default=None)
+    t.add_argument("--batch", type=int, default=None)
+    t.add_argument("--window", type=int, default=None)
+    t.add_argument("--lr", type=float, default=None)
+    t.add_argument("--seed", type=int, default=None)
+    t.add_argument("--closure-weight", type=float, default=None)
+    t.add_argument("--augment", type=float, default=None)
+    t.add_argument("--threads", type=int, default=None)
+    t.add_argument("--save-every", type=int, default=None)
+    t.add_argument("--log-every", type=int, default=None)
     t.add_argument("--encoder", default=None, help='encoder config as JSON, e.g. {"kind": "mel"}')
     t.add_argument("--face-config", default=None, help="face U-Net overrides as JSON")
     t.set_defaults(func=_train)
+    e = sub.add_parser("evaluate", help="the paper's protocol (Table 1 and Table 4) on a dataset's test split")
+    e.add_argument("--model", type=Path, default=DEFAULT_MODEL)
+    e.add_argument("--data", type=Path, required=True)
+    e.add_argument("--dataset", choices=DATASET_KINDS, default=None, help="default: detected from the folder")
+    e.add_argument("--clips", type=int, default=None, help="evaluate the first N test sequences only")
+    e.add_argument("--samples", type=int, default=10, help="samples K per sequence (diversity needs 2 or more)")
+    e.add_argument("--steps", type=int, default=20, help="sampling steps; 0 = the full 1000-step DDPM")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--style", default=None)
+    e.add_argument("--lips", type=Path, default=None,
+                   help="lip regions for vertex data: a JSON file or FLAME_masks.pkl (see engine/vocaset.py)")
+    e.add_argument("--tables", default="1,4")
+    e.add_argument("--out", type=Path, default=None, help="also write the numbers as JSON")
+    e.add_argument("--threads", type=int, default=0)
+    e.set_defaults(func=_evaluate)
     return parser
 
 
