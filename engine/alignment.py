@@ -1,0 +1,246 @@
+"""Forced alignment of speech against its transcript: word and phone times in ARPAbet.
+
+pocketsphinx (an optional dependency; its PyPI wheel ships the US-English acoustic model and
+dictionary) aligns 16 kHz audio in two passes: a word-level pass over the transcript's word
+sequence, then a phone-level pass restricted to that word path. One decoder per process is
+reused, because loading the acoustic model costs more than aligning a sentence.
+
+Nothing here may break a generation: `align_transcript` turns every failure (package missing,
+no English words, a transcript that does not match the audio, decoder errors) into a message
+and no alignment, and the caller generates from the audio alone. Words missing from the
+dictionary get a pronunciation from `letter_to_sound` and are named in the message.
+"""
+from __future__ import annotations
+
+import re
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from .audio import SAMPLE_RATE
+from .errors import UserError
+from .letter_to_sound import latin_letter_share, letter_to_sound, transcript_words
+from .phonemes import ARPABET_PHONES, SILENCE
+
+FRAME_S = 0.01  # pocketsphinx's frame shift
+# A boundary at decoder frame k lies between the centres of 25.6 ms windows k - 1 and k, a few ms
+# after k * FRAME_S: phone onsets read as k * FRAME_S come out 3-8 ms early against flite,
+# festival and Piper's exact timings (tools/transcript_quality.py measures it).
+TIME_OFFSET_S = 0.005
+# Wider beams are retries for the utterances whose path falls out of the default one.
+BEAMS = (1e-48, 1e-80, 1e-120)
+# Stretches of exact digital zeros (padded clips) break the decoder's features; a deterministic
+# dither about 76 dB below full scale removes that without changing any real recording.
+DITHER = 1.5e-4
+# The path score per frame: pocketsphinx's scaled log-likelihood relative to the best senone of
+# each frame, so it does not depend on loudness. Measured on the corpus: matching transcripts
+# -6 to -16 for flite, festival and Piper voices (also with noise at 20 dB SNR), -10 to -47 for
+# the robotic espeak-ng voices; another sentence of the same voice -26 to -65 (median -45).
+MIN_SCORE_PER_FRAME = -30.0
+# More unknown words than this share means the text is probably not English.
+MAX_GUESSED_SHARE = 0.5
+# Every phone of pocketsphinx's 3-state models takes at least three frames.
+MIN_FRAMES_PER_PHONE = 3
+
+
+@dataclass(frozen=True)
+class AlignedPhone:
+    label: str  # ARPAbet (no stress digits); SIL for silence and noise
+    start: float  # seconds from the start of the audio
+    end: float
+
+
+@dataclass(frozen=True)
+class AlignedWord:
+    word: str  # lowercase, as read from the transcript
+    start: float
+    end: float
+    phones: tuple[AlignedPhone, ...]
+
+
+@dataclass(frozen=True)
+class Alignment:
+    words: tuple[AlignedWord, ...]  # the spoken words, in order
+    phones: tuple[AlignedPhone, ...]  # every segment in time order, silences included
+    guessed: tuple[str, ...]  # words pronounced by the letter-to-sound fallback
+    score_per_frame: float
+
+    def phone_tuples(self) -> list[tuple[str, float, float]]:
+        """(label, start s, end s) as engine.metrics and the corpus use them."""
+        return [(p.label, p.start, p.end) for p in self.phones]
+
+
+class AlignmentError(UserError):
+    """The transcript cannot be aligned; str() says why, in one sentence."""
+
+
+@dataclass(frozen=True)
+class TranscriptAlignment:
+    alignment: Alignment | None  # None: generate from the audio alone
+    message: str  # one sentence for the user; empty when every word aligned as written
+
+
+def _pcm16(samples: np.ndarray) -> bytes:
+    samples = np.asarray(samples, np.float32)
+    noise = np.random.default_rng(0).normal(0.0, DITHER, samples.shape).astype(np.float32)
+    return (np.clip(samples + noise, -1.0, 1.0) * 32767.0).astype("<i2").tobytes()
+
+
+def _phone_label(name: str) -> str:
+    return name if name in ARPABET_PHONES else SILENCE
+
+
+def _is_filler(word: str) -> bool:
+    return word.startswith(("<", "[", "+"))
+
+
+def _dictionary_word(name: str) -> str:
+    return re.sub(r"\(\d+\)$", "", name)  # alternative pronunciations are spelled word(2)
+
+
+class ForcedAligner:
+    """Aligns audio against transcripts with one reused pocketsphinx decoder per beam."""
+
+    def __init__(self):
+        self._decoders: dict[float, object] = {}
+        self._guessed: set[str] = set()  # words this aligner added to its dictionaries
+        self._lock = threading.Lock()  # a decoder holds one utterance at a time
+
+    def _decoder(self, beam: float):
+        if beam not in self._decoders:
+            from pocketsphinx import Decoder
+
+            decoder = Decoder(samprate=SAMPLE_RATE, bestpath=False, loglevel="FATAL",
+                              beam=beam, pbeam=beam, wbeam=min(7e-29, beam * 1e20))
+            _add_words(decoder, sorted(self._guessed))
+            self._decoders[beam] = decoder
+        return self._decoders[beam]
+
+    def _pronounce(self, words: list[str]) -> tuple[str, ...]:
+        """Give unknown words letter-to-sound pronunciations; return the transcript's guessed words."""
+        decoder = self._decoder(BEAMS[0])
+        unique = list(dict.fromkeys(words))
+        new = [w for w in unique if w not in self._guessed and decoder.lookup_word(w) is None]
+        self._guessed.update(new)
+        for d in self._decoders.values():
+            _add_words(d, new)
+        return tuple(w for w in unique if w in self._guessed)
+
+    def align(self, samples: np.ndarray, transcript: str) -> Alignment:
+        """Word and phone times of `transcript` spoken in `samples` (mono float32, 16 kHz).
+
+        Raises AlignmentError when the text is not English or does not match the audio.
+        """
+        if latin_letter_share(transcript) < 0.8:
+            raise AlignmentError("The transcript is not in the Latin alphabet, and only English can be aligned.")
+        words = transcript_words(transcript)
+        if not words:
+            raise AlignmentError("The transcript has no words to align.")
+        with self._lock:
+            guessed = self._pronounce(words)
+            if len(words) > 1 and len(guessed) > MAX_GUESSED_SHARE * len(words):
+                raise AlignmentError(f"{len(guessed)} of the transcript's {len(words)} words are not in the English "
+                                     "dictionary, so it is probably not English.")
+            n_frames = len(samples) // int(SAMPLE_RATE * FRAME_S)
+            n_phones = sum(len(self._pronunciation(w)) for w in words)
+            if n_phones * MIN_FRAMES_PER_PHONE > n_frames:
+                raise AlignmentError(f"The transcript has more words than {len(samples) / SAMPLE_RATE:.1f} s of "
+                                     "audio can hold.")
+            raw = _pcm16(samples)
+            for beam in BEAMS:
+                segments = self._two_pass(self._decoder(beam), raw, " ".join(words))
+                if segments is not None:
+                    break
+            else:
+                raise AlignmentError("The transcript could not be aligned to the audio.")
+        alignment = _to_alignment(segments, guessed, len(samples) / SAMPLE_RATE)
+        if alignment.score_per_frame < MIN_SCORE_PER_FRAME:
+            raise AlignmentError("The transcript does not match the audio well enough to trust its timings.")
+        return alignment
+
+    def _pronunciation(self, word: str) -> list[str]:
+        found = self._decoder(BEAMS[0]).lookup_word(word)
+        return found.split() if found else list(letter_to_sound(word))
+
+    @staticmethod
+    def _two_pass(decoder, raw: bytes, text: str):
+        """Word pass, then phone pass; None when no path survives the beam."""
+        decoder.set_align_text(text)
+        _decode(decoder, raw)
+        if decoder.hyp() is None:
+            return None
+        decoder.set_alignment()
+        _decode(decoder, raw)
+        # Read the alignment only: hyp() after set_alignment() crashes pocketsphinx 5.1.1.
+        return [(w.name, w.start, w.duration, w.score, [(p.name, p.start, p.duration) for p in w])
+                for w in decoder.get_alignment()]
+
+
+def _add_words(decoder, words: list[str]) -> None:
+    # Rebuilding the search after each word is slow: only the last addition updates it.
+    for i, word in enumerate(words):
+        decoder.add_word(word, " ".join(letter_to_sound(word)), i == len(words) - 1)
+
+
+def _decode(decoder, raw: bytes) -> None:
+    decoder.start_utt()
+    decoder.process_raw(raw, full_utt=True)
+    decoder.end_utt()
+
+
+def _to_alignment(segments, guessed: tuple[str, ...], audio_seconds: float) -> Alignment:
+    def _seconds(frame: int) -> float:
+        return 0.0 if frame <= 0 else round(min(audio_seconds, frame * FRAME_S + TIME_OFFSET_S), 4)
+
+    words, phones = [], []
+    total_score = total_frames = 0
+    for name, start, length, score, word_phones in segments:
+        total_score += score
+        total_frames += length
+        if _is_filler(name):
+            phones.append(AlignedPhone(SILENCE, _seconds(start), _seconds(start + length)))
+            continue
+        own = tuple(AlignedPhone(_phone_label(p), _seconds(s), _seconds(s + d)) for p, s, d in word_phones)
+        words.append(AlignedWord(_dictionary_word(name), _seconds(start), _seconds(start + length), own))
+        phones.extend(own)
+    return Alignment(tuple(words), tuple(phones), guessed, total_score / max(total_frames, 1))
+
+
+_shared: ForcedAligner | None = None
+
+
+def shared_aligner() -> ForcedAligner:
+    """The process's aligner (its decoders load on first use)."""
+    global _shared
+    if _shared is None:
+        _shared = ForcedAligner()
+    return _shared
+
+
+def pocketsphinx_available() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("pocketsphinx") is not None
+
+
+def align_transcript(samples: np.ndarray, transcript: str | None, aligner: ForcedAligner | None = None
+                     ) -> TranscriptAlignment:
+    """Align when possible; otherwise no alignment and a message saying why (never raises)."""
+    if not transcript or not transcript.strip():
+        return TranscriptAlignment(None, "")
+    fallback = "; generating from the audio alone."
+    if aligner is None and not pocketsphinx_available():
+        return TranscriptAlignment(None, "Transcript ignored: the optional package pocketsphinx is not installed "
+                                         "(Install Dependencies in the 3DiFACE preferences)" + fallback)
+    try:
+        alignment = (aligner or shared_aligner()).align(samples, transcript)
+    except AlignmentError as error:
+        return TranscriptAlignment(None, f"Transcript ignored: {str(error)[0].lower()}{str(error)[1:].rstrip('.')}"
+                                         + fallback)
+    except (RuntimeError, ValueError, OSError) as error:  # the decoder's own failures
+        return TranscriptAlignment(None, f"Transcript ignored: the aligner failed ({error})" + fallback)
+    if alignment.guessed:
+        return TranscriptAlignment(alignment, "Guessed the pronunciation of words not in the dictionary: "
+                                              + ", ".join(alignment.guessed) + ".")
+    return TranscriptAlignment(alignment, "")
