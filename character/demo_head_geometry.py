@@ -18,6 +18,7 @@ from typing import Mapping
 import numpy as np
 
 from .ears import build_ear
+from .head_colors import vertex_colors
 from .eyes import Eyeball, build_eyeball, eye_centre, lid_margin
 from .head_expressions import FaceRegions, shape_key_deltas, smoothstep
 from .head_surface import MOUTH_ROW, N_ROWS, ROWS_PER_SPAN, Skin, build_skin, mouth_corner_theta
@@ -94,21 +95,6 @@ def _bone_weights(skin: Skin, points: np.ndarray) -> dict[str, np.ndarray]:
     head[: len(skin.column)] = smoothstep(HEAD_BLEND_ROWS[1], HEAD_BLEND_ROWS[0], skin.row)
     neck_share = smoothstep(NECK_BLEND_HEIGHTS[0], NECK_BLEND_HEIGHTS[1], points[:, 2])
     return {"root": (1.0 - head) * (1.0 - neck_share), "neck": (1.0 - head) * neck_share, "head": head}
-
-
-def _colors(part: np.ndarray, regions: FaceRegions, lip_edge: np.ndarray) -> np.ndarray:
-    skin = np.array([0.62, 0.42, 0.33])
-    lips = np.array([0.56, 0.29, 0.26])
-    wet_lip = np.array([0.40, 0.15, 0.14])  # where the lips meet: darker, so the mouth line reads
-    brow = np.array([0.20, 0.13, 0.09])
-    mouth = np.array([0.22, 0.05, 0.05])
-    teeth = np.array([0.85, 0.82, 0.74])
-    c = skin + (lips - skin) * regions.vermilion[:, None]
-    c = c + (brow - c) * regions.eyebrow[:, None]
-    c[lip_edge] = wet_lip
-    c = np.where((part == MOUTH)[:, None], mouth, c)
-    c = np.where((part == TEETH)[:, None], teeth, c)
-    return np.concatenate([c, np.ones((len(c), 1))], axis=1)
 
 
 class _MeshParts:
@@ -190,7 +176,7 @@ def build_geometry() -> DemoHeadGeometry:
     }
     geometry = DemoHeadGeometry(
         vertices=vertices, face_sizes=sizes, face_vertices=flat, face_material=np.array(mesh.material),
-        colors=_colors(part, regions, rim), shape_keys=shape_key_deltas(regions), vertex_groups=groups,
+        colors=vertex_colors(vertices, part == SKIN, part == MOUTH, part == TEETH, rim), shape_keys=shape_key_deltas(regions), vertex_groups=groups,
         bones=bones, eyes=(build_eyeball("L"), build_eyeball("R")),
         lip_upper_inner=upper_marker, lip_lower_inner=lower_marker,
         lid_rims={side: (slit.upper[1:-1], slit.lower[1:-1]) for side, slit in (("L", skin.eye_l), ("R", skin.eye_r))})

@@ -15,6 +15,7 @@ CORNEA_BULGE = 0.0009
 # so the lids have thickness and no gap shows between lid and eye.
 MARGIN_RADII = (EYE_RADIUS - 0.0003, EYE_RADIUS - 0.0030)
 MARGIN_TUCK = (0.0004, 0.0020)
+MARGIN_MAX_TURN = 0.003
 
 EYE_PARTS = ("sclera", "iris", "pupil")
 
@@ -59,14 +60,17 @@ def _eye_colors(polar):
 
 
 def lid_margin(rim_points: np.ndarray, rim_indices: np.ndarray, centre: np.ndarray, first: int):
-    """Loops turning the rim of an eye opening inward onto the eyeball. Returns the points,
+    """Loops turning the rim of an eye opening inward: first to just inside the eyeball
+    (so no gap shows between lid and eye), then a little deeper. At the corners, where the
+    rim lies beyond the eyeball, they turn in by a few millimetres only. Returns the points,
     the faces, and for each point the rim vertex it follows when the lids move."""
+    offset = centre - rim_points
+    distance = np.linalg.norm(offset, axis=1, keepdims=True)
+    inward = offset / distance
+    depth = np.clip(distance - MARGIN_RADII[0], 0.0008, MARGIN_MAX_TURN)
     pts, loops, follows = [], [], []
-    offset = rim_points - centre
-    direction = offset / np.linalg.norm(offset, axis=1, keepdims=True)
-    for k, (radius, tuck) in enumerate(zip(MARGIN_RADII, MARGIN_TUCK)):
-        p = centre + direction * radius + np.array([0.0, tuck, 0.0])
-        pts.append(p)
+    for k, (extra, tuck) in enumerate(zip((0.0, MARGIN_RADII[0] - MARGIN_RADII[1]), MARGIN_TUCK)):
+        pts.append(rim_points + inward * (depth + extra) + np.array([0.0, tuck, 0.0]))
         loops.append(first + k * len(rim_points) + np.arange(len(rim_points)))
         follows.append(rim_indices)
     faces = loop_strip(rim_indices, loops[0]) + loop_strip(loops[0], loops[1])

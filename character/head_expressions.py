@@ -11,7 +11,6 @@ from functools import partial
 
 import numpy as np
 
-from .head_shape import lips_distance
 
 JAW_PIVOT = np.array([0.0, 0.006, 0.196])   # temporomandibular joint, in front of the ear
 JAW_OPEN_ANGLE = np.radians(10.0)
@@ -42,8 +41,6 @@ class FaceRegions:
     lips: np.ndarray         # lips and the skin right around them
     lip_red: np.ndarray      # the lips proper
     jaw: np.ndarray          # lower face carried by the jaw (before splitting at the lips)
-    vermilion: np.ndarray    # colour weight of the red of the lips
-    eyebrow: np.ndarray      # colour weight of the eyebrows
     lid_closing: np.ndarray  # (N, 3) how each vertex moves when the eyelids shut
     mouth_centre: np.ndarray
     mouth_corner_x: float
@@ -61,20 +58,8 @@ class FaceRegions:
         red = np.hypot(x / reach_x, dz / 0.010)
         lip_red = smoothstep(1.0, 0.6, red) * front * lining
         jaw = smoothstep(0.015, -0.02, y) * smoothstep(0.07, 0.112, z)
-        vermilion = smoothstep(0.0012, 0.0, lips_distance(points)) * is_skin * front
-        return cls(points, normals, upper, lining, is_skin, lips, lip_red, jaw, vermilion,
-                   _eyebrow(points) * is_skin, lid_closing, mouth_centre, mouth_corner_x)
-
-
-def _eyebrow(points):
-    """An arch above each eye, thick at the inner end and tapering outward."""
-    ax = np.abs(points[:, 0])
-    u = (ax - 0.011) / 0.043
-    centre = 0.2355 + 0.0065 * np.sin(np.pi * np.clip(u, 0.0, 1.0) ** 0.8)
-    half = 0.0048 * (1.0 - 0.55 * np.clip(u, 0.0, 1.0))
-    across = smoothstep(1.4 * half, 0.2 * half, np.abs(points[:, 2] - centre))
-    along = smoothstep(-0.05, 0.08, u) * smoothstep(1.05, 0.9, u)
-    return 0.75 * across * along * smoothstep(-0.05, -0.065, points[:, 1])
+        return cls(points, normals, upper, lining, is_skin, lips, lip_red, jaw, lid_closing,
+                   mouth_centre, mouth_corner_x)
 
 
 def _rotate_x(v, angle):

@@ -99,7 +99,7 @@ def _jaw(p):
     """The lower face: an ellipsoid narrowed toward the chin (space squeezed in x below the
     mouth), so the jaw line tapers smoothly into the chin with no crease at the midline."""
     t = np.clip((p[2] - 0.095) / 0.065, 0.0, 1.0)
-    taper = 0.58 + 0.42 * t * t * (3.0 - 2.0 * t)
+    taper = 0.62 + 0.38 * t * t * (3.0 - 2.0 * t)
     d = ellipsoid((p[0] / taper, p[1], p[2]), (0.0, -0.025, 0.140), (0.054, 0.058, 0.040))
     return d * taper
 

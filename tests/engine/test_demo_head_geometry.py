@@ -51,7 +51,7 @@ def test_surface_is_closed_and_consistently_wound_except_the_neck_cut(geometry):
     boundary = [e for e in directed if (e[1], e[0]) not in directed]
     ends = g.vertices[np.unique(np.array(boundary))]
     # Open edges: the flat cut at the neck base, and the lid linings tucked inside the eyeballs.
-    near_eye = np.min([np.linalg.norm(ends - eye.centre, axis=1) for eye in g.eyes], axis=0) < 0.0125
+    near_eye = np.min([np.linalg.norm(ends - eye.centre, axis=1) for eye in g.eyes], axis=0) < 0.016
     assert np.all((np.abs(ends[:, 2]) < 1e-9) | near_eye)
     assert (np.abs(ends[:, 2]) < 1e-9).sum() >= 64
 
