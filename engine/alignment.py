@@ -71,6 +71,10 @@ class Alignment:
         return [(p.label, p.start, p.end) for p in self.phones]
 
 
+# Every message about a transcript that is not used ends the same way.
+FALLBACK = ", so the takes come from the audio alone."
+
+
 class AlignmentError(UserError):
     """The transcript cannot be aligned; str() says why, in one sentence."""
 
@@ -229,17 +233,15 @@ def align_transcript(samples: np.ndarray, transcript: str | None, aligner: Force
     """Align when possible; otherwise no alignment and a message saying why (never raises)."""
     if not transcript or not transcript.strip():
         return TranscriptAlignment(None, "")
-    fallback = "; generating from the audio alone."
     if aligner is None and not pocketsphinx_available():
-        return TranscriptAlignment(None, "Transcript ignored: the optional package pocketsphinx is not installed "
-                                         "(Install Dependencies in the 3DiFACE preferences)" + fallback)
+        return TranscriptAlignment(None, "The transcript needs the optional package pocketsphinx (Install "
+                                         "Dependencies in the 3DiFACE preferences)" + FALLBACK)
     try:
         alignment = (aligner or shared_aligner()).align(samples, transcript)
     except AlignmentError as error:
-        return TranscriptAlignment(None, f"Transcript ignored: {str(error)[0].lower()}{str(error)[1:].rstrip('.')}"
-                                         + fallback)
+        return TranscriptAlignment(None, str(error).rstrip(".") + FALLBACK)
     except (RuntimeError, ValueError, OSError) as error:  # the decoder's own failures
-        return TranscriptAlignment(None, f"Transcript ignored: the aligner failed ({error})" + fallback)
+        return TranscriptAlignment(None, f"The aligner failed on the transcript ({error})" + FALLBACK)
     if alignment.guessed:
         return TranscriptAlignment(alignment, "Guessed the pronunciation of words not in the dictionary: "
                                               + ", ".join(alignment.guessed) + ".")

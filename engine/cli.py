@@ -2,6 +2,11 @@
 
   python -m engine generate AUDIO [--model DIR] --out FILE.{npz,json,csv} [--fps 30] [--takes K]
                                   [--seed S] [--guidance s] [--steps N] [--style NAME]
+                                  [--transcript TEXT|FILE|auto] [--transcript-strength 1]
+                                  [--transcript-span 0.05] [--transcript-rounding]
+     --transcript pins the lip closures of P, B, M (and the tuck of F, V) at the times a forced
+     alignment finds; "auto" reads AUDIO's .txt (speech.wav -> speech.txt). A transcript that
+     cannot be aligned is reported and ignored: the takes then come from the audio alone.
   python -m engine train --data DIR --out MODEL_DIR [--config configs/X.json [--small]]
                          [--dataset vocaset|hdtf|corpus] [--part face|head] [--steps N] ...
   python -m engine evaluate --model DIR --data DIR [--dataset ...] [--clips N] [--samples K]
@@ -35,13 +40,40 @@ def _generate(args) -> int:
     settings = SampleSettings(takes=args.takes, seed=args.seed, guidance=args.guidance,
                               steps=None if args.steps == 0 else args.steps, style=args.style)
     started = time.perf_counter()
-    takes = run(GenerationJob(model, GenerationRequest(samples, args.fps, n, settings)))
+    constraints, transcript = _transcript_constraints(args, samples, model.layout.face, n)
+    takes = run(GenerationJob(model, GenerationRequest(samples, args.fps, n, settings, constraints)))
     meta = {"audio": str(args.audio), "model": str(args.model), "seed": args.seed, "guidance": args.guidance,
             "steps": args.steps, "takes": args.takes, "style": args.style or model.default_style}
+    if transcript:
+        meta["transcript"] = transcript
     paths = write_takes(args.out, takes, model.layout, meta)
-    print(json.dumps({"frames": n, "fps": args.fps, "takes": len(takes), "seconds": round(time.perf_counter() - started, 3),
-                      "written": [str(p) for p in paths]}))
+    summary = {"frames": n, "fps": args.fps, "takes": len(takes), "seconds": round(time.perf_counter() - started, 3),
+               "written": [str(p) for p in paths]}
+    if transcript:
+        summary["transcript"] = transcript
+    print(json.dumps(summary))
     return 0
+
+
+def _transcript_constraints(args, samples, channels, n_frames):
+    """Lip constraints from --transcript (None without one) and what to report about it."""
+    from .transcript_constraints import TranscriptSettings, resolve_transcript, transcript_constraints
+
+    if args.transcript is None:
+        return None, {}
+    text, note = resolve_transcript(args.transcript, args.audio)
+    settings = TranscriptSettings(strength=args.transcript_strength, span_s=args.transcript_span,
+                                  rounding=args.transcript_rounding)
+    result = transcript_constraints(samples, text, channels, args.fps, n_frames, settings=settings)
+    note = note or result.message
+    if note:
+        print(f"note: {note}", file=sys.stderr)
+    report = {"used": result.alignment is not None, "message": note}
+    if result.alignment is not None:
+        report["words"] = len(result.alignment.words)
+        report["guessed"] = list(result.alignment.guessed)
+        report["pinned_frames"] = int(result.constraints.face_mask.any(axis=1).sum())
+    return result.constraints, report
 
 
 _TRAIN_FLAGS = ("steps", "batch", "window", "lr", "seed", "closure_weight", "augment", "threads", "save_every",
@@ -141,6 +173,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--guidance", type=float, default=0.5, help="classifier-free guidance scale s")
     g.add_argument("--steps", type=int, default=20, help="sampling steps; 0 = the full 1000-step DDPM")
     g.add_argument("--style", default=None)
+    g.add_argument("--transcript", default=None, metavar="TEXT_OR_FILE",
+                   help="what is said (text, a .txt file, or 'auto' for the .txt beside AUDIO): pins lip closures")
+    g.add_argument("--transcript-strength", type=float, default=1.0,
+                   help="share of the lip closing that the transcript pins (0 < x <= 1)")
+    g.add_argument("--transcript-span", type=float, default=0.05, help="seconds pinned at each P, B, M, F, V")
+    g.add_argument("--transcript-rounding", action="store_true", help="also pin the lip rounding of UW, OW, W")
     g.set_defaults(func=_generate)
     t = sub.add_parser("train", help="train the face or head model on a dataset folder")
     t.add_argument("--data", type=Path, required=True, help="a synthetic corpus, VOCASET or HDTF folder")
