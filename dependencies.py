@@ -28,6 +28,7 @@ class Dependency:
     import_name: str
     requirement: str  # pinned to the version the engine is tested with (requirements/dev.txt)
     purpose: str
+    optional: bool = False  # the engine runs without it; only the feature in `purpose` needs it
 
     @property
     def distribution(self) -> str:
@@ -40,6 +41,7 @@ DEPENDENCIES = (
     Dependency("soundfile", "soundfile==0.13.1", "reads wav, flac, ogg and mp3"),
     Dependency("soxr", "soxr==0.5.0.post1", "resamples audio"),
     Dependency("safetensors", "safetensors==0.6.2", "loads model weights"),
+    Dependency("pocketsphinx", "pocketsphinx==5.1.1", "aligns transcripts (optional)", optional=True),
 )
 
 
@@ -91,7 +93,9 @@ def dependency_report() -> list[DependencyStatus]:
 
 
 def missing_dependencies() -> list[Dependency]:
-    return [status.dependency for status in dependency_report() if not status.present]
+    """The required dependencies that are not importable (optional ones never block the engine)."""
+    return [status.dependency for status in dependency_report()
+            if not status.present and not status.dependency.optional]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -246,7 +250,8 @@ def install(requirements: list[str] | None = None, *, wheel_dir: str = "", index
 def run_cli(args: list[str]) -> int:
     """`blender --command threediface deps [--install [--wheels DIR] [--index-url URL] [PACKAGE ...]]`.
 
-    Exit status: 0 when every dependency is present, 2 when some are missing, 1 when installing failed.
+    Exit status: 0 when every required dependency is present, 2 when some are missing, 1 when
+    installing failed.
     """
     import argparse
 
@@ -265,6 +270,7 @@ def run_cli(args: list[str]) -> int:
             return 1
     for status in dependency_report():
         where = " (extension folder)" if status.in_extension_folder else ""
-        print(f"{status.dependency.import_name:12} {status.version or 'missing'}{where}")
+        absent = "missing (optional)" if status.dependency.optional else "missing"
+        print(f"{status.dependency.import_name:12} {status.version or absent}{where}")
     print(f"site-packages: {user_site_packages()}")
     return 2 if missing_dependencies() else 0

@@ -25,7 +25,8 @@ def draw_dependency_status(layout: bpy.types.UILayout, *, details: bool) -> None
             where = ", extension folder" if status.in_extension_folder else ""
             row.label(text=f"{status.version}{where}" if status.present else "missing")
             row.label(text=status.dependency.purpose)
-    missing = [status.dependency.import_name for status in report if not status.present]
+    missing = [status.dependency.import_name for status in report
+               if not status.present and not status.dependency.optional]
     if missing:
         layout.label(text="Missing: " + ", ".join(missing), icon='ERROR')
         layout.operator("threediface.install_dependencies", icon='IMPORT')
