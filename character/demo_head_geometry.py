@@ -18,9 +18,10 @@ from typing import Mapping
 import numpy as np
 
 from .ears import build_ear
-from .head_colors import vertex_colors
 from .eyes import Eyeball, build_eyeball, eye_centre, lid_margin
-from .head_expressions import FaceRegions, shape_key_deltas, smoothstep
+from .falloff import smoothstep
+from .head_colors import vertex_colors
+from .head_expressions import FaceRegions, shape_key_deltas
 from .head_surface import MOUTH_ROW, N_ROWS, ROWS_PER_SPAN, Skin, build_skin, mouth_corner_theta
 from .mesh_parts import vertex_normals
 from .mouth_interior import build_mouth_interior
@@ -63,7 +64,7 @@ def _freeze(geometry: "DemoHeadGeometry") -> None:
     arrays += [a for pair in geometry.vertex_groups.values() for a in pair]
     arrays += [a for pair in geometry.lid_rims.values() for a in pair]
     for eye in geometry.eyes:
-        arrays += [eye.points, eye.face_part, eye.centre]
+        arrays += [eye.points, eye.face_part, eye.colors, eye.centre]
     for a in arrays:
         a.setflags(write=False)
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .falloff import bump
 from .mesh_parts import loop_cap, loop_strip, outward_faces
 
 EAR_CENTRE_L = np.array([0.0640, 0.0140, 0.2050])
@@ -18,10 +19,6 @@ LEAN_BACK = np.radians(14.0)
 N_AROUND = 28
 FRONT_RINGS = (0.2, 0.4, 0.55, 0.7, 0.82, 0.92, 1.0)
 BACK_RINGS = (0.97, 0.8, 0.5)
-
-
-def _bump(t):
-    return np.clip(1.0 - t * t, 0.0, None) ** 3
 
 
 def _frame(sign: float):
@@ -36,8 +33,8 @@ def _frame(sign: float):
 def _relief(u, v):
     """Height of the front surface above the ear's base plane (metres)."""
     attached = 0.5 * (1.0 - np.cos(u))   # 0 at the front edge (toward the face), 1 at the back
-    rim = 0.0035 * _bump((v - 0.93) / 0.11) * (0.3 + 0.7 * attached)
-    antihelix = 0.0022 * _bump((v - 0.66) / 0.12) * attached
+    rim = 0.0035 * bump((v - 0.93) / 0.11) * (0.3 + 0.7 * attached)
+    antihelix = 0.0022 * bump((v - 0.66) / 0.12) * attached
     bowl = -0.0050 * np.clip(1.0 - (v / 0.55) ** 2, 0.0, 1.0) ** 2
     return 0.0055 + rim + antihelix + bowl
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .falloff import smoothstep
 from .head_shape import lips_distance
 
 SKIN = np.array([0.62, 0.42, 0.33])
@@ -14,10 +15,6 @@ HAIR = np.array([0.075, 0.05, 0.035])
 MOUTH = np.array([0.22, 0.05, 0.05])
 TEETH = np.array([0.85, 0.82, 0.74])
 
-
-def smoothstep(edge0, edge1, x):
-    t = np.clip((np.asarray(x, dtype=float) - edge0) / (edge1 - edge0), 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
 
 
 def eyebrow_weight(points: np.ndarray) -> np.ndarray:

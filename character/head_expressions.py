@@ -11,22 +11,13 @@ from functools import partial
 
 import numpy as np
 
+from .falloff import bump, smoothstep
 
 JAW_PIVOT = np.array([0.0, 0.006, 0.196])   # temporomandibular joint, in front of the ear
 JAW_OPEN_ANGLE = np.radians(10.0)
 # mouthClose at weight 1 undoes this much jawOpen at the lips (ARKit: lips shut, jaw open).
 MOUTH_CLOSE_JAW = 0.3
 MOUTH_CLOSE_LOWER_SHARE = 0.65            # the lower lip travels most of the way
-
-
-def smoothstep(edge0, edge1, x):
-    t = np.clip((np.asarray(x, dtype=float) - edge0) / (edge1 - edge0), 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
-
-
-def bump(t):
-    """1 at 0, falling smoothly to exactly 0 at |t| = 1."""
-    return np.clip(1.0 - np.asarray(t) ** 2, 0.0, None) ** 3
 
 
 @dataclass
@@ -38,6 +29,7 @@ class FaceRegions:
     upper: np.ndarray        # 1 on the upper lip's side of the mouth, 0 on the jaw's side
     lining: np.ndarray       # 1 on the skin, fading into the mouth bag, 0 on the teeth
     is_skin: np.ndarray
+    front: np.ndarray        # the face's front, where the mouth's fields may act
     lips: np.ndarray         # lips and the skin right around them
     lip_red: np.ndarray      # the lips proper
     jaw: np.ndarray          # lower face carried by the jaw (before splitting at the lips)
@@ -50,6 +42,8 @@ class FaceRegions:
         x, y, z = points.T
         is_skin = (depth == 0.0) & ~is_teeth
         lining = np.where(is_teeth, 0.0, bump(depth / 0.012))
+        # Mouth fields are ellipses in the face's plane; `front` keeps them off the back of
+        # the head, which the same (x, z) would otherwise reach.
         front = smoothstep(mouth_centre[1] + 0.05, mouth_centre[1] + 0.035, y)
         dz = z - mouth_centre[2]
         reach_x = mouth_corner_x / 0.6
@@ -57,8 +51,9 @@ class FaceRegions:
         lips = smoothstep(1.0, 0.6, around) * front * lining
         red = np.hypot(x / reach_x, dz / 0.010)
         lip_red = smoothstep(1.0, 0.6, red) * front * lining
+        # The jaw carries everything in front of its joint down to the throat.
         jaw = smoothstep(0.015, -0.02, y) * smoothstep(0.07, 0.112, z)
-        return cls(points, normals, upper, lining, is_skin, lips, lip_red, jaw, lid_closing,
+        return cls(points, normals, upper, lining, is_skin, front, lips, lip_red, jaw, lid_closing,
                    mouth_centre, mouth_corner_x)
 
 
@@ -81,8 +76,7 @@ def _side(r: FaceRegions, sign: float):
 def _mouth_corner_weight(r: FaceRegions, sign: float, radius: float):
     corner = np.array([sign * r.mouth_corner_x, r.mouth_centre[2]])
     d = np.hypot(r.points[:, 0] - corner[0], r.points[:, 2] - corner[1])
-    front = smoothstep(r.mouth_centre[1] + 0.05, r.mouth_centre[1] + 0.035, r.points[:, 1])
-    return bump(d / radius) * _side(r, sign) * front * r.lining
+    return bump(d / radius) * _side(r, sign) * r.front * r.lining
 
 
 def _mirror(delta, sign):

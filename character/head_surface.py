@@ -3,8 +3,9 @@
 Each grid column is a half-plane section of the head at one angle around the vertical
 axis (dense in the face, sparse at the back). Along a column the skin is a polyline found by
 ray casting: rays from the head centre down to the jaw line, then horizontal rays from the
-neck axis down to the cut at the neck base. Rows are spaced evenly in arc length between
-anchor lines (brow, eye line, lip crease, chin, jaw line), so features fall on rows.
+neck axis down to the cut at the neck base. On the head, rows are spaced evenly in polar
+angle between anchor lines (forehead, eye line, lip crease, chin, jaw line), so features
+fall on rows and rows stay level across the nose; on the neck they are even in length.
 
 The eye lines and the lip crease are split into two vertex rows (upper and lower lid, upper
 and lower lip), which makes real openings. A skin vertex is (column, arc length): opening the
@@ -33,7 +34,6 @@ STOMION = np.array([0.0, -0.0950, 0.1400])
 # jaw line, neck base.
 ROWS_PER_SPAN = (18, 16, 34, 10, 12, 16)
 FOREHEAD_ALPHA = np.radians(60.0)
-CHIN_ALPHA = np.radians(138.0)
 
 # Eye opening at rest, as arc length off the closed-lid line (the blink closes it back).
 UPPER_LID_OPENING = 0.0066
@@ -209,7 +209,6 @@ class Slit:
     """A split row segment: corners shared, interior vertices doubled (upper keeps the grid
     vertex, lower is a copy)."""
 
-    row: int
     columns: np.ndarray        # corner, interior..., corner (ordered along +theta)
     upper: np.ndarray          # vertex indices, same order as columns
     lower: np.ndarray
@@ -222,7 +221,6 @@ class Slit:
 @dataclass
 class Skin:
     profiles: Profiles
-    rows: np.ndarray           # (C, R+1) rest arc length of each grid row
     column: np.ndarray         # per vertex
     row: np.ndarray            # per vertex
     arc: np.ndarray            # per vertex, at rest (eyes open, lips nearly closed)
@@ -231,7 +229,6 @@ class Skin:
     mouth: Slit
     eye_l: Slit
     eye_r: Slit
-    lid_side: np.ndarray       # +1 upper lid region, -1 lower lid region, 0 elsewhere
     lip_side: np.ndarray       # +1 upper copy of the lip crease row, -1 lower copy, 0 else
 
     def positions(self, arcs=None) -> np.ndarray:
@@ -285,7 +282,7 @@ def build_skin() -> Skin:
         quads[row_j - 1, cols[:-1]] = below
         upper = grid_index(cols, row_j)
         lower = np.concatenate([[upper[0]], copies, [upper[-1]]])
-        return Slit(row_j, cols, upper, lower)
+        return Slit(cols, upper, lower)
 
     corner = int(np.argmin(np.abs(thetas[: nc // 2] - mouth_corner_theta())))
     mouth = split(MOUTH_ROW, _columns_between(nc - corner, corner))
@@ -300,29 +297,33 @@ def build_skin() -> Skin:
     lip_side[mouth.upper[1:-1]] = 1
     lip_side[mouth.lower[1:-1]] = -1
 
-    # Eyelids: open the eyes by sliding the lid rows apart along their columns.
-    theta_v = thetas[column]
-    in_eye = np.isin(column, np.concatenate([eye_l.columns, eye_r.columns]))
-    up_open = UPPER_LID_OPENING * _almond(theta_v, thetas[ia], thetas[ib], 0.85) * in_eye
-    low_open = LOWER_LID_OPENING * _almond(theta_v, thetas[ia], thetas[ib], 1.25) * in_eye
-    line = rows[column, EYE_ROW]
-    is_lower_copy = np.zeros(len(column), dtype=bool)
-    is_lower_copy[eye_l.lower[1:-1]] = True
-    is_lower_copy[eye_r.lower[1:-1]] = True
-    above = (row < EYE_ROW) | ((row == EYE_ROW) & ~is_lower_copy)
-    below = ~above
-    dist = np.abs(arc - line)
-    lift_up = up_open * np.clip(1.0 - dist / (LID_FALLOFF * np.maximum(up_open, 1e-9)), 0.0, 1.0) ** 2
-    lift_low = low_open * np.clip(1.0 - dist / (LID_FALLOFF * np.maximum(low_open, 1e-9)), 0.0, 1.0) ** 2
-    lid_shift = np.where(above, -lift_up, lift_low)
-    lid_side = np.where(lid_shift != 0.0, np.where(above, 1, -1), 0)
+    # Eyes open at rest: the lids slide apart along their columns; shutting them undoes it.
     arc_closed = arc.copy()
-    arc = arc + lid_shift
+    arc = arc + _lid_opening(thetas, column, row, arc, rows[column, EYE_ROW], (eye_l, eye_r), ia, ib)
 
     # Lips rest a hair apart so the mouth line reads; the corners stay shut.
-    corner_theta = thetas[corner]
-    gap = LIP_REST_GAP * np.clip(1.0 - (theta_v / corner_theta) ** 2, 0.0, 1.0)
+    gap = LIP_REST_GAP * np.clip(1.0 - (thetas[column] / thetas[corner]) ** 2, 0.0, 1.0)
     arc = arc - lip_side * gap
     arc_closed = arc_closed - lip_side * gap
-    return Skin(profiles, rows, column, row, arc, arc_closed, faces, mouth, eye_l, eye_r,
-                lid_side, lip_side)
+    return Skin(profiles, column, row, arc, arc_closed, faces, mouth, eye_l, eye_r, lip_side)
+
+
+def _lid_opening(thetas, column, row, arc, line, eyes, ia, ib):
+    """Arc-length shift of every skin vertex that opens the eyes: the upper lid row moves up
+    by an almond-shaped amount, the lower one down, and the skin beyond each follows with a
+    falloff (slow enough that rows never cross)."""
+    in_eye = np.isin(column, np.concatenate([eye.columns for eye in eyes]))
+    theta = thetas[column]
+    up_open = UPPER_LID_OPENING * _almond(theta, thetas[ia], thetas[ib], 0.85) * in_eye
+    low_open = LOWER_LID_OPENING * _almond(theta, thetas[ia], thetas[ib], 1.25) * in_eye
+    is_lower_copy = np.zeros(len(column), dtype=bool)
+    for eye in eyes:
+        is_lower_copy[eye.lower[1:-1]] = True
+    above = (row < EYE_ROW) | ((row == EYE_ROW) & ~is_lower_copy)
+    dist = np.abs(arc - line)
+
+    def follow(opening):
+        reach = LID_FALLOFF * np.maximum(opening, 1e-9)
+        return opening * np.clip(1.0 - dist / reach, 0.0, 1.0) ** 2
+
+    return np.where(above, -follow(up_open), follow(low_open))
