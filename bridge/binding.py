@@ -20,6 +20,13 @@ parent when that is an armature. The neck bone is `neck_bone` when given, else t
 named (exactly, then ignoring case) one of NECK_BONE_NAMES, else the bone containing "neck"
 (any case) that is closest to the root of the hierarchy.
 
+FLAME layouts (engine.flame_layout) also carry the jaw rotation (jaw_rot_x/y/z): those channels
+bind to the armature's jaw bone (found like the neck bone, among JAW_BONE_NAMES / "jaw"), never
+to shape keys, and are written as that bone's rotation in its own rotation mode. FLAME heads
+built by character/flame_head.py and by the official FLAME add-on (mesh FLAME-<gender>,
+Exp1..ExpK keys, parented to an armature with bones root, neck, jaw, left_eye, right_eye) bind
+this way with no settings; flame_head_mesh() finds the mesh when its armature is selected.
+
 A Binding holds live bpy references: make a new one per operation (undo and file loads
 invalidate them).
 """
@@ -32,6 +39,7 @@ import bpy
 
 from ..engine.channels import ChannelLayout
 from ..engine.errors import UserError
+from ..engine.flame_layout import JAW_CHANNELS, expression_name, jaw_columns
 
 NECK_BONE_NAMES: tuple[str, ...] = (
     "neck",  # FLAME add-on, 3DiFACE demo head, Rigify control rig
@@ -48,6 +56,16 @@ NECK_BONE_NAMES: tuple[str, ...] = (
     "c_neck.x",  # Auto-Rig Pro
     "DEF-neck",
     "ORG-neck",
+)
+
+JAW_BONE_NAMES: tuple[str, ...] = (
+    "jaw",  # FLAME add-on, 3DiFACE FLAME heads, Rigify
+    "Jaw",
+    "jaw_01",
+    "CC_Base_JawRoot",  # Character Creator / iClone
+    "mixamorig:Jaw",
+    "DEF-jaw",
+    "ORG-jaw",
 )
 
 # A lower-case "left"/"right" or a bare letter counts only after a separator or a camel-case
@@ -98,21 +116,45 @@ def find_armature(mesh_obj: bpy.types.Object) -> bpy.types.Object | None:
     return parent if parent is not None and parent.type == "ARMATURE" else None
 
 
-def find_neck_bone(armature_obj: bpy.types.Object) -> str | None:
-    """The name of the armature's neck bone, or None (search order in the module docstring)."""
+def _find_bone(armature_obj: bpy.types.Object, known_names: tuple[str, ...], word: str) -> str | None:
+    """A known name (exactly, then ignoring case), else the bone containing `word` nearest the root."""
     bones = armature_obj.data.bones
     names = [bone.name for bone in bones]
-    for candidate in NECK_BONE_NAMES:
+    for candidate in known_names:
         if candidate in names:
             return candidate
     folded = {name.casefold(): name for name in names}
-    for candidate in NECK_BONE_NAMES:
+    for candidate in known_names:
         if candidate.casefold() in folded:
             return folded[candidate.casefold()]
-    necks = [bone for bone in bones if "neck" in bone.name.casefold()]
-    if not necks:
+    matches = [bone for bone in bones if word in bone.name.casefold()]
+    if not matches:
         return None
-    return min(necks, key=lambda bone: len(bone.parent_recursive)).name
+    return min(matches, key=lambda bone: len(bone.parent_recursive)).name
+
+
+def find_neck_bone(armature_obj: bpy.types.Object) -> str | None:
+    """The name of the armature's neck bone, or None (search order in the module docstring)."""
+    return _find_bone(armature_obj, NECK_BONE_NAMES, "neck")
+
+
+def find_jaw_bone(armature_obj: bpy.types.Object) -> str | None:
+    """The name of the armature's jaw bone, or None (searched like the neck bone)."""
+    return _find_bone(armature_obj, JAW_BONE_NAMES, "jaw")
+
+
+def flame_head_mesh(obj: bpy.types.Object | None) -> bpy.types.Object | None:
+    """The FLAME head mesh for a selected mesh or armature: a mesh with an Exp1 shape key whose
+    armature has a jaw bone (ours and the official add-on's); None when `obj` is neither."""
+    if obj is None:
+        return None
+    candidates = [obj] if obj.type == "MESH" else list(obj.children) if obj.type == "ARMATURE" else []
+    for mesh_obj in candidates:
+        key = mesh_obj.data.shape_keys if mesh_obj.type == "MESH" else None
+        armature = find_armature(mesh_obj) if key is not None else None
+        if armature is not None and expression_name(0) in key.key_blocks and find_jaw_bone(armature) is not None:
+            return mesh_obj
+    return None
 
 
 @dataclass
@@ -121,7 +163,8 @@ class Binding:
 
     face_targets[i] is the shape key name for layout.face[i], or None when unmapped.
     neck_bone is the pose bone driven by the head channels (None when unmapped) and
-    rotation_mode that bone's rotation mode when the binding was made.
+    rotation_mode that bone's rotation mode when the binding was made; jaw_bone and
+    jaw_rotation_mode likewise for a FLAME layout's jaw channels (face_targets None there).
     """
 
     mesh_obj: bpy.types.Object
@@ -132,21 +175,39 @@ class Binding:
     neck_bone: str | None = None
     rotation_mode: str | None = None
     notes: list[str] = field(default_factory=list)
+    jaw_bone: str | None = None
+    jaw_rotation_mode: str | None = None
 
     @property
     def has_head(self) -> bool:
         return self.neck_bone is not None
 
     @property
+    def has_jaw(self) -> bool:
+        return self.jaw_bone is not None
+
+    @property
+    def drives_armature(self) -> bool:
+        return self.has_head or self.has_jaw
+
+    @property
+    def jaw_columns(self) -> tuple[int, int, int] | None:
+        """Face columns of the jaw rotation (x, y, z) when the jaw bone is bound."""
+        return jaw_columns(self.layout) if self.has_jaw else None
+
+    def _face_driven(self, column: int) -> bool:
+        return self.face_targets[column] is not None or (self.has_jaw and column in self.jaw_columns)
+
+    @property
     def mapped(self) -> list[str]:
         """Layout channel names that drive something on this character."""
-        face = [name for name, target in zip(self.layout.face, self.face_targets) if target is not None]
+        face = [name for i, name in enumerate(self.layout.face) if self._face_driven(i)]
         return face + (list(self.layout.head) if self.has_head else [])
 
     @property
     def missing(self) -> list[str]:
         """Layout channel names with nothing to drive on this character."""
-        face = [name for name, target in zip(self.layout.face, self.face_targets) if target is None]
+        face = [name for i, name in enumerate(self.layout.face) if not self._face_driven(i)]
         return face + ([] if self.has_head else list(self.layout.head))
 
     @property
@@ -160,9 +221,14 @@ class Binding:
         renamed = [f"{name} -> {target}" for name, target in zip(self.layout.face, self.face_targets) if target not in (None, name)]
         if renamed:
             lines.append("Matched by similar name: " + ", ".join(renamed) + ".")
-        missing_face = [name for name, target in zip(self.layout.face, self.face_targets) if target is None]
+        missing_face = [name for i, name in enumerate(self.layout.face)
+                        if not self._face_driven(i) and name not in JAW_CHANNELS]
         if missing_face:
             lines.append("Missing shape keys: " + ", ".join(missing_face) + ".")
+        if self.has_jaw:
+            lines.append(f"Jaw bone: {self.armature_obj.name} / {self.jaw_bone} ({self.jaw_rotation_mode}).")
+        elif jaw_columns(self.layout) is not None:
+            lines.append("Jaw bone: not found, jaw rotation will not be applied.")
         if self.has_head:
             lines.append(f"Neck bone: {self.armature_obj.name} / {self.neck_bone} ({self.rotation_mode}).")
         else:
@@ -196,11 +262,13 @@ def bind_character(
         raise UserError(f"'{mesh_obj.name}' has no shape keys to animate.")
 
     key_names = [block.name for block in key.key_blocks if block != key.reference_key]
-    face_targets = tuple(match_shape_key(channel, key_names) for channel in layout.face)
+    jaw = jaw_columns(layout) or ()
+    face_targets = tuple(None if column in jaw else match_shape_key(channel, key_names)
+                         for column, channel in enumerate(layout.face))
 
     notes: list[str] = []
     armature_obj = armature_obj if armature_obj is not None else find_armature(mesh_obj)
-    bone_name = rotation_mode = None
+    bone_name = rotation_mode = jaw_bone = jaw_mode = None
     if armature_obj is not None:
         if armature_obj.type != "ARMATURE":
             raise UserError(f"'{armature_obj.name}' is not an armature.")
@@ -212,8 +280,12 @@ def bind_character(
             bone_name = neck_bone or find_neck_bone(armature_obj)
             if bone_name is not None:
                 rotation_mode = armature_obj.pose.bones[bone_name].rotation_mode
+            jaw_bone = find_jaw_bone(armature_obj) if jaw else None
+            if jaw_bone is not None:
+                jaw_mode = armature_obj.pose.bones[jaw_bone].rotation_mode
 
-    binding = Binding(mesh_obj, key, layout, face_targets, armature_obj, bone_name, rotation_mode, notes)
-    if not binding.mapped_face and not binding.has_head:
+    binding = Binding(mesh_obj, key, layout, face_targets, armature_obj, bone_name, rotation_mode, notes,
+                      jaw_bone, jaw_mode)
+    if not binding.mapped_face and not binding.drives_armature:
         raise UserError(f"None of the model's {len(layout.face)} channels match a shape key or bone of '{mesh_obj.name}'.")
     return binding

@@ -9,7 +9,9 @@ Editing semantics (DESIGN.md): for a regeneration of [range_a, range_b], frames 
 range are known; inside it, every key of the animator's is a constraint: a key not typed
 GENERATED, or a generated key whose value or frame they changed (Blender keeps the GENERATED
 type when a key is keyed again, see generated.py). Face constraints are per channel, head
-constraints per frame (a key on any neck rotation curve constrains the whole rotation).
+constraints per frame (a key on any neck rotation curve constrains the whole rotation). A FLAME
+layout's jaw channels are read from the jaw bone and constrained like the neck: a key on any
+jaw rotation curve constrains all three jaw channels on that frame.
 A key at a fractional frame constrains the nearest scene frame (halves round up), with the
 value the animation has at that frame.
 """
@@ -40,35 +42,49 @@ def face_curves(binding: Binding) -> list[tuple[int, bpy.types.FCurve | None]]:
     return [(column, curves.get((fcurve_io.shape_key_data_path(name), 0))) for column, name in binding.mapped_face]
 
 
+def bone_rotation_curves(binding: Binding, bone: str, mode: str) -> list[bpy.types.FCurve | None]:
+    """A bone's rotation curves for rotation mode `mode` (None where a curve is missing)."""
+    curves = action_compat.fcurves_by_target(action_compat.assigned_channelbag(binding.armature_obj))
+    prop, width = rotations.pose_property(mode)
+    path = fcurve_io.pose_bone_data_path(bone, prop)
+    return [curves.get((path, index)) for index in range(width)]
+
+
 def neck_curves(binding: Binding) -> list[bpy.types.FCurve | None]:
     """The neck bone's rotation curves for its rotation mode (None where a curve is missing)."""
-    if not binding.has_head:
-        return []
-    curves = action_compat.fcurves_by_target(action_compat.assigned_channelbag(binding.armature_obj))
-    prop, width = rotations.pose_property(binding.rotation_mode)
-    path = fcurve_io.pose_bone_data_path(binding.neck_bone, prop)
-    return [curves.get((path, index)) for index in range(width)]
+    return bone_rotation_curves(binding, binding.neck_bone, binding.rotation_mode) if binding.has_head else []
+
+
+def jaw_curves(binding: Binding) -> list[bpy.types.FCurve | None]:
+    """The jaw bone's rotation curves for its rotation mode (empty when no jaw is bound)."""
+    return bone_rotation_curves(binding, binding.jaw_bone, binding.jaw_rotation_mode) if binding.has_jaw else []
+
+
+def _bone_axis_angle(binding: Binding, bone: str, mode: str, frames: np.ndarray) -> np.ndarray:
+    """(T, 3) axis-angle rotation of a pose bone on every frame (its static value where unkeyed)."""
+    prop, _ = rotations.pose_property(mode)
+    static = getattr(binding.armature_obj.pose.bones[bone], prop)
+    values = np.stack([fcurve_io.sample_fcurve(fcurve, frames, static[index])
+                       for index, fcurve in enumerate(bone_rotation_curves(binding, bone, mode))], axis=1)
+    return rotations.mode_to_axis_angle(values, mode)
 
 
 def read_motion(binding: Binding, frame_start: int, frame_end: int, *, scene: bpy.types.Scene | None = None) -> Motion:
     """The character's current animation on every scene frame of frame_start..frame_end.
 
-    Unbound face channels read 0; without a neck bone the head reads 0 (no rotation).
+    Unbound face channels read 0; without a neck bone the head reads 0 (no rotation). A bound
+    jaw fills the layout's jaw channels (axis-angle in the jaw bone's rest frame).
     """
     scene = scene or bpy.context.scene
     frames = frame_grid(frame_start, frame_end)
     face = np.zeros((len(frames), len(binding.layout.face)), np.float32)
     for (column, fcurve), (_, key_name) in zip(face_curves(binding), binding.mapped_face):
         face[:, column] = fcurve_io.sample_fcurve(fcurve, frames, binding.key.key_blocks[key_name].value)
+    if binding.has_jaw:
+        face[:, list(binding.jaw_columns)] = _bone_axis_angle(binding, binding.jaw_bone, binding.jaw_rotation_mode, frames)
     head = np.zeros((len(frames), 3), np.float32)
     if binding.has_head:
-        prop, _ = rotations.pose_property(binding.rotation_mode)
-        static = getattr(binding.armature_obj.pose.bones[binding.neck_bone], prop)
-        values = np.stack(
-            [fcurve_io.sample_fcurve(fcurve, frames, static[index]) for index, fcurve in enumerate(neck_curves(binding))],
-            axis=1,
-        )
-        head[:] = rotations.mode_to_axis_angle(values, binding.rotation_mode)
+        head[:] = _bone_axis_angle(binding, binding.neck_bone, binding.rotation_mode, frames)
     return Motion(fps=scene_fps(scene), face=face, head=head)
 
 
@@ -98,11 +114,17 @@ def read_constraints(
     for column, fcurve in face_curves(binding):
         constraints.face_mask[~inside, column] = True
         constraints.face_mask[_keyed_positions(fcurve, face_record, frames, inside), column] = True
+    armature_record = generated.recorded_curves(
+        action_compat.assigned_action(binding.armature_obj) if binding.drives_armature else None)
     if binding.has_head:
-        head_record = generated.recorded_curves(action_compat.assigned_action(binding.armature_obj))
         constraints.head_mask[~inside] = True
         for fcurve in neck_curves(binding):
-            constraints.head_mask[_keyed_positions(fcurve, head_record, frames, inside)] = True
+            constraints.head_mask[_keyed_positions(fcurve, armature_record, frames, inside)] = True
+    if binding.has_jaw:
+        jaw_known = ~inside
+        for fcurve in jaw_curves(binding):
+            jaw_known[_keyed_positions(fcurve, armature_record, frames, inside)] = True
+        constraints.face_mask[:, list(binding.jaw_columns)] = jaw_known[:, None]
     return constraints
 
 

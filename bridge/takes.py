@@ -1,7 +1,8 @@
 """Takes: each generated result is a new Action, switched on by assigning it; nothing else is touched.
 
 A take has a KEY slot (the character's shape-key datablock) and, when the binding has a neck
-bone, an OBJECT slot (the armature), in one layer with one keyframe strip. Bound channels get
+or jaw bone, an OBJECT slot (the armature), in one layer with one keyframe strip. A FLAME
+layout's jaw channels become the jaw bone's rotation curves in that slot. Bound channels get
 one Bezier key (auto-clamped handles) per scene frame, typed GENERATED, and the generated
 values are recorded on the action (generated.py) to recognise keys the animator edits later.
 When the take is made from a parent take, the parent's animator keys become keys of type
@@ -80,9 +81,9 @@ def write_take(
         key_slot = action.slots.new(id_type="KEY", name=binding.key.name)
         written = _write_face(binding, motion, frames, action, key_slot, parent, parent_record)
         arm_slot = None
-        if binding.has_head:
+        if binding.drives_armature:
             arm_slot = action.slots.new(id_type="OBJECT", name=binding.armature_obj.name)
-            written += _write_head(binding, motion, frames, action, arm_slot, parent, parent_record)
+            written += _write_bones(binding, motion, frames, action, arm_slot, parent, parent_record)
         generated.record_generated(action, start_frame, written)
         action[TAKE_PROPERTY] = _take_info(binding, motion, start_frame, metadata, parent)
     except Exception:
@@ -172,7 +173,7 @@ def _take_info(binding: Binding, motion: Motion, start_frame: float, metadata: d
         "replaced_key_action": action_compat.assigned_action(binding.key),
         "parent": parent,
     }
-    if binding.has_head:
+    if binding.drives_armature:
         pointers["armature"] = binding.armature_obj
         pointers["replaced_armature_action"] = action_compat.assigned_action(binding.armature_obj)
     info.update({k: v for k, v in pointers.items() if v is not None})  # ID properties cannot hold None
@@ -246,23 +247,30 @@ def _write_face(binding, motion, frames, action, slot, parent, parent_record) ->
     return written
 
 
-def _write_head(binding, motion, frames, action, slot, parent, parent_record) -> list:
-    """Write the neck rotation curves; returns (data_path, index, values) of each for the record."""
+def _write_bones(binding, motion, frames, action, slot, parent, parent_record) -> list:
+    """Write the neck (head channels) and jaw (FLAME jaw channels) rotation curves that the
+    binding drives; returns (data_path, index, values) of each for the record."""
     channelbag = action_compat.new_keyframe_channelbag(action, slot)
     parent_curves = _parent_curves(parent, "OBJECT", binding.armature_obj)
-    prop, width = rotations.pose_property(binding.rotation_mode)
-    path = fcurve_io.pose_bone_data_path(binding.neck_bone, prop)
-    # float32 first: the record must hold exactly the values the keys store.
-    values = rotations.axis_angle_to_mode(motion.head, binding.rotation_mode).astype(np.float32)
+    bones = []
+    if binding.has_head:
+        bones.append((binding.neck_bone, binding.rotation_mode, motion.head))
+    if binding.has_jaw:
+        bones.append((binding.jaw_bone, binding.jaw_rotation_mode, motion.face[:, list(binding.jaw_columns)]))
     written = []
-    for index in range(width):
-        fcurve = action_compat.new_fcurve(channelbag, path, index, binding.neck_bone)
-        key_types = _carried_key_types(parent_curves, parent_record, (path, index), frames)
-        fcurve_io.write_keys(fcurve, frames, values[:, index], key_types)
-        written.append((path, index, values[:, index]))
-    # The take owns the neck's rotation outright: curves for its other rotation modes are dropped.
-    neck_rotation_paths = {fcurve_io.pose_bone_data_path(binding.neck_bone, p) for p in _ROTATION_PROPERTIES}
-    _carry_unbound_curves(binding.armature_obj, channelbag, set(), neck_rotation_paths)
+    for bone, mode, axis_angles in bones:
+        prop, width = rotations.pose_property(mode)
+        path = fcurve_io.pose_bone_data_path(bone, prop)
+        # float32 first: the record must hold exactly the values the keys store.
+        values = rotations.axis_angle_to_mode(axis_angles, mode).astype(np.float32)
+        for index in range(width):
+            fcurve = action_compat.new_fcurve(channelbag, path, index, bone)
+            key_types = _carried_key_types(parent_curves, parent_record, (path, index), frames)
+            fcurve_io.write_keys(fcurve, frames, values[:, index], key_types)
+            written.append((path, index, values[:, index]))
+    # The take owns these bones' rotations outright: curves for their other rotation modes are dropped.
+    rotation_paths = {fcurve_io.pose_bone_data_path(bone, p) for bone, _, _ in bones for p in _ROTATION_PROPERTIES}
+    _carry_unbound_curves(binding.armature_obj, channelbag, set(), rotation_paths)
     return written
 
 

@@ -5,6 +5,7 @@ from ..registration import collect_classes
 SUBMODULES = (
     "dependencies",
     "demo_head",
+    "flame_head",
 )
 
 classes = collect_classes(__name__, SUBMODULES)

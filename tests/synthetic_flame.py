@@ -92,6 +92,7 @@ def synthetic_flame(small: bool = False, seed: int = 0) -> dict:
     y, z = v[hv, 1], v[hv, 2]
     root_w = _smoothstep((-0.07 - y) / 0.02)
     jaw_w = _smoothstep((MOUTH_Y - y) / 0.02) * _smoothstep((z - JAW_Z) / 0.03) * (1 - root_w)
+    root_w, jaw_w = (np.where(w < 1e-3, 0.0, w) for w in (root_w, jaw_w))  # exact zeros, as FLAME's
     weights[hv, 0], weights[hv, 2] = root_w, jaw_w
     weights[hv, 1] = 1 - root_w - jaw_w
     for joint, idx in zip((3, 4), eye_ranges):
