@@ -10,7 +10,7 @@
   python -m engine train --data DIR --out MODEL_DIR [--config configs/X.json [--small]]
                          [--dataset vocaset|hdtf|corpus] [--part face|head] [--steps N] ...
   python -m engine evaluate --model DIR --data DIR [--dataset ...] [--clips N] [--samples K]
-                            [--steps N] [--lips FILE] [--out FILE.json]
+                            [--steps N] [--lips FILE] [--flame FILE] [--out FILE.json]
 """
 from __future__ import annotations
 
@@ -96,10 +96,9 @@ def _train(args) -> int:
     kind = args.dataset or recipe.dataset or detect_dataset(args.data)
     out = Path(args.out)
     continued = _existing_model(out)
-    max_clips = args.max_clips if args.max_clips is not None else recipe.data.get("max_clips")
+    data = {**recipe.data, **({"max_clips": args.max_clips} if args.max_clips is not None else {})}
     train_clips, val_clips, styles, layout = training_data(
-        kind, args.data, part, max_clips, recipe.data.get("smooth_sigma"),
-        styles=continued.styles if continued else None)
+        kind, args.data, part, data, styles=continued.styles if continued else None, flame=_flame(args))
     model = continued or _new_model(args, part, styles, layout, recipe.model)
     if part == "face" and tuple(model.layout.face) != tuple(layout.face):
         raise UserError(f"The model in {out} has other face channels than the {kind} data; train into a new folder.")
@@ -112,6 +111,15 @@ def _train(args) -> int:
         model.head_norm = paper_pose_normaliser()
     print(json.dumps(trainer.run()))
     return 0
+
+
+def _flame(args):
+    """The user's FLAME model when --flame names one (for FLAME-space VOCASET and its metrics)."""
+    if args.flame is None:
+        return None
+    from .flame import load_flame
+
+    return load_flame(args.flame)
 
 
 def _existing_model(out: Path):
@@ -146,7 +154,7 @@ def _evaluate(args) -> int:
         torch.set_num_threads(args.threads)
     model = load_model(args.model)
     kind = args.dataset or detect_dataset(args.data)
-    data = load_eval_data(kind, args.data, args.clips, args.lips)
+    data = load_eval_data(kind, args.data, args.clips, args.lips, _flame(args), model.layout)
     try:
         tables = tuple(int(t) for t in args.tables.split(","))
     except ValueError:
@@ -188,6 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--dataset", choices=DATASET_KINDS, default=None, help="default: the recipe's, else detected")
     t.add_argument("--max-clips", type=int, default=None, help="train on the first N sequences only")
     t.add_argument("--wav2vec2", type=Path, default=None, help="local wav2vec2-base-960h folder for the encoder")
+    t.add_argument("--flame", type=Path, default=None, help="your FLAME model file, for FLAME-space VOCASET recipes")
     # None = not given: the recipe's value, else TrainConfig's default, applies.
     t.add_argument("--part", choices=["face", "head"], default=None)
     t.add_argument("--steps", type=int, default=None)
@@ -214,6 +223,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--style", default=None)
     e.add_argument("--lips", type=Path, default=None,
                    help="lip regions for vertex data: a JSON file or FLAME_masks.pkl (see engine/vocaset.py)")
+    e.add_argument("--flame", type=Path, default=None,
+                   help="your FLAME model file: decodes FLAME-space faces for the vertex metrics")
     e.add_argument("--tables", default="1,4")
     e.add_argument("--out", type=Path, default=None, help="also write the numbers as JSON")
     e.add_argument("--threads", type=int, default=0)

@@ -79,7 +79,8 @@ class EvalSequence:
     samples: np.ndarray
     face: np.ndarray | None
     head: np.ndarray | None
-    template: np.ndarray | None = None  # (V, 3) metres, vertex layouts
+    template: np.ndarray | None = None  # (V, 3) metres: the neutral mesh the displacements are from
+    reference: np.ndarray | None = None  # (T, 3V) recorded displacements when `face` holds fitted parameters
 
     @property
     def n_frames(self) -> int:
@@ -92,8 +93,9 @@ class EvalData:
     sequences: list[EvalSequence]
     layout: ChannelLayout | None  # the data's face channels; None when it has no face
     editing: list[int]  # indices of the sequences Table 4 uses
-    lips: object = None  # vocaset.LipRegions for vertex data
+    lips: object = None  # vocaset.LipRegions (FLAME topology) for vertex and FLAME data
     notes: list[str] = field(default_factory=list)
+    flame: object = None  # engine.flame.FlameModel decoding FLAME-space faces
 
 
 def detect_dataset(folder: str | Path) -> str:
@@ -114,10 +116,21 @@ def detect_dataset(folder: str | Path) -> str:
                     "pass --dataset to say which it should be.")
 
 
-def load_eval_data(kind: str, folder: str | Path, limit: int | None = None, lips_file=None) -> EvalData:
+def load_eval_data(kind: str, folder: str | Path, limit: int | None = None, lips_file=None, flame=None,
+                   face_layout: ChannelLayout | None = None) -> EvalData:
+    """The test split of a dataset on the model grid.
+
+    `flame` (engine.flame.FlameModel) decodes FLAME-space faces for the vertex metrics; with a
+    FLAME `face_layout`, VOCASET's recorded displacements are fitted into that layout (the
+    ground truth of the lip metrics stays the recording). `lips_file` defaults to a
+    lip_regions.json or FLAME_masks.pkl inside a VOCASET folder.
+    """
+    folder = Path(folder)
     if kind == "vocaset":
-        return _vocaset_data(Path(folder), limit, lips_file)
-    if kind == "hdtf":
+        data = _vocaset_data(folder, limit, flame, face_layout)
+        if lips_file is None:
+            lips_file = next((folder / n for n in ("lip_regions.json", "FLAME_masks.pkl") if (folder / n).is_file()), None)
+    elif kind == "hdtf":
         from . import hdtf
         from .flame_layout import flame_layout
 
@@ -126,9 +139,9 @@ def load_eval_data(kind: str, folder: str | Path, limit: int | None = None, lips
             raise UserError(f"The HDTF folder {folder} holds no test sequences.")
         face = seqs[0].face
         layout = flame_layout(face.shape[1] - 3) if face is not None else None
-        return EvalData("hdtf", [EvalSequence(q.name, q.name, q.samples, q.face, q.pose) for q in seqs],
+        data = EvalData("hdtf", [EvalSequence(q.name, q.name, q.samples, q.face, q.pose) for q in seqs],
                         layout, list(range(len(seqs))))
-    if kind == "corpus":
+    elif kind == "corpus":
         from .datasets import corpus_files, load_split
 
         manifest, _ = corpus_files(folder)
@@ -137,64 +150,104 @@ def load_eval_data(kind: str, folder: str | Path, limit: int | None = None, lips
             raise UserError(f"The corpus in {folder} has no test utterances.")
         channels = manifest.get("face_channels")
         layout = ChannelLayout("arkit", tuple(channels)) if channels else ARKIT_LAYOUT
-        return EvalData("corpus", [EvalSequence(u.path.stem, u.voice, u.samples, u.face, u.head) for u in utterances],
+        data = EvalData("corpus", [EvalSequence(u.path.stem, u.voice, u.samples, u.face, u.head) for u in utterances],
                         layout, list(range(len(utterances))))
-    raise UserError(f"Unknown dataset kind {kind!r} (known: {', '.join(DATASET_KINDS)}).")
+    else:
+        raise UserError(f"Unknown dataset kind {kind!r} (known: {', '.join(DATASET_KINDS)}).")
+    data.flame = flame
+    if data.layout is not None and data.layout.kind in ("vertex", "flame"):
+        from .vocaset import load_lip_regions
+
+        data.lips = load_lip_regions(lips_file) if lips_file is not None else None
+        if data.lips is None:
+            data.notes.append("No lip region file (--lips): LVE, FDD, Div^L and Lip-Sync need FLAME's lip vertices.")
+        elif data.lips.upper_inner is None:
+            data.notes.append("The lip region file has no inner-lip midpoints: Lip-Sync (aperture DTW) is not available.")
+        if data.layout.kind == "flame" and flame is None:
+            data.notes.append("No FLAME model (--flame): FLAME-space faces cannot be decoded for the lip metrics.")
+    return data
 
 
-def _vocaset_data(folder: Path, limit: int | None, lips_file) -> EvalData:
+def _vocaset_data(folder: Path, limit: int | None, flame, face_layout: ChannelLayout | None) -> EvalData:
     from . import vocaset
 
     seqs = vocaset.load_sequences(folder, "test", limit)
     if not seqs:
         raise UserError(f"The VOCASET folder {folder} holds no sequences of the test subjects.")
+    in_flame = face_layout is not None and face_layout.kind == "flame"
+    if in_flame and flame is None:
+        raise UserError("A FLAME-space model is evaluated on VOCASET through the FLAME fit: pass --flame FILE.")
+    out = []
+    for q in seqs:
+        face = vocaset.flame_face(q.displacements, flame, face_layout) if in_flame else q.displacements
+        out.append(EvalSequence(q.name, q.subject, q.samples, face, None, q.template,
+                                q.displacements if in_flame else None))
     notes = []
-    if lips_file is None:
-        lips_file = next((folder / n for n in ("lip_regions.json", "FLAME_masks.pkl") if (folder / n).is_file()), None)
-    lips = vocaset.load_lip_regions(lips_file) if lips_file is not None else None
-    if lips is None:
-        notes.append("No lip region file (--lips): LVE, FDD, Div^L and Lip-Sync need FLAME's lip vertices.")
-    elif lips.upper_inner is None:
-        notes.append("The lip region file has no inner-lip midpoints: Lip-Sync (aperture DTW) is not available.")
     editing = [i for i, q in enumerate(seqs) if q.subject == vocaset.TABLE4_SUBJECT]
     if not editing:
         editing = list(range(len(seqs)))
         notes.append(f"No sequence of {vocaset.TABLE4_SUBJECT} selected: Table 4 uses all test sequences.")
-    return EvalData("vocaset", [EvalSequence(q.name, q.subject, q.samples, q.displacements, None, q.template)
-                                for q in seqs], vocaset.VERTEX_LAYOUT, editing, lips, notes)
+    return EvalData("vocaset", out, face_layout if in_flame else vocaset.VERTEX_LAYOUT, editing, notes=notes)
 
 
 # --- lip geometry per layout ---------------------------------------------------------------------
 
+@dataclass
+class FaceView:
+    """What the lip metrics read from one face sequence; None where the layout cannot say."""
+
+    aperture: np.ndarray | None = None  # (T,) mm
+    vertices: np.ndarray | None = None  # (T, V, 3) mm
+    displacements: np.ndarray | None = None  # (T, V, 3) mm, from the neutral template
+
+
 class LipGeometry:
-    """Lip aperture (mm), vertices (mm) and upper-face displacements (mm) from face channels."""
+    """From face channels to lip aperture, vertices and displacements (mm).
 
-    def __init__(self, layout: ChannelLayout, lips=None):
-        self.layout, self.lips = layout, lips
-        self.div_basis = "lip vertices" if layout.kind == "vertex" and lips is not None else "aperture"
+    vertex: the channels are the displacements; flame: decoded with the user's FLAME model
+    (displacements = decode(expression, jaw) - its template, put on the sequence's template);
+    arkit: only the aperture proxy. Vertex-based measures need the lip regions.
+    """
 
-    def aperture(self, face: np.ndarray, seq: EvalSequence) -> np.ndarray | None:
+    def __init__(self, layout: ChannelLayout, lips=None, flame=None):
+        self.layout, self.lips, self.flame = layout, lips, flame
+        meshes = (layout.kind == "vertex" or (layout.kind == "flame" and flame is not None)) and lips is not None
+        self.meshes = meshes
+        self.div_basis = "lip vertices" if meshes else "aperture" if layout.kind == "arkit" else None
+
+    def view(self, seq: EvalSequence, face: np.ndarray | None = None) -> FaceView:
+        """The view of `face`, or of the ground truth when face is None."""
         if self.layout.kind == "arkit":
             from .phonemes import lip_aperture_proxy
 
-            return lip_aperture_proxy(face, self.layout.face).astype(np.float64)
-        if self.layout.kind == "vertex" and self.lips is not None:
-            return self.lips.aperture_mm(seq.template[None] + _as_vertices(face))
-        return None
+            values = seq.face if face is None else face
+            return FaceView(aperture=lip_aperture_proxy(values, self.layout.face).astype(np.float64))
+        if not self.meshes:
+            return FaceView()
+        if face is None and seq.reference is not None:
+            disp = _as_vertices(seq.reference)
+        else:
+            disp = self._displacements(seq.face if face is None else face)
+        template = seq.template if seq.template is not None else self.flame.v_template
+        vertices = template[None] + disp
+        aperture = self.lips.aperture_mm(vertices)
+        return FaceView(aperture, vertices * 1000.0, disp * 1000.0)
 
-    def vertices_mm(self, face: np.ndarray, seq: EvalSequence) -> np.ndarray | None:
-        if self.layout.kind != "vertex" or self.lips is None:
-            return None
-        return (seq.template[None] + _as_vertices(face)) * 1000.0
+    def _displacements(self, face: np.ndarray) -> np.ndarray:
+        if self.layout.kind == "vertex":
+            return _as_vertices(face)
+        from .flame import decode
+        from .flame_layout import split_face
 
-    def lip_diversity_values(self, face: np.ndarray, seq: EvalSequence) -> np.ndarray | None:
+        expression, jaw = split_face(self.layout, face)
+        return decode(self.flame, expression, jaw=jaw) - self.flame.v_template[None]
+
+    def lip_diversity_values(self, view: FaceView) -> np.ndarray | None:
         """Per-frame values Div^L compares: (T * L, 3) lip vertices (so the distance is per
         vertex, mm) or (T, 1) aperture."""
-        vertices = self.vertices_mm(face, seq)
-        if vertices is not None:
-            return vertices[:, self.lips.lips].reshape(-1, 3)
-        aperture = self.aperture(face, seq)
-        return None if aperture is None else aperture[:, None]
+        if view.vertices is not None:
+            return view.vertices[:, self.lips.lips].reshape(-1, 3)
+        return None if view.aperture is None else view.aperture[:, None]
 
 
 def _as_vertices(face: np.ndarray) -> np.ndarray:
@@ -250,8 +303,8 @@ def generate(model, seq: EvalSequence, constraints: Constraints, guidance: float
 class Scores:
     """Accumulates one condition's metrics over sequences and their K samples."""
 
-    def __init__(self, geometry: LipGeometry | None, lips=None):
-        self.geometry, self.lips = geometry, lips
+    def __init__(self, geometry: LipGeometry | None):
+        self.geometry = geometry
         self.values: dict[str, list[float]] = {c: [] for c in COLUMNS}
         self.lve_frames: list[int] = []
 
@@ -265,24 +318,21 @@ class Scores:
                 self.values["div_h"].append(metrics.diversity(np.stack([t.head for t in takes])))
 
     def _add_face(self, seq: EvalSequence, takes: list[Motion]) -> None:
-        g = self.geometry
-        gt_aperture = g.aperture(seq.face, seq)
-        if gt_aperture is not None:
-            self.values["lip_sync"].append(float(np.mean(
-                [metrics.lip_sync_dtw(gt_aperture, g.aperture(t.face, seq)) for t in takes])))
-        gt_vertices = g.vertices_mm(seq.face, seq)
-        if gt_vertices is not None:
-            for take in takes:
-                pred = g.vertices_mm(take.face, seq)
-                self.values["lve_sq"].append(metrics.lve_squared(gt_vertices, pred, self.lips.lips))
-                self.values["lve"].append(metrics.lve_plain(gt_vertices, pred, self.lips.lips))
+        g, lips = self.geometry, self.geometry.lips
+        truth = g.view(seq)
+        views = [g.view(seq, t.face) for t in takes]
+        if truth.aperture is not None:
+            self.values["lip_sync"].append(float(np.mean([metrics.lip_sync_dtw(truth.aperture, v.aperture)
+                                                          for v in views])))
+        if truth.vertices is not None:
+            for view in views:
+                self.values["lve_sq"].append(metrics.lve_squared(truth.vertices, view.vertices, lips.lips))
+                self.values["lve"].append(metrics.lve_plain(truth.vertices, view.vertices, lips.lips))
                 self.lve_frames.append(seq.n_frames)
-                if self.lips.upper_face is not None:
-                    self.values["fdd"].append(metrics.fdd([seq.face * 1000.0], [take.face * 1000.0], self.lips.upper_face))
-        if len(takes) >= 2:
-            per_take = [g.lip_diversity_values(t.face, seq) for t in takes]
-            if per_take[0] is not None:
-                self.values["div_l"].append(metrics.diversity(np.stack(per_take)))
+                if lips.upper_face is not None:
+                    self.values["fdd"].append(metrics.fdd([truth.displacements], [view.displacements], lips.upper_face))
+        if len(views) >= 2 and g.lip_diversity_values(views[0]) is not None:
+            self.values["div_l"].append(metrics.diversity(np.stack([g.lip_diversity_values(v) for v in views])))
 
     def summary(self) -> dict[str, float | None]:
         out = {}
@@ -316,14 +366,14 @@ def evaluate(model, data: EvalData, samples: int = 10, steps: int | None = 20, s
     sequences = data.sequences if model.head is not None else [replace(q, head=None) for q in data.sequences]
     if not 1 <= samples <= 16:
         raise UserError("The number of samples per sequence must be between 1 and 16.")
-    geometry = LipGeometry(data.layout, data.lips) if data.layout is not None else None
+    geometry = LipGeometry(data.layout, data.lips, data.flame) if data.layout is not None else None
     n_face = len(model.layout.face)
     onsets = [metrics.speech_onsets(q.samples, SAMPLE_RATE, MODEL_FPS) if q.head is not None else None
               for q in sequences]
     started = time.perf_counter()
 
     def run_condition(label: str, indices, mode: str, amount: float, guidance: float) -> dict:
-        scores = Scores(geometry, data.lips)
+        scores = Scores(geometry)
         for i in indices:
             seq = sequences[i]
             known = known_frames(mode, amount, seq.n_frames, np.random.default_rng(seed + 7 * i))

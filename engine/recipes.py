@@ -4,7 +4,8 @@ A recipe file:
   {"description": "...", "dataset": "vocaset" | "hdtf" | "corpus", "part": "face" | "head",
    "train": {TrainConfig fields},
    "model": {"encoder": {...}, "face": {U-Net overrides}, "head": {U-Net overrides}, "with_head": true},
-   "data": {"max_clips": null, "smooth_sigma": 2.0, "pose_norm": "paper" | "fit"},
+   "data": {"max_clips": null, "smooth_sigma": 2.0, "pose_norm": "paper" | "fit",
+            "space": "vertex" | "flame", "n_expression": 50},
    "small": {the same sections, merged over the full recipe by --small}}
 The full recipe is the paper-scale run (a GPU or several); "small" is a CPU-sized version of
 the same recipe, for trying it out and for tests.
@@ -19,7 +20,7 @@ from .errors import UserError
 
 DATASET_KINDS = ("vocaset", "hdtf", "corpus")
 SECTIONS = ("train", "model", "data")
-DATA_KEYS = ("max_clips", "smooth_sigma", "pose_norm")
+DATA_KEYS = ("max_clips", "smooth_sigma", "pose_norm", "space", "n_expression")
 MODEL_KEYS = ("encoder", "face", "head", "with_head")
 
 
@@ -80,24 +81,37 @@ def load_recipe(path: str | Path, small: bool = False) -> Recipe:
                   dict(raw.get("train", {})), dict(raw.get("model", {})), dict(raw.get("data", {})))
 
 
-def training_data(kind: str, folder: str | Path, part: str, max_clips: int | None = None,
-                  smooth_sigma: float | None = None, styles: list[str] | None = None):
+def training_data(kind: str, folder: str | Path, part: str, data: dict | None = None,
+                  styles: list[str] | None = None, flame=None):
     """(training Clips, validation Clips, style names, face ChannelLayout or None) of a dataset.
 
-    The layout is None when the data has no face channels (HDTF poses for the head model).
-    `styles` continues a model: its style list is kept (clips of other styles are left out)."""
+    `data` is a recipe's data section (max_clips, smooth_sigma, space, n_expression). The layout
+    is None when the data has no face channels (HDTF poses for the head model). `styles`
+    continues a model: its style list is kept (clips of other styles are left out). VOCASET in
+    FLAME space (space "flame") is fitted with `flame`, the user's FLAME model.
+    """
+    data = data or {}
+    max_clips = data.get("max_clips")
     if kind == "vocaset":
         from . import vocaset
 
         if part == "head":
             raise UserError("VOCASET has no head motion: train the head model on HDTF.")
+        if data.get("space", "vertex") == "flame":
+            from .flame_layout import flame_layout
+
+            if flame is None:
+                raise UserError("This recipe fits VOCASET into FLAME space: pass --flame FILE (your FLAME model).")
+            layout = flame_layout(int(data.get("n_expression", 50)))
+            train, val, styles = vocaset.training_clips(folder, max_clips, styles, flame, layout)
+            return train, val, styles, layout
         train, val, styles = vocaset.training_clips(folder, max_clips, styles)
         return train, val, styles, vocaset.VERTEX_LAYOUT
     if kind == "hdtf":
         from . import hdtf
 
-        sigma = hdtf.SMOOTH_SIGMA if smooth_sigma is None else smooth_sigma
-        return hdtf.training_clips(folder, part, max_clips, sigma, styles)
+        sigma = data.get("smooth_sigma")
+        return hdtf.training_clips(folder, part, max_clips, hdtf.SMOOTH_SIGMA if sigma is None else sigma, styles)
     if kind == "corpus":
         from .channels import ARKIT_LAYOUT, ChannelLayout
         from .datasets import corpus_files, load_corpus

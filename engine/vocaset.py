@@ -123,11 +123,13 @@ def load_sequences(folder: str | Path, split: str, limit: int | None = None,
     return out
 
 
-def training_clips(folder: str | Path, max_clips: int | None = None, styles: list[str] | None = None):
+def training_clips(folder: str | Path, max_clips: int | None = None, styles: list[str] | None = None,
+                   flame=None, layout: ChannelLayout | None = None):
     """(training Clips, validation Clips, styles): one style per training subject, in split order.
 
     `styles` continues a model: its styles are kept and other subjects are left out.
-    Validation subjects are unseen, so their clips use the first style."""
+    Validation subjects are unseen, so their clips use the first style. With `flame` (a
+    FlameModel) and a FLAME `layout`, the faces are fitted into FLAME space (`flame_face`)."""
     from .training import Clip
 
     train = load_sequences(folder, "train", max_clips, subjects=tuple(styles) if styles is not None else None)
@@ -138,10 +140,25 @@ def training_clips(folder: str | Path, max_clips: int | None = None, styles: lis
         styles = [s for s in TRAIN_SUBJECTS if any(q.subject == s for q in train)]
 
     def clip(q: VocaSequence) -> Clip:
-        return Clip(q.samples, q.displacements, np.zeros((q.displacements.shape[0], 3), np.float32),
+        face = q.displacements if flame is None else flame_face(q.displacements, flame, layout)
+        return Clip(q.samples, face, np.zeros((face.shape[0], 3), np.float32),
                     styles.index(q.subject) if q.subject in styles else 0)
 
     return [clip(q) for q in train], [clip(q) for q in val], styles
+
+
+def flame_face(displacements: np.ndarray, flame, layout: ChannelLayout) -> np.ndarray:
+    """Displacements (T, 15069) as FLAME-space face channels of `layout` (Exp1..ExpK + jaw), by
+    engine.flame_fit's per-frame least-squares fit.
+
+    VOCASET's displacements are taken from each subject's own template and fitted on FLAME's
+    generic neutral head: identity and expression are nearly separable in FLAME, and this keeps
+    one model for all subjects (the fit error of this approximation is what the fit reports)."""
+    from .flame_fit import fit_expression_jaw
+    from .flame_layout import expression_columns, join_face
+
+    fit = fit_expression_jaw(flame, displacements, len(expression_columns(layout)))
+    return join_face(layout, fit.expression, fit.jaw)
 
 
 # --- the two layouts ---------------------------------------------------------------------------

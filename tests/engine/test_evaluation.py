@@ -67,7 +67,7 @@ def test_scores_match_hand_computed_values_on_vertices():
     gt = evaluation.EvalSequence("v", "g", np.zeros(16000, np.float32), disp.reshape(4, -1), None, template)
     pred = np.zeros_like(disp)
     pred[:, 5, 0] = 0.002  # one lip vertex 2 mm off sideways, upper face still
-    scores = evaluation.Scores(geometry, regions)
+    scores = evaluation.Scores(geometry)
     scores.add(gt, [Motion(30.0, pred.reshape(4, -1), np.zeros((4, 3)))] * 2, onsets=None)
     s = scores.summary()
     assert s["lve_sq"] == pytest.approx(4.0) and s["lve"] == pytest.approx(2.0)

@@ -182,3 +182,25 @@ def test_train_small_recipe_then_evaluate_prints_both_tables(raw_folder, tmp_pat
     assert row["ba"] is None and row["div_h"] is None  # VOCASET has no head motion
     # Keeping half of the frames from the ground truth brings the lips closer to it.
     assert result["table4"]["Ip 50%"]["lve_sq"] < result["table4"]["synthesis"]["lve_sq"]
+
+
+def test_flame_space_recipe_fits_trains_and_evaluates(tmp_path, capsys):
+    from tests.synthetic_flame import synthetic_flame, write_2023_pickle
+
+    torch.set_num_threads(1)
+    flame = write_2023_pickle(synthetic_flame(), tmp_path / "flame2023.pkl")
+    data = write_raw(tmp_path / "raw", [(vocaset.TRAIN_SUBJECTS[0], 1, 0.3), (vocaset.TEST_SUBJECTS[1], 21, 0.3)])
+    out = tmp_path / "model"
+    recipe = ["--config", "configs/face_vocaset_flame.json", "--small", "--data", str(data), "--out", str(out)]
+    assert cli.main(["train", *recipe]) == 2
+    assert "pass --flame FILE" in capsys.readouterr().err
+    assert cli.main(["train", *recipe, "--flame", str(flame), "--steps", "2", "--log-every", "2"]) == 0
+    model = load_model(out)
+    assert model.layout.kind == "flame" and model.layout.face[:2] == ("Exp1", "Exp2") and len(model.layout.face) == 13
+    lips = write_lips(tmp_path / "lips.json")
+    capsys.readouterr()
+    assert cli.main(["evaluate", "--model", str(out), "--data", str(data), "--samples", "2", "--steps", "2",
+                     "--tables", "1", "--lips", str(lips), "--flame", str(flame), "--out", str(tmp_path / "e.json")]) == 0
+    row = json.loads((tmp_path / "e.json").read_text())["table1"]["ours s=1.0"]
+    # Decoded through FLAME and compared with the recorded meshes.
+    assert all(np.isfinite(row[k]) and row[k] > 0 for k in ("lip_sync", "lve_sq", "lve"))
