@@ -14,6 +14,15 @@ with only the jaw rotated). v is linear in psi for a fixed theta, so Gauss-Newto
 differs from S only on jaw-weighted vertices, which keeps each step cheap) and the theta block
 comes from central differences. Steps that do not lower the error are halved. Each frame
 starts from the previous frame's jaw. The fit reports per-frame RMS and maximum vertex error.
+
+Driving a FLAME head with a vertex-space model (issue 6, item 5): generate in vertex space,
+then `vertex_motion_to_flame` turns each take into the FLAME layout that the bridge writes as
+Exp keys + jaw bone (the neck passes through). The displacements are applied to the head's
+neutral (FLAME template + its identity shape), not to the training subject's template. For
+regeneration, `flame_to_vertex_constraints` maps what the animator fixed on the FLAME head back
+to vertex space: a frame whose FLAME face channels are all known becomes a known vertex frame
+(FLAME-decoded displacements); a frame with only some channels keyed cannot be expressed per
+vertex and stays free (its keys hold again only where the whole frame is known).
 """
 from __future__ import annotations
 
@@ -22,9 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .channels import ChannelLayout
-from .flame import JAW, FlameModel, rest_vertices, rodrigues
-from .flame_layout import expression_columns, join_face
-from .motion import Motion
+from .flame import JAW, FlameModel, decode, rest_vertices, rodrigues
+from .flame_layout import expression_columns, join_face, split_face
+from .motion import Constraints, Motion
 
 _THETA_STEP = 1e-5  # central-difference step for the jaw Jacobian, radians
 _MAX_HALVINGS = 12
@@ -169,3 +178,18 @@ def vertex_motion_to_flame(motion: Motion, model: FlameModel, layout: ChannelLay
     """
     fit = fit_expression_jaw(model, motion.face, len(expression_columns(layout)), shape, **fit_options)
     return Motion(motion.fps, join_face(layout, fit.expression, fit.jaw), motion.head.copy()), fit
+
+
+def flame_to_vertex_constraints(constraints: Constraints, model: FlameModel, layout: ChannelLayout,
+                                shape=None) -> Constraints:
+    """FLAME-layout constraints (read from a FLAME head) as constraints of a vertex-space model."""
+    n = constraints.n_frames
+    known = constraints.face_mask.all(axis=1)
+    out = Constraints.empty(n, 3 * model.n_vertices)
+    out.head_values[:], out.head_mask[:] = constraints.head_values, constraints.head_mask
+    if known.any():
+        expression, jaw = split_face(layout, constraints.face_values[known])
+        vertices = decode(model, expression, jaw=jaw, shape=shape)
+        out.face_values[known] = (vertices - rest_vertices(model, shape)).reshape(int(known.sum()), -1)
+        out.face_mask[known] = True
+    return out

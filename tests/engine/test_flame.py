@@ -15,9 +15,9 @@ from scipy.spatial.transform import Rotation
 
 from engine.errors import UserError
 from engine.flame import decode, load_flame, rest_vertices, rodrigues, save_npz
-from engine.flame_fit import fit_expression_jaw, vertex_motion_to_flame
+from engine.flame_fit import fit_expression_jaw, flame_to_vertex_constraints, vertex_motion_to_flame
 from engine.flame_layout import JAW_CHANNELS, flame_layout, jaw_columns, join_face, split_face
-from engine.motion import Motion
+from engine.motion import Constraints, Motion
 from engine.safe_pickle import ChumpyArray, load_pickle
 from tests.synthetic_flame import synthetic_flame, write_2020_pickle, write_2023_pickle, write_npz
 
@@ -220,6 +220,25 @@ def test_vertex_motion_drives_a_flame_layout_through_the_fit(model):
     # float32 displacements limit the recovery to about 1e-7 m on vertices.
     assert np.abs(got_expression - expression).max() < 5e-3 and np.abs(got_jaw - jaw).max() < 1e-4
     assert fit.rms_error.max() < 1e-6
+
+
+def test_fully_known_flame_frames_become_known_vertex_frames(model):
+    layout = flame_layout(5)
+    expression, jaw = known_parameters(4, 5, seed=9)
+    c = Constraints.empty(4, 8)
+    c.face_values[:] = join_face(layout, expression, jaw)
+    c.face_mask[0] = True  # a fully known frame
+    c.face_mask[2, 0] = True  # a single keyed channel: not expressible per vertex
+    c.head_mask[1], c.head_values[1] = True, 0.2
+    out = flame_to_vertex_constraints(c, model, layout)
+    assert out.face_mask.shape == (4, 3 * model.n_vertices)
+    assert out.face_mask[0].all() and not out.face_mask[1:].any()
+    expected = decode(model, expression[:1], jaw=jaw[:1]) - model.v_template
+    assert np.abs(out.face_values[0] - expected.ravel()).max() < 1e-6
+    assert out.head_mask.tolist() == [False, True, False, False] and np.all(out.head_values[1] == 0.2)
+    # Fitting the known vertex frame gives back the FLAME values the animator set.
+    fit = fit_expression_jaw(model, out.face_values[:1], 5)
+    assert np.abs(fit.expression - expression[:1]).max() < 1e-3 and np.abs(fit.jaw - jaw[:1]).max() < 1e-5
 
 
 def test_flame_layout_names_and_columns():
