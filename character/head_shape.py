@@ -75,6 +75,8 @@ def head_sdf(points: np.ndarray) -> np.ndarray:
     cheek = ellipsoid(m, (0.032, -0.064, 0.182), (0.018, 0.016, 0.017))
     d = smooth_min(d, cheek, 0.014)
     d = smooth_min(d, _jaw(p), 0.02)
+    buccal = ellipsoid(m, (0.038, -0.054, 0.160), (0.016, 0.020, 0.020))
+    d = smooth_min(d, buccal, 0.02)
     chin = ellipsoid(p, (0.0, -0.0805, 0.1145), (0.019, 0.0125, 0.0125))
     d = smooth_min(d, chin, 0.02)
     muzzle = ellipsoid(p, (0.0, -0.069, 0.150), (0.036, 0.024, 0.028))
@@ -92,7 +94,9 @@ def head_sdf(points: np.ndarray) -> np.ndarray:
     nape = ellipsoid(m, (0.040, 0.022, 0.150), (0.020, 0.030, 0.040))
     d = smooth_min(d, nape, 0.02)
     neck = round_cone(p, NECK_AXIS_BOTTOM, NECK_AXIS_TOP, 0.055, 0.046)
-    return smooth_min(d, neck, 0.024)
+    d = smooth_min(d, neck, 0.024)
+    chest = ellipsoid(p, (0.0, 0.012, -0.040), (0.080, 0.062, 0.050))  # where the neck meets the shoulders
+    return smooth_min(d, chest, 0.03)
 
 
 def _jaw(p):

@@ -20,9 +20,10 @@ from mathutils import Euler, Quaternion, Vector
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from character.demo_head import build_demo_head  # noqa: E402
 
-FACE_TARGET = Vector((0.0, -0.05, 0.178))
+FACE_TARGET = Vector((0.0, -0.05, 0.176))
 HEAD_TARGET = Vector((0.0, 0.0, 0.19))
 SHEET_COLUMNS = 5
+KEY_TILE = 400  # pixels per shape-key render
 
 
 def setup_scene(size: int):
@@ -73,15 +74,16 @@ def render(scene, path: Path):
 
 
 def label(scene, cam, text: str):
-    """A caption floating in the camera's lower-left corner (reused between renders)."""
+    """A caption in the camera's lower-left corner, nearer than the head so nothing hides it
+    (reused between renders)."""
     obj = bpy.data.objects.get("Caption")
     if obj is None:
         curve = bpy.data.curves.new("Caption", "FONT")
-        curve.size = 0.012
+        curve.size = 0.005
         obj = bpy.data.objects.new("Caption", curve)
         scene.collection.objects.link(obj)
         obj.parent = cam
-        obj.location = (-0.097, -0.097, -0.5)
+        obj.location = (-0.0405, -0.0405, -0.2)
         obj.color = (0.0, 0.0, 0.0, 1.0)
     obj.data.body = text
     obj.hide_render = not text
@@ -134,8 +136,8 @@ def main(argv=None):
         aim(cam, HEAD_TARGET, 90, 0, 1.0, 85)
         written.append(render(scene, out / "side.png"))
     if "keys" in views:
-        scene.render.resolution_x = scene.render.resolution_y = args.size // 2
-        aim(cam, FACE_TARGET, 22, 4, 0.5, 85)
+        scene.render.resolution_x = scene.render.resolution_y = KEY_TILE
+        aim(cam, FACE_TARGET, 22, 4, 0.40, 85)
         tiles = []
         for name in ["rest"] + [kb.name for kb in keys[1:]]:
             for kb in keys[1:]:
