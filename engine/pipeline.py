@@ -19,6 +19,7 @@ from .audio import SAMPLE_RATE
 from .errors import UserError
 from .model import TalkingHeadModel
 from .motion import Constraints, Motion
+from .seams import blend_seams
 from .sampling import Inpainting, Progress, SampleSettings, sample_motion
 from .timing import MODEL_FPS, constraints_to_grid, impose, resample_frames
 
@@ -107,6 +108,9 @@ class GenerationJob:
         takes = []
         for i in range(k):
             m = impose(Motion(MODEL_FPS, face[i], head[i]), c)
+            if req.settings.seam_blend:  # after impose: the blend reads the known side's values
+                m.face = blend_seams(m.face, c.face_mask, req.settings.seam_blend)
+                m.head = blend_seams(m.head, c.head_mask[:, None], req.settings.seam_blend)
             scene = Motion(req.fps, resample_frames(m.face, MODEL_FPS, req.fps, req.n_frames),
                            resample_frames(m.head, MODEL_FPS, req.fps, req.n_frames))
             takes.append(impose(scene, scene_c))

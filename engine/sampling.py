@@ -32,6 +32,7 @@ class SampleSettings:
     eta: float | None = None  # None: 1.0 for the full DDPM, 0.5 for respaced sampling
     style: str | None = None
     batched_guidance: bool = True  # False: separate conditional and unconditional passes (the paper's code)
+    seam_blend: int = 8  # frames over which a step at a known/generated border is blended out; 0: off
 
 
 @dataclass
