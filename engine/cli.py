@@ -81,7 +81,7 @@ _TRAIN_FLAGS = ("steps", "batch", "window", "lr", "seed", "closure_weight", "aug
 
 
 def _train(args) -> int:
-    from .evaluation import detect_dataset
+    from .evaluation_data import detect_dataset
     from .recipes import Recipe, load_recipe, training_data
     from .training import TrainConfig, Trainer, log_to, setup_distributed
 
@@ -146,7 +146,8 @@ def _new_model(args, part: str, styles: list[str], layout, recipe_model: dict):
 
 def _evaluate(args) -> int:
     from .checkpoint import load_model
-    from .evaluation import detect_dataset, evaluate, format_report, load_eval_data, write_json
+    from .evaluation import evaluate, format_report, write_json
+    from .evaluation_data import detect_dataset, load_eval_data
 
     if args.threads:
         import torch

@@ -3,36 +3,37 @@
 Table 1 (synthesis): for every test sequence, K samples at guidance s = 0.5 and s = 1.0 ->
   Lip-Sync (DTW of the lip aperture, mm), LVE (squared, mm^2, and plain, mm), FDD (mm^2),
   Div^L (K samples, mm), BA and Div^H (K samples, rad) where the data allows.
-Table 4 (editing, s = 0.5): the ground truth is the imputation signal -
-  in-betweening keeps p % of the frames (p = 5, 10, 20, 50), half at the start and half at the
-  end, and generates the middle; keyframing keeps r random frames per second (r = 1, 2, 3); the same metrics on the
+Table 4 (editing, s = 0.5): the ground truth is the imputation signal - in-betweening keeps
+  p % of the frames (p = 5, 10, 20, 50), half at the start and half at the end, and generates the
+  middle; keyframing keeps r random frames per second (r = 1, 2, 3); the same metrics on the
   whole sequence. On VOCASET only the test subject 024 is used, as in the paper.
 
-Datasets (`detect_dataset`): VOCASET (vertex face, no head), HDTF (head; DiffPoseTalk's variant
-also FLAME expression + jaw) and the project's synthetic corpus (ARKit face + head, so the whole
-protocol runs in CI). Lip aperture per layout:
+Datasets (engine/evaluation_data.py): VOCASET, HDTF and the project's synthetic corpus (so the
+whole protocol runs in CI). Lip aperture per layout:
 - vertex: the distance between the inner-lip midpoints of the user's lip region file
   (vocaset.load_lip_regions), mm; LVE/FDD/Div^L need its lip and upper-face vertices;
-- arkit: engine.phonemes.lip_aperture_proxy (mm from channel values; chosen over the demo head's
-  mesh because it lives in the engine and needs no geometry), Div^L on the aperture;
-- flame: no FLAME decoder here, so lip metrics are not available (n/a).
+- flame: the same after decoding expression + jaw with the user's FLAME model (engine.flame);
+  without one, no lip metrics (the table says n/a or —);
+- arkit: engine.phonemes.lip_aperture_proxy (mm from channel values; chosen over the demo
+  head's mesh in tools/quality.py because it lives in the engine and needs no geometry), with
+  Div^L on the aperture.
 Every number is a mean over sequences (fidelity metrics also over the K samples).
 """
 from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from . import metrics
 from .audio import SAMPLE_RATE
-from .channels import ARKIT_LAYOUT, ChannelLayout
+from .channels import ChannelLayout
 from .errors import UserError
+from .evaluation_data import EvalData, EvalSequence
 from .motion import Constraints, Motion
-from .recipes import DATASET_KINDS
 from .timing import MODEL_FPS
 
 GUIDANCE_SCALES = (0.5, 1.0)
@@ -68,126 +69,6 @@ PAPER_TABLE4 = {
     "2KF/sec": {"div_l": 1.14, "lip_sync": 1.2, "ba": 0.347, "div_h": 0.006},
     "3KF/sec": {"div_l": 1.05, "lip_sync": 1.1, "ba": 0.365, "div_h": 0.005},
 }
-
-
-@dataclass
-class EvalSequence:
-    """One test sequence on the 30 fps model grid; face/head are None when the data lacks them."""
-
-    name: str
-    group: str  # subject, sequence or voice
-    samples: np.ndarray
-    face: np.ndarray | None
-    head: np.ndarray | None
-    template: np.ndarray | None = None  # (V, 3) metres: the neutral mesh the displacements are from
-    reference: np.ndarray | None = None  # (T, 3V) recorded displacements when `face` holds fitted parameters
-
-    @property
-    def n_frames(self) -> int:
-        return int((self.face if self.face is not None else self.head).shape[0])
-
-
-@dataclass
-class EvalData:
-    kind: str
-    sequences: list[EvalSequence]
-    layout: ChannelLayout | None  # the data's face channels; None when it has no face
-    editing: list[int]  # indices of the sequences Table 4 uses
-    lips: object = None  # vocaset.LipRegions (FLAME topology) for vertex and FLAME data
-    notes: list[str] = field(default_factory=list)
-    flame: object = None  # engine.flame.FlameModel decoding FLAME-space faces
-
-
-def detect_dataset(folder: str | Path) -> str:
-    """'corpus', 'vocaset' or 'hdtf' from what the folder holds."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise UserError(f"The dataset folder {folder} does not exist.")
-    if (folder / "manifest.json").is_file():
-        return "corpus"
-    from .vocaset import RAW_FILES
-
-    # A wav/ folder alone says nothing: HDTF folders may have one too.
-    if any((folder / name).exists() for name in RAW_FILES + ("vertices_npy",)):
-        return "vocaset"
-    if next(folder.rglob("*.pkl"), None) or next(folder.rglob("*.npz"), None):
-        return "hdtf"
-    raise UserError(f"{folder} holds no dataset this tool knows (VOCASET, HDTF or a synthetic corpus); "
-                    "pass --dataset to say which it should be.")
-
-
-def load_eval_data(kind: str, folder: str | Path, limit: int | None = None, lips_file=None, flame=None,
-                   face_layout: ChannelLayout | None = None) -> EvalData:
-    """The test split of a dataset on the model grid.
-
-    `flame` (engine.flame.FlameModel) decodes FLAME-space faces for the vertex metrics; with a
-    FLAME `face_layout`, VOCASET's recorded displacements are fitted into that layout (the
-    ground truth of the lip metrics stays the recording). `lips_file` defaults to a
-    lip_regions.json or FLAME_masks.pkl inside a VOCASET folder.
-    """
-    folder = Path(folder)
-    if kind == "vocaset":
-        data = _vocaset_data(folder, limit, flame, face_layout)
-        if lips_file is None:
-            lips_file = next((folder / n for n in ("lip_regions.json", "FLAME_masks.pkl") if (folder / n).is_file()), None)
-    elif kind == "hdtf":
-        from . import hdtf
-        from .flame_layout import flame_layout
-
-        seqs = hdtf.load_sequences(folder, "test", limit)
-        if not seqs:
-            raise UserError(f"The HDTF folder {folder} holds no test sequences.")
-        face = seqs[0].face
-        layout = flame_layout(face.shape[1] - 3) if face is not None else None
-        data = EvalData("hdtf", [EvalSequence(q.name, q.name, q.samples, q.face, q.pose) for q in seqs],
-                        layout, list(range(len(seqs))))
-    elif kind == "corpus":
-        from .datasets import corpus_files, load_split
-
-        manifest, _ = corpus_files(folder)
-        utterances = load_split(folder, "test", limit)
-        if not utterances:
-            raise UserError(f"The corpus in {folder} has no test utterances.")
-        channels = manifest.get("face_channels")
-        layout = ChannelLayout("arkit", tuple(channels)) if channels else ARKIT_LAYOUT
-        data = EvalData("corpus", [EvalSequence(u.path.stem, u.voice, u.samples, u.face, u.head) for u in utterances],
-                        layout, list(range(len(utterances))))
-    else:
-        raise UserError(f"Unknown dataset kind {kind!r} (known: {', '.join(DATASET_KINDS)}).")
-    data.flame = flame
-    if data.layout is not None and data.layout.kind in ("vertex", "flame"):
-        from .vocaset import load_lip_regions
-
-        data.lips = load_lip_regions(lips_file) if lips_file is not None else None
-        if data.lips is None:
-            data.notes.append("No lip region file (--lips): LVE, FDD, Div^L and Lip-Sync need FLAME's lip vertices.")
-        elif data.lips.upper_inner is None:
-            data.notes.append("The lip region file has no inner-lip midpoints: Lip-Sync (aperture DTW) is not available.")
-        if data.layout.kind == "flame" and flame is None:
-            data.notes.append("No FLAME model (--flame): FLAME-space faces cannot be decoded for the lip metrics.")
-    return data
-
-
-def _vocaset_data(folder: Path, limit: int | None, flame, face_layout: ChannelLayout | None) -> EvalData:
-    from . import vocaset
-
-    seqs = vocaset.load_sequences(folder, "test", limit)
-    if not seqs:
-        raise UserError(f"The VOCASET folder {folder} holds no sequences of the test subjects.")
-    in_flame = face_layout is not None and face_layout.kind == "flame"
-    if in_flame and flame is None:
-        raise UserError("A FLAME-space model is evaluated on VOCASET through the FLAME fit: pass --flame FILE.")
-    out = []
-    for q in seqs:
-        face = vocaset.flame_face(q.displacements, flame, face_layout) if in_flame else q.displacements
-        out.append(EvalSequence(q.name, q.subject, q.samples, face, None, q.template,
-                                q.displacements if in_flame else None))
-    notes = []
-    editing = [i for i, q in enumerate(seqs) if q.subject == vocaset.TABLE4_SUBJECT]
-    if not editing:
-        editing = list(range(len(seqs)))
-        notes.append(f"No sequence of {vocaset.TABLE4_SUBJECT} selected: Table 4 uses all test sequences.")
-    return EvalData("vocaset", out, face_layout if in_flame else vocaset.VERTEX_LAYOUT, editing, notes=notes)
 
 
 # --- lip geometry per layout ---------------------------------------------------------------------
@@ -405,6 +286,9 @@ def evaluate(model, data: EvalData, samples: int = 10, steps: int | None = 20, s
                             for label, mode, amount in conditions}
     if samples < 2:
         result["notes"].append("Div^L and Div^H need at least 2 samples per sequence.")
+    if model.head is not None and "head" not in model.card.get("training", {}):
+        result["notes"].append("The model's head network was never trained: its head motion is constant, "
+                               "so BA and Div^H say nothing about it.")
     result["seconds"] = round(time.perf_counter() - started, 1)
     return result
 

@@ -81,23 +81,27 @@ def split_of(subject: str, sentence: int) -> str | None:
 
 
 def detect_layout(folder: str | Path) -> str:
-    """'raw' or 'faceformer'; an incomplete or foreign folder is a UserError naming what is missing."""
+    """'faceformer' or 'raw', whichever is complete (FaceFormer's converter writes its folders
+    beside the raw files, and reading them is faster); an incomplete or foreign folder is a
+    UserError naming what is missing."""
     folder = Path(folder)
     if not folder.is_dir():
         raise UserError(f"The VOCASET folder {folder} does not exist.")
+    faceformer, raw = _missing(folder, FACEFORMER_ENTRIES), _missing(folder, RAW_FILES)
+    if not faceformer:
+        return "faceformer"
+    if not raw:
+        return "raw"
     if (folder / "vertices_npy").exists() or (folder / "wav").exists():
-        return _require(folder, FACEFORMER_ENTRIES, "faceformer")
-    if any((folder / name).exists() for name in RAW_FILES):
-        return _require(folder, RAW_FILES, "raw")
+        raise UserError(f"The VOCASET folder {folder} lacks {' and '.join(faceformer)}.")
+    if len(raw) < len(RAW_FILES):
+        raise UserError(f"The VOCASET folder {folder} lacks {' and '.join(raw)}.")
     raise UserError(f"{folder} is not a VOCASET folder: it needs {', '.join(RAW_FILES)} (raw layout) "
                     f"or wav/, vertices_npy/ and templates.pkl (FaceFormer layout).")
 
 
-def _require(folder: Path, entries: tuple[str, ...], layout: str) -> str:
-    missing = [name + ("" if "." in name else "/") for name in entries if not (folder / name).exists()]
-    if missing:
-        raise UserError(f"The VOCASET folder {folder} lacks {' and '.join(missing)}.")
-    return layout
+def _missing(folder: Path, entries: tuple[str, ...]) -> list[str]:
+    return [name + ("" if "." in name else "/") for name in entries if not (folder / name).exists()]
 
 
 def load_sequences(folder: str | Path, split: str, limit: int | None = None,

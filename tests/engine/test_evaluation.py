@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from engine import cli, evaluation
+from engine.evaluation_data import EvalSequence, detect_dataset
 from engine.channels import ChannelLayout
 from engine.errors import UserError
 from engine.motion import Motion
@@ -38,7 +39,7 @@ def write_corpus(folder, make_clip):
 def arkit_sequence(jaw, head=None):
     face = np.zeros((len(jaw), 3), np.float32)
     face[:, 0] = jaw
-    return evaluation.EvalSequence("s", "g", np.zeros(16000, np.float32), face, head)
+    return EvalSequence("s", "g", np.zeros(16000, np.float32), face, head)
 
 
 def test_scores_match_hand_computed_values_on_arkit_channels():
@@ -64,7 +65,7 @@ def test_scores_match_hand_computed_values_on_vertices():
     template[6, 1] = -0.002  # lips 2 mm apart at rest
     disp = np.zeros((4, n_vertices, 3), np.float32)
     disp[:, upper, 1] = np.array([0.0, 0.001, 0.0, 0.001])[:, None]  # upper face moves 0/1 mm
-    gt = evaluation.EvalSequence("v", "g", np.zeros(16000, np.float32), disp.reshape(4, -1), None, template)
+    gt = EvalSequence("v", "g", np.zeros(16000, np.float32), disp.reshape(4, -1), None, template)
     pred = np.zeros_like(disp)
     pred[:, 5, 0] = 0.002  # one lip vertex 2 mm off sideways, upper face still
     scores = evaluation.Scores(geometry)
@@ -87,23 +88,23 @@ def test_imputation_masks():
     assert keys.sum() == 4  # 2 keys per second over 2 s
     assert np.array_equal(keys, evaluation.known_frames("keyframes", 2, 60, np.random.default_rng(3)))
     assert not evaluation.known_frames("none", 0, 10, rng).any()
-    seq = evaluation.EvalSequence("h", "h", np.zeros(100), None, np.ones((40, 3), np.float32))
+    seq = EvalSequence("h", "h", np.zeros(100), None, np.ones((40, 3), np.float32))
     c = evaluation.constraints_for(seq, 5, half)
     assert c.face_mask.all()  # no face data: the face is given, so it is not sampled
     assert np.array_equal(c.head_mask, half) and (c.head_values[half] == 1).all()
 
 
 def test_dataset_detection(tmp_path, make_clip):
-    assert evaluation.detect_dataset(write_corpus(tmp_path / "corpus", make_clip)) == "corpus"
+    assert detect_dataset(write_corpus(tmp_path / "corpus", make_clip)) == "corpus"
     (tmp_path / "voca").mkdir()
     np.save(tmp_path / "voca" / "data_verts.npy", np.zeros((1, 5023, 3), np.float32))
-    assert evaluation.detect_dataset(tmp_path / "voca") == "vocaset"
+    assert detect_dataset(tmp_path / "voca") == "vocaset"
     (tmp_path / "hdtf" / "wav").mkdir(parents=True)
     (tmp_path / "hdtf" / "a.pkl").write_bytes(pickle.dumps({"global_pose": np.zeros((2, 3))}))
-    assert evaluation.detect_dataset(tmp_path / "hdtf") == "hdtf"
+    assert detect_dataset(tmp_path / "hdtf") == "hdtf"
     (tmp_path / "empty").mkdir()
     with pytest.raises(UserError, match="pass --dataset"):
-        evaluation.detect_dataset(tmp_path / "empty")
+        detect_dataset(tmp_path / "empty")
 
 
 def test_report_shows_ours_beside_the_paper():
@@ -123,7 +124,7 @@ def test_inbetweening_reproduces_the_known_frames(make_model, make_clip):
     torch.set_num_threads(1)
     model = make_model()
     clip = make_clip(seconds=2.0, seed=1)
-    seq = evaluation.EvalSequence("c", "c", clip.samples, clip.face, clip.head)
+    seq = EvalSequence("c", "c", clip.samples, clip.face, clip.head)
     known = evaluation.known_frames("inbetween", 20, seq.n_frames, np.random.default_rng(0))
     takes = evaluation.generate(model, seq, evaluation.constraints_for(seq, 3, known), 0.5, 2, 3, 0, None)
     for take in takes:

@@ -133,6 +133,10 @@ def test_incomplete_folders_name_what_is_missing(tmp_path):
         vocaset.load_sequences(ff, "train")
     with pytest.raises(UserError, match="is not a VOCASET folder"):
         vocaset.detect_layout(tmp_path)
+    # A FaceFormer conversion begun beside complete raw files does not hide them.
+    complete = write_raw(tmp_path / "raw2", SEQUENCES[:1])
+    (complete / "wav").mkdir()
+    assert vocaset.detect_layout(complete) == "raw"
     bad = write_faceformer(tmp_path / "bad", SEQUENCES[:1])
     np.save(next((bad / "vertices_npy").iterdir()), np.zeros((4, 300), np.float32))
     with pytest.raises(UserError, match="300 values per frame, not 15069"):
