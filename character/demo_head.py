@@ -83,6 +83,8 @@ def _armature(name: str, geometry: DemoHeadGeometry, scene, collection, view_lay
     view_layer.objects.active = previous_active
     for pb in rig.pose.bones:
         pb.rotation_mode = "QUATERNION"  # documented default: neck/head channels write quaternions
+    arm.display_type = "STICK"
+    rig.show_in_front = True  # the bones sit inside the head
     return rig
 
 

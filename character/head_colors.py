@@ -8,7 +8,7 @@ from .falloff import smoothstep
 from .head_shape import lips_distance
 
 SKIN = np.array([0.62, 0.42, 0.33])
-LIPS = np.array([0.56, 0.29, 0.26])
+LIPS = np.array([0.55, 0.25, 0.23])
 WET_LIP = np.array([0.40, 0.15, 0.14])   # where the lips meet: darker, so the mouth line reads
 BROW = np.array([0.16, 0.10, 0.07])
 HAIR = np.array([0.075, 0.05, 0.035])

@@ -90,7 +90,7 @@ def head_sdf(points: np.ndarray) -> np.ndarray:
     lid_shell = sphere(m, EYE_CENTER_L, LID_SHELL_RADIUS)
     d = smooth_min(d, lid_shell, 0.005)
     d = smooth_min(d, _nose(p, m), 0.006)
-    d = smooth_min(d, _lips(p, m), 0.004)
+    d = smooth_min(d, _lips(p), 0.004)
     nape = ellipsoid(m, (0.040, 0.022, 0.150), (0.020, 0.030, 0.040))
     d = smooth_min(d, nape, 0.02)
     neck = round_cone(p, NECK_AXIS_BOTTOM, NECK_AXIS_TOP, 0.055, 0.046)
@@ -118,18 +118,28 @@ def _nose(p, m):
     return smooth_min(d, ala, 0.005)
 
 
-def _lips(p, m):
-    """Upper lip with a small central tubercle, and a fuller lower lip."""
+def _lip_parts(p):
+    """Signed distances to the upper lip (with a small central tubercle) and the fuller lower lip."""
     upper = ellipsoid(p, (0.0, -0.0877, 0.1452), (0.0240, 0.0094, 0.0060))
     tubercle = ellipsoid(p, (0.0, -0.0898, 0.1437), (0.0055, 0.0055, 0.0042))
     lower = ellipsoid(p, (0.0, -0.0858, 0.1342), (0.0215, 0.0094, 0.0064))
-    return np.minimum(smooth_min(upper, tubercle, 0.002), lower)
+    return smooth_min(upper, tubercle, 0.002), lower
+
+
+def _lips(p):
+    return np.minimum(*_lip_parts(p))
 
 
 def lips_distance(points: np.ndarray) -> np.ndarray:
     """Distance to the lips alone: near zero on the red of the lips, positive elsewhere."""
-    p = _coords(points)
-    return _lips(p, (np.abs(p[0]), p[1], p[2]))
+    return _lips(_coords(points))
+
+
+def lip_parting(points: np.ndarray) -> np.ndarray:
+    """Negative where the upper lip is nearer than the lower, positive below: its zero on the
+    skin is the line where the lips meet."""
+    upper, lower = _lip_parts(_coords(points))
+    return upper - lower
 
 
 def cast_rays(origins: np.ndarray, directions: np.ndarray, r_start: float = 0.03,

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .head_shape import NECK_AXIS_BOTTOM, NECK_AXIS_TOP, cast_rays
+from .head_shape import NECK_AXIS_BOTTOM, NECK_AXIS_TOP, cast_rays, lip_parting
 
 RAY_CENTER = np.array([0.0, 0.005, 0.210])
 N_COLUMNS = 128
@@ -133,32 +133,26 @@ def eye_corner_thetas() -> tuple[float, float]:
 
 
 def _lip_crease_alpha(thetas: np.ndarray) -> np.ndarray:
-    """Polar angle of the groove between the lips, per column: the local minimum of the
-    skin's distance from the ray centre nearest the stomion; level beyond the mouth corners."""
+    """Polar angle of the line where the lips meet, per column: where, going down the skin,
+    the lower lip becomes nearer than the upper. Past the corners, the corner's value."""
     _, a0 = polar_angles_of(STOMION)
     corner = mouth_corner_theta()
     # Past the corners every column sees the corner's section: cast each distinct one once.
     clamped, which = np.unique(np.clip(thetas, -corner, corner), return_inverse=True)
-    window = a0 + np.radians(np.linspace(-5.0, 5.0, 41))
+    window = a0 + np.radians(np.linspace(-6.0, 6.0, 49))
     dirs = polar_direction(clamped[:, None], window[None, :]).reshape(-1, 3)
     origins = np.broadcast_to(RAY_CENTER, dirs.shape)
-    r = cast_rays(origins, dirs, r_start=0.04, step=0.002, bisections=10).reshape(len(clamped), -1)[which]
-    is_min = (r[:, 1:-1] < r[:, :-2]) & (r[:, 1:-1] <= r[:, 2:])
-    centre = len(window) // 2
-    offsets = np.abs(np.arange(1, len(window) - 1) - centre)
-    k = 1 + np.argmin(np.where(is_min, offsets[None, :], len(window)), axis=1)
-    rows = np.arange(len(thetas))
-    r0, r1, r2 = r[rows, k - 1], r[rows, k], r[rows, k + 1]
-    denom = r0 - 2.0 * r1 + r2
-    shift = np.where(denom > 1e-12, 0.5 * (r0 - r2) / np.maximum(denom, 1e-12), 0.0)
-    crease = window[k] + np.clip(shift, -1.0, 1.0) * (window[1] - window[0])
-    # Where the groove fades (at and past the corners) keep the nearest column's groove.
-    found = is_min.any(axis=1)
-    order = np.argsort(np.abs(thetas), kind="stable")
-    for a, b in zip(order[:-1], order[1:]):
-        if not found[b]:
-            crease[b], found[b] = crease[a], found[a]
-    return crease
+    hits = origins + cast_rays(origins, dirs, r_start=0.04, step=0.002)[:, None] * dirs
+    parting = lip_parting(hits).reshape(len(clamped), -1)
+    below = parting > 0.0
+    k = np.clip(np.argmax(below, axis=1), 1, len(window) - 1)   # first sample past the line
+    rows = np.arange(len(clamped))
+    g0, g1 = parting[rows, k - 1], parting[rows, k]
+    t = np.clip(g0 / np.minimum(g0 - g1, -1e-12), 0.0, 1.0)
+    crease = window[k - 1] + t * (window[1] - window[0])
+    if not below.any(axis=1).all():
+        raise AssertionError("a column through the mouth never meets the lower lip")
+    return crease[which]
 
 
 def _blend_to_back(front, back, thetas):

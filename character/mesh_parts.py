@@ -64,7 +64,7 @@ def uv_sphere(n_around: int, polar: np.ndarray):
         faces += [(int(idx[r, i]), int(idx[r, (i + 1) % n_around]), int(idx[r + 1, (i + 1) % n_around]),
                    int(idx[r + 1, i])) for i in range(n_around)]
     faces += [(last, int(idx[-1, i]), int(idx[-1, (i + 1) % n_around])) for i in range(n_around)]
-    return pts, angles, faces
+    return pts, angles, outward_faces(pts, faces)
 
 
 def vertex_normals(points: np.ndarray, faces: list) -> np.ndarray:

@@ -41,8 +41,14 @@ class MouthInterior:
     n_bag_faces: int        # faces before this are the bag, the rest are teeth
 
 
+def _middle_of_upper_lip(rim_points):
+    """The rim runs corner, upper edge, corner, lower edge back: its quarter is the middle
+    of the upper lip (the rim is symmetric, with an odd number of upper interior points)."""
+    return rim_points[len(rim_points) // 4]
+
+
 def _bag(rim_points, rim_side, rim_u, first):
-    centre = rim_points[len(rim_points) // 4]  # middle of the upper lip edge
+    centre = _middle_of_upper_lip(rim_points)
     pts, side, u, depth = [], [], [], []
     spread_shape = np.sqrt(np.clip(1.0 - rim_u ** 2, 0.0, 1.0))
     for back, spread, width, flatten in BAG_LOOPS:
@@ -91,7 +97,7 @@ def build_mouth_interior(rim_points: np.ndarray, rim_side: np.ndarray, rim_u: np
     n_bag_faces = len(faces)
     is_teeth = [np.zeros(len(bag_pts), dtype=bool)]
     pts = [bag_pts]
-    lip_line = rim_points[len(rim_points) // 4]
+    lip_line = _middle_of_upper_lip(rim_points)
     rows = (  # (side, front of the arch behind the lip line, top, bottom)
         (1, 0.0080, lip_line[2] + 0.0100, lip_line[2] + 0.0010),
         (-1, 0.0100, lip_line[2] - 0.0025, lip_line[2] - 0.0110),

@@ -56,6 +56,17 @@ def test_surface_is_closed_and_consistently_wound_except_the_neck_cut(geometry):
     assert (np.abs(ends[:, 2]) < 1e-9).sum() >= 64
 
 
+def test_eyeballs_are_closed_outward_facing_spheres(geometry):
+    for eye in geometry.eyes:
+        faces = [tuple(f) for f in eye.faces]
+        directed = Counter((a, b) for f in faces for a, b in zip(f, f[1:] + f[:1]))
+        assert max(directed.values()) == 1 and all((b, a) in directed for a, b in directed)
+        volume = sum(np.dot(eye.points[f[0]], np.cross(eye.points[f[k]], eye.points[f[k + 1]]))
+                     for f in faces for k in range(1, len(f) - 1)) / 6
+        assert volume == pytest.approx(4 / 3 * np.pi * 0.0122 ** 3, rel=0.1)
+        assert eye.points[np.argmin(eye.points[:, 1])][1] < -0.0122  # the cornea looks forward
+
+
 def test_proportions_are_a_human_head_in_metres(geometry):
     v = geometry.vertices
     head = v[v[:, 2] > 0.09]
