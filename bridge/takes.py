@@ -263,6 +263,9 @@ def _write_bones(binding, motion, frames, action, slot, parent, parent_record) -
         path = fcurve_io.pose_bone_data_path(bone, prop)
         # float32 first: the record must hold exactly the values the keys store.
         values = rotations.axis_angle_to_mode(axis_angles, mode).astype(np.float32)
+        if parent is not None:
+            _keep_parent_rotations(values, axis_angles, parent_curves, path, mode, frames,
+                                   getattr(binding.armature_obj.pose.bones[bone], prop))
         for index in range(width):
             fcurve = action_compat.new_fcurve(channelbag, path, index, bone)
             key_types = _carried_key_types(parent_curves, parent_record, (path, index), frames)
@@ -272,6 +275,19 @@ def _write_bones(binding, motion, frames, action, slot, parent, parent_record) -
     rotation_paths = {fcurve_io.pose_bone_data_path(bone, p) for bone, _, _ in bones for p in _ROTATION_PROPERTIES}
     _carry_unbound_curves(binding.armature_obj, channelbag, set(), rotation_paths)
     return written
+
+
+def _keep_parent_rotations(values, axis_angles, parent_curves, path, mode, frames, static) -> None:
+    """Frames whose rotation is exactly what reading the parent gives keep the parent's stored keys.
+
+    The engine returns known frames bit-exact as axis-angle vectors, but converting them back to
+    the bone's mode can move a float32 value by a unit in the last place; regenerated takes must
+    reproduce the frames outside the range exactly.
+    """
+    parent_values = np.stack([fcurve_io.sample_fcurve(parent_curves.get((path, index)), frames, static[index])
+                              for index in range(values.shape[1])], axis=1)
+    unchanged = (rotations.mode_to_axis_angle(parent_values, mode).astype(np.float32) == axis_angles).all(axis=1)
+    values[unchanged] = parent_values[unchanged].astype(np.float32)
 
 
 def _widen_sliders(binding: Binding, motion: Motion) -> None:
