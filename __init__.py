@@ -5,21 +5,24 @@ the engine loads it on first use.
 """
 import bpy
 
-from . import cli, dependencies, operators, panels, preferences
+from . import cli, dependencies, operators, panels, preferences, properties
 
-# Registration order: preferences first (operators read them), panels last (they show operators).
-_classes = preferences.classes + operators.classes + panels.classes
+# Registration order: preferences and property groups first (operators read them), panels last
+# (they show operators).
+_classes = preferences.classes + properties.classes + operators.classes + panels.classes
 
 
 def register():
     dependencies.add_user_site_packages()
     for cls in _classes:
         bpy.utils.register_class(cls)
+    properties.attach()
     cli.register()
 
 
 def unregister():
     cli.unregister()
+    properties.detach()
     for cls in reversed(_classes):
         bpy.utils.unregister_class(cls)
     dependencies.remove_user_site_packages()

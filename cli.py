@@ -17,6 +17,9 @@ COMMAND_ID = "threediface"
 # arguments (list[str]) and returns an exit status. Add a sub-command with one line here.
 SUBCOMMANDS = {
     "deps": ("dependencies:run_cli", "show the optional Python packages; --install installs them"),
+    "generate": ("batch:generate_cli", "open a .blend, make takes from speech audio, save it"),
+    "regenerate": ("batch:regenerate_cli", "open a .blend, remake a frame range of a take around the keys, save it"),
+    "preview": ("batch:preview_cli", "render a contact sheet (PNG) and a video with the audio (MP4) of a take"),
 }
 
 

@@ -6,6 +6,10 @@ SUBMODULES = (
     "dependencies",
     "demo_head",
     "flame_head",
+    "audio",
+    "character",
+    "generate",
+    "takes",
 )
 
 classes = collect_classes(__name__, SUBMODULES)

@@ -4,6 +4,10 @@ from ..registration import collect_classes
 # Panel modules, each exposing a `classes` tuple. Parents register before children: main_panel first.
 SUBMODULES = (
     "main_panel",
+    "audio_panel",
+    "character_panel",
+    "model_panel",
+    "takes_panel",
 )
 
 classes = collect_classes(__name__, SUBMODULES)

@@ -3,6 +3,7 @@ import bpy
 
 from ..dependencies import ADDON_PACKAGE
 from ..preferences import draw_dependency_status
+from .progress import draw_progress
 
 
 class THREEDIFACE_PT_main(bpy.types.Panel):
@@ -14,6 +15,7 @@ class THREEDIFACE_PT_main(bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
+        draw_progress(layout, context)
         draw_dependency_status(layout.column(), details=False)
         show = layout.operator("preferences.addon_show", text="Preferences", icon='PREFERENCES')
         show.module = ADDON_PACKAGE

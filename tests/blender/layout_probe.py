@@ -9,8 +9,11 @@ records the text shown. Use it inside run_in_blender snippets:
     layout = RecordingLayout(); SomePanel.draw(SimpleNamespace(layout=layout), bpy.context)
     layout.texts, layout.operators
 """
+from types import SimpleNamespace
+
 import bpy
 
+_FILTER_ITEM = 1 << 30  # UILST_FLT_ITEM: Blender's "show this row" flag of UIList.filter_items
 _ICONS = set(bpy.types.UILayout.bl_rna.functions["label"].parameters["icon"].enum_items.keys())
 
 
@@ -46,9 +49,11 @@ class RecordingLayout:
             self.texts: list[str] = []
             self.operators: list[str] = []
             self.props: list[str] = []
+            self.lists: list[str] = []
+            self.list_rows: list[str] = []
 
     def _child(self, *args, **kwargs) -> "RecordingLayout":
-        return RecordingLayout(self._root)
+        return type(self)(self._root)
 
     row = column = box = split = _child
 
@@ -69,6 +74,31 @@ class RecordingLayout:
         if name not in data.bl_rna.properties.keys():
             raise AssertionError(f"{data.bl_rna.identifier} has no property {name!r}")
         self._root.props.append(name)
+
+    def prop_search(self, data, name: str, search_data, search_name: str, *, icon: str = 'NONE', **kwargs) -> None:
+        self.prop(data, name, icon=icon)
+        if search_name not in search_data.bl_rna.properties.keys():
+            raise AssertionError(f"{search_data.bl_rna.identifier} has no collection {search_name!r}")
+
+    def template_list(self, list_type: str, list_id: str, data, name: str, active_data, active_name: str, **kwargs):
+        """Checks the names, then runs the list's filter_items and draw_item the way Blender does:
+        the shown rows (their names, in display order) go to `list_rows`."""
+        ui_list = getattr(bpy.types, list_type)
+        for owner, prop in ((data, name), (active_data, active_name)):
+            if prop not in owner.bl_rna.properties.keys():
+                raise AssertionError(f"{owner.bl_rna.identifier} has no property {prop!r}")
+        items = list(getattr(data, name))
+        getattr(active_data, active_name)  # the highlighted row's getter must work
+        stand_in = SimpleNamespace(bitflag_filter_item=_FILTER_ITEM, filter_name="", use_filter_invert=False,
+                                   use_filter_sort_alpha=False, use_filter_sort_reverse=False)
+        flags, order = ui_list.filter_items(stand_in, bpy.context, data, name) if hasattr(ui_list, "filter_items") else ([], [])
+        flags = flags or [_FILTER_ITEM] * len(items)
+        order = order or list(range(len(items)))
+        shown = sorted((position, index) for index, position in enumerate(order) if flags[index] & _FILTER_ITEM)
+        self._root.lists.append(list_type)
+        for _position, index in shown:
+            self._root.list_rows.append(items[index].name)
+            ui_list.draw_item(stand_in, bpy.context, self, data, items[index], 'NONE', active_data, active_name, index)
 
     def separator(self, **kwargs) -> None:
         pass

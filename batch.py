@@ -1,0 +1,151 @@
+"""Batch sub-commands: the Generate and Regenerate Range operators run on a .blend, and a preview.
+
+    blender --command threediface generate --blend IN.blend --out OUT.blend [--audio FILE]
+        [--audio-start FRAME] [--character MESH] [--armature RIG] [--model ID|FOLDER]
+        [--takes K] [--seed S] [--s GUIDANCE] [--steps N] [--range A B]
+    blender --command threediface regenerate --blend IN.blend --out OUT.blend --range A B
+        [--take NAME] [same options as generate]
+    blender --command threediface preview --blend IN.blend --out-dir DIR [--character MESH]
+        [--frames N] [--size PIXELS] [--columns C]
+
+Options left out keep the settings saved in the .blend (Scene > 3DiFACE), so a file set up in
+the UI runs the same way here. --audio adds the file as a sound strip at --audio-start (default:
+the scene's start frame), as the Audio panel's button does. generate --range makes takes for
+frames A..B only; regenerate --range remakes A..B of the active take (or --take).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import bpy
+
+from . import workflow
+from .engine.errors import UserError
+
+
+def _parser(command: str, description: str) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=f"blender --command threediface {command}", description=description)
+    parser.add_argument("--blend", required=True, help="the .blend file to open")
+    return parser
+
+
+def _generation_parser(command: str, description: str) -> argparse.ArgumentParser:
+    parser = _parser(command, description)
+    parser.add_argument("--out", required=True, help="where to save the result (.blend)")
+    parser.add_argument("--audio", help="speech audio file, added as a sound strip")
+    parser.add_argument("--audio-start", type=int, help="frame the audio strip starts on (default: scene start)")
+    parser.add_argument("--character", help="name of the mesh object to animate")
+    parser.add_argument("--armature", help="name of the armature whose neck bone turns the head")
+    parser.add_argument("--model", help="'default', an installed model's name, or a model folder")
+    parser.add_argument("--takes", type=int, help="number of takes")
+    parser.add_argument("--seed", type=int, help="seed of the first take (take k uses seed + k)")
+    parser.add_argument("--s", type=float, dest="guidance", help="guidance scale s")
+    parser.add_argument("--steps", type=int, help="denoising steps")
+    parser.add_argument("--range", type=int, nargs=2, metavar=("A", "B"), help="frame range A..B")
+    return parser
+
+
+def _object(name: str, kind: str) -> bpy.types.Object:
+    obj = bpy.data.objects.get(name)
+    if obj is None or obj.type != kind:
+        raise UserError(f"The file has no {kind.lower()} object named '{name}'.")
+    return obj
+
+
+def _apply_settings(args) -> None:
+    scene = bpy.context.scene
+    settings = workflow.settings_of(scene)
+    if args.character:
+        settings.character = _object(args.character, 'MESH')
+        if settings.character.data.shape_keys is None:
+            raise UserError(f"'{args.character}' has no shape keys to animate.")
+    if args.armature:
+        settings.armature = _object(args.armature, 'ARMATURE')
+    if args.model:
+        is_folder = os.path.isfile(os.path.join(args.model, "card.json"))
+        settings.model_id = os.path.abspath(args.model) if is_folder else args.model
+    for name in ("takes", "seed", "guidance", "steps"):
+        value = getattr(args, name)
+        if value is not None:
+            setattr(settings, name, value)
+    if args.audio:
+        start = {} if args.audio_start is None else {"frame_start": args.audio_start}
+        _call(bpy.ops.threediface.add_sound_strip, filepath=os.path.abspath(args.audio), **start)
+
+
+def _call(operator, **kwargs) -> None:
+    """Run an operator; its ERROR report (Blender raises it as RuntimeError) becomes a UserError."""
+    try:
+        outcome = operator(**kwargs)
+    except RuntimeError as error:
+        raise UserError(str(error).removeprefix("Error: ").strip()) from None
+    if outcome != {'FINISHED'}:
+        raise UserError(f"{operator.idname_py()} did not finish ({', '.join(sorted(outcome))}).")
+
+
+def _open(path: str) -> None:
+    if not os.path.isfile(path):
+        raise UserError(f"The file '{path}' does not exist.")
+    bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path))
+
+
+def _run_generation(args, operator) -> int:
+    _open(args.blend)
+    _apply_settings(args)
+    if getattr(args, "take", None):
+        workflow.activate_take_named(bpy.context.scene, args.take)
+    frame_range = {} if args.range is None else {"range_start": args.range[0], "range_end": args.range[1]}
+    before = {action.name for action in bpy.data.actions}
+    _call(operator, **frame_range)
+    made = sorted(action.name for action in bpy.data.actions if action.name not in before)
+    out = os.path.abspath(args.out)
+    os.makedirs(os.path.dirname(out), exist_ok=True)
+    bpy.ops.wm.save_as_mainfile(filepath=out)
+    print(f"wrote {out}: {', '.join(made)}")
+    return 0
+
+
+def _report_errors(run):
+    def wrapped(argv: list[str]) -> int:
+        try:
+            return run(argv)
+        except UserError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 1
+    return wrapped
+
+
+@_report_errors
+def generate_cli(argv: list[str]) -> int:
+    args = _generation_parser("generate", "Make new takes from speech audio and save the file.").parse_args(argv)
+    return _run_generation(args, bpy.ops.threediface.generate)
+
+
+@_report_errors
+def regenerate_cli(argv: list[str]) -> int:
+    parser = _generation_parser("regenerate", "Remake a frame range of a take, keeping the animator's keys.")
+    parser.add_argument("--take", help="the take to start from (default: the character's active take)")
+    args = parser.parse_args(argv)
+    return _run_generation(args, bpy.ops.threediface.regenerate_range)
+
+
+@_report_errors
+def preview_cli(argv: list[str]) -> int:
+    from .preview import render_preview
+
+    parser = _parser("preview", "Render a contact sheet (PNG) and a video with the audio (MP4) of the active take.")
+    parser.add_argument("--out-dir", required=True, help="folder for contact_sheet.png and preview.mp4")
+    parser.add_argument("--character", help="name of the mesh object to show (default: the file's character)")
+    parser.add_argument("--frames", type=int, default=12, help="frames on the contact sheet")
+    parser.add_argument("--columns", type=int, default=4, help="contact sheet columns")
+    parser.add_argument("--size", type=int, default=320, help="frame width and height in pixels")
+    args = parser.parse_args(argv)
+    _open(args.blend)
+    if args.character:
+        workflow.settings_of(bpy.context.scene).character = _object(args.character, 'MESH')
+    sheet, video = render_preview(bpy.context.scene, args.out_dir, frames=args.frames, size=args.size,
+                                  columns=args.columns)
+    print(f"wrote {sheet} and {video}")
+    return 0

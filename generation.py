@@ -1,0 +1,226 @@
+"""One Generate or Regenerate Range run: planned from the scene, stepped through the engine, written.
+
+make_plan() reads everything from the scene up front (character binding, audio, clip frames,
+the animator's keys as constraints) and checks it, raising UserError with one sentence.
+start_session() turns a plan into the one GenerationSession that may run at a time:
+advance() steps the engine (the model is loaded, lazily importing torch, on the first step),
+finish() writes the takes, close() releases the slot. The operators drive a session:
+execute() drains it at once (background mode, scripts, the batch command) and modal() advances
+it on a window timer; both go through the same methods. Nothing in the file changes before
+finish(), so a cancelled or failed run leaves the scene exactly as it was.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+
+from . import models_registry, workflow
+from .bridge import action_compat
+from .bridge.binding import Binding, bind_character
+from .bridge.read import read_constraints
+from .bridge.takes import TAKE_PROPERTY, activate_take, is_take, write_take
+from .engine.errors import UserError
+from .engine.motion import Constraints
+
+GENERATE = "generate"
+REGENERATE = "regenerate"
+
+
+@dataclass
+class Plan:
+    mode: str  # GENERATE or REGENERATE
+    scene_name: str
+    mesh_name: str
+    armature_name: str | None
+    model: models_registry.InstalledModel
+    fps: float
+    clip_first: int  # scene frames clip_first..clip_last, both included
+    clip_last: int
+    samples: np.ndarray  # mono 16 kHz, sample 0 at the time of frame clip_first
+    audio: workflow.AudioPlacement
+    takes: int
+    seed: int
+    guidance: float
+    steps: int
+    constraints: Constraints | None = None  # REGENERATE: known values on the clip's frames
+    source_take: str | None = None  # REGENERATE: the take the new ones are made from
+    edit_range: tuple[int, int] | None = None  # REGENERATE: the frames remade
+
+    @property
+    def n_frames(self) -> int:
+        return self.clip_last - self.clip_first + 1
+
+
+def make_plan(context: bpy.types.Context, mode: str, frame_range: tuple[int, int] | None = None) -> Plan:
+    """Everything a run needs, read from the scene now. `frame_range` overrides the scene's ranges."""
+    from .engine.audio import SAMPLE_RATE, load_audio  # soundfile and soxr, no torch
+
+    scene = context.scene
+    settings = workflow.settings_of(scene)
+    model = workflow.chosen_model(scene)
+    binding = workflow.character_binding(scene, model.layout, context.view_layer)
+    fps = workflow.fps_of(scene)
+    placement = workflow.audio_placement(scene)
+    samples = load_audio(placement.path)
+    audio_span = workflow.audio_frames(placement, samples.shape[0], SAMPLE_RATE, fps)
+    extra = {}
+    if mode == GENERATE:
+        window = frame_range or workflow.preview_range(scene)
+        clip = workflow.intersect(audio_span, window, "frame range" if frame_range else "preview range")
+    else:
+        source = workflow.source_take(scene, binding)
+        clip = workflow.take_span(source)
+        edit_range = frame_range or workflow.regenerate_range(scene)
+        workflow.intersect(clip, edit_range, "range")
+        extra = dict(source_take=source.name, edit_range=tuple(edit_range),
+                     constraints=read_constraints(binding, clip[0], clip[1], *edit_range, scene=scene))
+    return Plan(
+        mode=mode, scene_name=scene.name, mesh_name=binding.mesh_obj.name,
+        armature_name=binding.armature_obj.name if binding.armature_obj is not None else None,
+        model=model, fps=fps, clip_first=clip[0], clip_last=clip[1],
+        samples=workflow.clip_samples(samples, SAMPLE_RATE, placement, clip[0], fps), audio=placement,
+        takes=settings.takes, seed=settings.seed, guidance=settings.guidance, steps=settings.steps, **extra)
+
+
+_running: GenerationSession | None = None
+
+
+def running_session() -> GenerationSession | None:
+    return _running
+
+
+def start_session(plan: Plan) -> GenerationSession:
+    """The session for `plan`; refused while another one runs."""
+    global _running
+    if _running is not None:
+        raise UserError("A 3DiFACE generation is already running: wait for it to finish or cancel it first.")
+    _running = GenerationSession(plan)
+    return _running
+
+
+class GenerationSession:
+    def __init__(self, plan: Plan):
+        self.plan = plan
+        self.fraction = 0.0
+        self.status = "Loading the model"
+        self._motions = None
+        self._steps = self._run()
+
+    def _run(self):
+        from .engine.pipeline import GenerationJob, GenerationRequest  # torch, on the first step only
+        from .engine.sampling import SampleSettings
+
+        plan = self.plan
+        model = models_registry.load(plan.model)
+        settings = SampleSettings(takes=plan.takes, seed=plan.seed, guidance=plan.guidance, steps=plan.steps)
+        job = GenerationJob(model, GenerationRequest(plan.samples, plan.fps, plan.n_frames, settings, plan.constraints))
+        self.status = "Listening to the audio"
+        yield
+        for progress in job:
+            self.fraction = progress.fraction
+            self.status = f"Step {progress.step} of {progress.total}"
+            yield
+        self._motions = job.result
+
+    @property
+    def done(self) -> bool:
+        return self._motions is not None
+
+    def advance(self, budget_s: float = math.inf) -> bool:
+        """Run engine steps for about `budget_s` seconds (at least one); True once all are done."""
+        deadline = time.perf_counter() + budget_s
+        while not self.done:
+            try:
+                next(self._steps)
+            except StopIteration:
+                break
+            if time.perf_counter() >= deadline:
+                break
+        return self.done
+
+    def finish(self) -> list[bpy.types.Action]:
+        """Write the finished takes; the first one becomes active. All or nothing."""
+        if not self.done:
+            raise RuntimeError("finish() before the engine is done")
+        return _write_takes(self.plan, self._motions)
+
+    def close(self) -> None:
+        """Stop the engine (if still running) and free the slot for the next run."""
+        global _running
+        self._steps.close()
+        if _running is self:
+            _running = None
+
+
+def _resolve_binding(plan: Plan) -> tuple[bpy.types.Scene, Binding]:
+    """Fresh bpy references: the user may have undone, renamed or deleted things meanwhile."""
+    scene = bpy.data.scenes.get(plan.scene_name)
+    mesh = bpy.data.objects.get(plan.mesh_name)
+    if scene is None or mesh is None:
+        raise UserError(f"The scene or character ('{plan.mesh_name}') went away while generating; nothing was written.")
+    if abs(workflow.fps_of(scene) - plan.fps) > 1e-9 * plan.fps:
+        raise UserError("The scene's frame rate changed while generating; nothing was written, please run it again.")
+    armature = bpy.data.objects.get(plan.armature_name) if plan.armature_name else None
+    return scene, bind_character(mesh, plan.model.layout, armature)
+
+
+def _metadata(plan: Plan, k: int) -> dict:
+    info = {"mode": plan.mode, "seed": plan.seed + k, "guidance": plan.guidance, "steps": plan.steps,
+            "model": plan.model.id, "layout_kind": plan.model.layout.kind,
+            "audio": plan.audio.path, "audio_start_frame": float(plan.audio.start_frame)}
+    if plan.edit_range is not None:
+        info["range_start"], info["range_end"] = plan.edit_range
+    return info
+
+
+def _assignments(binding: Binding) -> list[tuple]:
+    blocks = [binding.key] + ([binding.armature_obj] if binding.drives_armature else [])
+    state = []
+    for block in blocks:
+        anim = block.animation_data
+        action = anim.action if anim is not None else None
+        state.append((block, action, anim.action_slot if anim is not None else None,
+                      action.use_fake_user if action is not None else None))
+    return state
+
+
+def _restore(assignments: list[tuple], *, fake_users: bool) -> None:
+    for block, action, slot, fake_user in assignments:
+        if block.animation_data is not None or action is not None:
+            action_compat.assign(block, action, slot)
+        if fake_users and action is not None:
+            action.use_fake_user = fake_user
+
+
+def _write_takes(plan: Plan, motions) -> list[bpy.types.Action]:
+    scene, binding = _resolve_binding(plan)
+    parent = None
+    if plan.source_take is not None:
+        parent = bpy.data.actions.get(plan.source_take)
+        if parent is None:
+            raise UserError(f"The take '{plan.source_take}' was deleted while regenerating; nothing was written.")
+    before = _assignments(binding)
+    sliders = {name: (binding.key.key_blocks[name].slider_min, binding.key.key_blocks[name].slider_max)
+               for _, name in binding.mapped_face}
+    first_serial = 1 + max((a[TAKE_PROPERTY].get("serial", 0) for a in bpy.data.actions if is_take(a)), default=0)
+    written = []
+    try:
+        for k, motion in enumerate(motions):
+            name = f"{binding.mesh_obj.name} Take {first_serial + k}"
+            written.append(write_take(binding, motion, plan.clip_first, name, _metadata(plan, k),
+                                      parent=parent, scene=scene))
+            # Every take replaces what was there before the run, not the take written just now.
+            _restore(before, fake_users=False)
+    except Exception:
+        for action in written:
+            bpy.data.actions.remove(action)
+        _restore(before, fake_users=True)
+        for name, (low, high) in sliders.items():
+            binding.key.key_blocks[name].slider_min, binding.key.key_blocks[name].slider_max = low, high
+        raise
+    activate_take(binding, written[0])
+    return written

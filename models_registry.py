@@ -1,0 +1,126 @@
+"""The models an animator can choose: the shipped default and their own installed models.
+
+- "default": the model shipped with the extension in assets/models/default.
+- Installed models: every folder with a card.json under the extension's user folder
+  bpy.utils.extension_path_user(__package__, path="models") (it survives extension upgrades);
+  the folder name is the model's id.
+- Any other folder with a card.json, named by its absolute path (scripts and the batch command).
+
+Listing reads the card JSON only, so drawing the Model panel never imports torch. Loading goes
+through the engine (imported lazily) and is cached per folder, keyed by the card and weights
+modification times, so a retrained model in the same folder is picked up.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import bpy
+
+from .engine.channels import ChannelLayout
+from .engine.errors import UserError
+
+DEFAULT_MODEL_ID = "default"
+DEFAULT_MODEL_FOLDER = Path(__file__).resolve().parent / "assets" / "models" / "default"
+CARD_NAME = "card.json"  # engine.checkpoint.CARD_NAME, repeated here so listing stays torch-free
+WEIGHTS_NAME = "weights.safetensors"
+
+
+@dataclass(frozen=True)
+class InstalledModel:
+    id: str  # "default", a folder name in the user models folder, or an absolute folder path
+    folder: Path
+    name: str  # shown in the UI
+    layout: ChannelLayout
+    description: str
+
+
+def user_models_folder() -> Path:
+    return Path(bpy.utils.extension_path_user(__package__, path="models", create=True))
+
+
+def _read_listing_card(folder: Path) -> dict | None:
+    try:
+        card = json.loads((folder / CARD_NAME).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    return card if isinstance(card, dict) and isinstance(card.get("layout"), dict) else None
+
+
+def _describe(model_id: str, folder: Path, card: dict) -> InstalledModel | None:
+    try:
+        layout = ChannelLayout.from_json(card["layout"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    name = "Default" if model_id == DEFAULT_MODEL_ID else str(card.get("name") or folder.name)
+    styles = card.get("styles") or []
+    description = (f"{folder}: {len(layout.face)} {layout.kind} face channels"
+                   + (", head motion" if card.get("head") else "")
+                   + (f", {len(styles)} speaking styles" if len(styles) > 1 else ""))
+    return InstalledModel(model_id, folder, name, layout, description)
+
+
+def installed_models() -> list[InstalledModel]:
+    """The default model (when shipped) and every installed user model, default first."""
+    found = []
+    candidates = [(DEFAULT_MODEL_ID, DEFAULT_MODEL_FOLDER)]
+    user_folder = user_models_folder()
+    candidates += [(entry.name, entry) for entry in sorted(user_folder.iterdir()) if entry.is_dir()]
+    for model_id, folder in candidates:
+        card = _read_listing_card(folder)
+        described = card and _describe(model_id, folder, card)
+        if described:
+            found.append(described)
+    return found
+
+
+def find_model(model_id: str) -> InstalledModel:
+    """The model named by `model_id` (an installed id or a folder path), or a UserError."""
+    if not model_id:
+        raise UserError("Choose a model in the Model panel.")
+    if model_id == DEFAULT_MODEL_ID:
+        folder = DEFAULT_MODEL_FOLDER
+        if not (folder / CARD_NAME).is_file():
+            raise UserError(f"The default model is not installed ({folder} has no {CARD_NAME}); choose another model.")
+    elif os.path.isabs(model_id):
+        folder = Path(model_id)
+    else:
+        folder = user_models_folder() / model_id
+    card = _read_listing_card(folder)
+    if card is None:
+        raise UserError(f"The model '{model_id}' is not installed: {folder} has no readable {CARD_NAME}.")
+    described = _describe(model_id, folder, card)
+    if described is None:
+        raise UserError(f"The model card in {folder} has no valid channel layout.")
+    return described
+
+
+_loaded: dict[Path, tuple[tuple, object]] = {}
+
+
+def _change_key(folder: Path) -> tuple:
+    return tuple((folder / name).stat().st_mtime_ns if (folder / name).exists() else None
+                 for name in (CARD_NAME, WEIGHTS_NAME))
+
+
+def load(model: InstalledModel):
+    """The engine's TalkingHeadModel for `model`, loaded once and reused until its files change."""
+    from .engine.checkpoint import load_model  # imports torch: only when a model is really needed
+
+    folder = model.folder.resolve()
+    key = _change_key(folder)
+    cached = _loaded.get(folder)
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    loaded = load_model(folder)
+    if loaded.layout != model.layout:
+        raise UserError(f"The model in {folder} changed while it was being loaded; try again.")
+    _loaded[folder] = (key, loaded)
+    return loaded
+
+
+def forget_loaded_models() -> None:
+    """Drop cached models (unregister), so disabling the extension frees their memory."""
+    _loaded.clear()

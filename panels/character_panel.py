@@ -1,0 +1,50 @@
+"""Character section: which mesh and armature are animated, and how the model's channels bind."""
+import bpy
+
+from .. import workflow
+from ..engine.errors import UserError
+from .sidebar import SidebarSection, short_list
+
+
+def _demo_head_available() -> bool:
+    return hasattr(bpy.types, "THREEDIFACE_OT_add_demo_head")
+
+
+class THREEDIFACE_PT_character(SidebarSection, bpy.types.Panel):
+    bl_idname = "THREEDIFACE_PT_character"
+    bl_label = "Character"
+
+    def draw(self, context):
+        layout = self.layout
+        scene = context.scene
+        settings = workflow.settings_of(scene)
+        row = layout.row(align=True)
+        row.prop(settings, "character", text="")
+        row.operator("threediface.use_selected_character", text="", icon='RESTRICT_SELECT_OFF')
+        layout.prop(settings, "armature", text="", icon='ARMATURE_DATA')
+        if _demo_head_available():
+            layout.operator("threediface.add_demo_head", icon='MESH_MONKEY')
+        _draw_binding(layout, context)
+
+
+def _draw_binding(layout, context):
+    column = layout.column(align=True)
+    try:
+        model = workflow.chosen_model(context.scene)
+        binding = workflow.character_binding(context.scene, model.layout, context.view_layer)
+    except UserError as error:
+        column.label(text=str(error), icon='ERROR')
+        return
+    if workflow.settings_of(context.scene).character is None:
+        column.label(text=f"Active object: {binding.mesh_obj.name}", icon='OUTLINER_OB_MESH')
+    total = len(binding.layout.face) + len(binding.layout.head)
+    column.label(text=f"{len(binding.mapped)}/{total} channels mapped",
+                 icon='CHECKMARK' if not binding.missing else 'INFO')
+    if binding.missing:
+        column.label(text="Missing: " + short_list(binding.missing))
+    neck = f"Neck: {binding.neck_bone}" if binding.has_head else "No neck bone: head motion is not applied"
+    column.label(text=neck, icon='BONE_DATA')
+    layout.operator("threediface.binding_report", icon='INFO')
+
+
+classes = (THREEDIFACE_PT_character,)

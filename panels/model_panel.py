@@ -1,0 +1,42 @@
+"""Model section: the model, its sampling settings, Generate and Regenerate Range."""
+import bpy
+
+from .. import workflow
+from .sidebar import SidebarSection
+
+
+class THREEDIFACE_PT_model(SidebarSection, bpy.types.Panel):
+    bl_idname = "THREEDIFACE_PT_model"
+    bl_label = "Model"
+
+    def draw(self, context):
+        layout = self.layout
+        scene = context.scene
+        settings = workflow.settings_of(scene)
+        running = context.window_manager.threediface_run.running
+        layout.prop(settings, "model", text="")
+        column = layout.column(align=True)
+        column.prop(settings, "guidance")
+        column.prop(settings, "steps")
+        column.prop(settings, "seed")
+        column.prop(settings, "takes")
+
+        generate = layout.column()
+        generate.enabled = not running
+        preview = workflow.preview_range(scene)
+        generate.operator("threediface.generate", icon='PLAY')
+        if preview is not None:
+            generate.label(text=f"Preview range {preview[0]}-{preview[1]} only", icon='PREVIEW_RANGE')
+
+        box = layout.box()
+        box.enabled = not running
+        if preview is not None:
+            box.label(text=f"Range: preview range {preview[0]}-{preview[1]}", icon='PREVIEW_RANGE')
+        else:
+            row = box.row(align=True)
+            row.prop(settings, "range_start", text="From")
+            row.prop(settings, "range_end", text="To")
+        box.operator("threediface.regenerate_range", icon='FILE_REFRESH')
+
+
+classes = (THREEDIFACE_PT_model,)

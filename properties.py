@@ -1,0 +1,176 @@
+"""The animator's settings (saved in the .blend, per scene) and the running state (per session).
+
+Scene.threediface (THREEDIFACE_SceneSettings): audio source, character, model, sampling
+settings, the Regenerate Range fields and the take list's selection.
+WindowManager.threediface_run (THREEDIFACE_RunState): whether a generation is running, its
+progress and status line. Window-manager properties are never saved, so a file never opens
+"still running".
+"""
+import bpy
+
+from . import models_registry, workflow
+from .engine.errors import UserError
+
+_MAX_SEED = 2**31 - 1
+
+
+def _is_character_mesh(_settings, obj) -> bool:
+    return obj.type == 'MESH' and obj.data.shape_keys is not None
+
+
+def _is_armature(_settings, obj) -> bool:
+    return obj.type == 'ARMATURE'
+
+
+# Blender keeps only pointers to the strings of a dynamic enum: Python must hold the list.
+_model_items: list[tuple] = []
+
+
+def _model_enum_items(settings, _context):
+    models = models_registry.installed_models()
+    ids = [model.id for model in models]
+    items = [(model.id, model.name, model.description, 'NONE', index) for index, model in enumerate(models)]
+    if settings.model_id and settings.model_id not in ids:
+        label = (f"{bpy.path.basename(settings.model_id.rstrip('/'))} (folder)" if settings.model_id.startswith("/")
+                 else f"{settings.model_id} (not installed)")
+        items.append((settings.model_id, label, settings.model_id, 'ERROR', len(items)))
+    if not items:
+        items.append(("", "No model installed", "Install a model folder with a card.json", 'ERROR', 0))
+    _model_items[:] = items
+    return _model_items
+
+
+def _get_model(settings) -> int:
+    for identifier, _name, _description, _icon, number in _model_enum_items(settings, None):
+        if identifier == settings.model_id:
+            return number
+    return 0
+
+
+def _set_model(settings, number: int) -> None:
+    for identifier, _name, _description, _icon, item_number in _model_enum_items(settings, None):
+        if item_number == number:
+            settings.model_id = identifier
+            return
+
+
+def _get_take_index(settings) -> int:
+    """The list's highlighted row is always the character's active take."""
+    scene = settings.id_data
+    action = workflow.assigned_take(workflow.character_object(scene, required=False))
+    return bpy.data.actions.find(action.name) if action is not None else -1
+
+
+def _set_take_index(settings, index: int) -> None:
+    """Clicking a row activates that take (the same helper as the Activate Take operator)."""
+    if not (0 <= index < len(bpy.data.actions)):
+        return
+    try:
+        workflow.activate_take_named(settings.id_data, bpy.data.actions[index].name)
+    except UserError as error:
+        print(f"3DiFACE: {error}")  # a list click has no report area; the row simply stays
+
+
+class THREEDIFACE_SceneSettings(bpy.types.PropertyGroup):
+    audio_source: bpy.props.EnumProperty(
+        name="Audio Source",
+        description="Where the speech comes from",
+        items=(
+            ('STRIP', "Sound Strip", "A sound strip of the scene's sequencer: it plays and scrubs with the timeline, "
+                                     "and its start frame and offset place the animation"),
+            ('FILE', "File", "An audio file that starts at the scene's start frame"),
+        ),
+        default='STRIP',
+    )
+    audio_file: bpy.props.StringProperty(
+        name="Audio File",
+        description="Speech audio (wav, flac, ogg or mp3)",
+        subtype='FILE_PATH',
+    )
+    sound_strip: bpy.props.StringProperty(
+        name="Sound Strip",
+        description="The sound strip to animate to; empty: the active sound strip, else the first unmuted one",
+    )
+    character: bpy.props.PointerProperty(
+        name="Character",
+        description="The mesh whose shape keys are animated (the demo head, a FLAME head or your own "
+                    "character with matching shape keys)",
+        type=bpy.types.Object,
+        poll=_is_character_mesh,
+    )
+    armature: bpy.props.PointerProperty(
+        name="Armature",
+        description="The armature whose neck bone turns the head; empty: the mesh's Armature modifier or parent",
+        type=bpy.types.Object,
+        poll=_is_armature,
+    )
+    model_id: bpy.props.StringProperty(
+        name="Model Id",
+        description="The chosen model: 'default', an installed model's folder name, or a model folder path",
+        default=models_registry.DEFAULT_MODEL_ID,
+    )
+    model: bpy.props.EnumProperty(
+        name="Model",
+        description="The model that turns speech into motion",
+        items=_model_enum_items,
+        get=_get_model,
+        set=_set_model,
+    )
+    guidance: bpy.props.FloatProperty(
+        name="Guidance s",
+        description="Guidance scale s: below 1 gives more varied takes, 1 follows the audio most closely",
+        default=0.5, min=0.0, max=10.0, soft_max=2.0, step=10,
+    )
+    steps: bpy.props.IntProperty(
+        name="Steps",
+        description="Denoising steps: more is slower and smoother",
+        default=20, min=1, max=1000, soft_max=200,
+    )
+    seed: bpy.props.IntProperty(
+        name="Seed",
+        description="Random seed of the first take; take k uses seed + k, so a take can be made again",
+        default=0, min=0, max=_MAX_SEED,
+    )
+    takes: bpy.props.IntProperty(
+        name="Takes",
+        description="How many takes to make at once, each with its own seed",
+        default=2, min=1, max=16,
+    )
+    range_start: bpy.props.IntProperty(
+        name="Range Start",
+        description="First frame that Regenerate Range remakes (used when the scene has no preview range)",
+        default=1,
+    )
+    range_end: bpy.props.IntProperty(
+        name="Range End",
+        description="Last frame that Regenerate Range remakes (used when the scene has no preview range)",
+        default=48,
+    )
+    take_index: bpy.props.IntProperty(
+        name="Active Take",
+        description="The take assigned to the character; click a take to switch to it",
+        get=_get_take_index,
+        set=_set_take_index,
+    )
+
+
+class THREEDIFACE_RunState(bpy.types.PropertyGroup):
+    running: bpy.props.BoolProperty(name="Running", default=False)
+    progress: bpy.props.FloatProperty(name="Progress", default=0.0, min=0.0, max=1.0, subtype='FACTOR')
+    status: bpy.props.StringProperty(name="Status")
+    cancel_requested: bpy.props.BoolProperty(name="Cancel Requested", default=False)
+
+
+classes = (THREEDIFACE_SceneSettings, THREEDIFACE_RunState)
+
+
+def attach() -> None:
+    """Hang the property groups on Scene and WindowManager (after their classes are registered)."""
+    bpy.types.Scene.threediface = bpy.props.PointerProperty(type=THREEDIFACE_SceneSettings)
+    bpy.types.WindowManager.threediface_run = bpy.props.PointerProperty(type=THREEDIFACE_RunState)
+
+
+def detach() -> None:
+    del bpy.types.WindowManager.threediface_run
+    del bpy.types.Scene.threediface
+    models_registry.forget_loaded_models()
