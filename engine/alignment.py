@@ -42,6 +42,10 @@ MIN_SCORE_PER_FRAME = -30.0
 MAX_GUESSED_SHARE = 0.5
 # Every phone of pocketsphinx's 3-state models takes at least three frames.
 MIN_FRAMES_PER_PHONE = 3
+# The phone pass keeps every frame's states, so its memory grows with the square of the length
+# (290 s in one piece: 1.7 GB, 27 s); longer clips are aligned in pieces of about 10-20 s.
+CHUNK_FRAMES = 2000
+_FRAME_BYTES = 2 * int(SAMPLE_RATE * FRAME_S)  # 16-bit samples per decoder frame
 
 
 @dataclass(frozen=True)
@@ -115,6 +119,7 @@ class ForcedAligner:
         if beam not in self._decoders:
             from pocketsphinx import Decoder
 
+            # The word beam widens with the beam (7e-29 is pocketsphinx's default).
             decoder = Decoder(samprate=SAMPLE_RATE, bestpath=False, loglevel="FATAL",
                               beam=beam, pbeam=beam, wbeam=min(7e-29, beam * 1e20))
             _add_words(decoder, sorted(self._guessed))
@@ -152,12 +157,12 @@ class ForcedAligner:
                 raise AlignmentError(f"The transcript has more words than {len(samples) / SAMPLE_RATE:.1f} s of "
                                      "audio can hold.")
             raw = _pcm16(samples)
-            for beam in BEAMS:
-                segments = self._two_pass(self._decoder(beam), raw, " ".join(words))
-                if segments is not None:
-                    break
+            if n_frames <= CHUNK_FRAMES:
+                segments = self._aligned_piece(raw, words, 0)
             else:
-                raise AlignmentError("The transcript could not be aligned to the audio.")
+                segments = [seg for start, end, piece_words in self._pieces(raw, words)
+                            for seg in self._aligned_piece(raw[start * _FRAME_BYTES:end * _FRAME_BYTES],
+                                                           piece_words, start)]
         alignment = _to_alignment(segments, guessed, len(samples) / SAMPLE_RATE)
         if alignment.score_per_frame < MIN_SCORE_PER_FRAME:
             raise AlignmentError("The transcript does not match the audio well enough to trust its timings.")
@@ -167,18 +172,56 @@ class ForcedAligner:
         found = self._decoder(BEAMS[0]).lookup_word(word)
         return found.split() if found else list(letter_to_sound(word))
 
-    @staticmethod
-    def _two_pass(decoder, raw: bytes, text: str):
-        """Word pass, then phone pass; None when no path survives the beam."""
-        decoder.set_align_text(text)
-        _decode(decoder, raw)
-        if decoder.hyp() is None:
-            return None
-        decoder.set_alignment()
-        _decode(decoder, raw)
-        # Read the alignment only: hyp() after set_alignment() crashes pocketsphinx 5.1.1.
-        return [(w.name, w.start, w.duration, w.score, [(p.name, p.start, p.duration) for p in w])
-                for w in decoder.get_alignment()]
+    def _aligned_piece(self, raw: bytes, words: list[str], first_frame: int) -> list:
+        """Word and phone segments of `words` in `raw`, frames counted from `first_frame`."""
+        for beam in BEAMS:
+            segments = _two_pass(self._decoder(beam), raw, " ".join(words))
+            if segments is not None:
+                return [(name, start + first_frame, length, score, [(p, s + first_frame, d) for p, s, d in phones])
+                        for name, start, length, score, phones in segments]
+        raise AlignmentError("The transcript could not be aligned to the audio.")
+
+    def _pieces(self, raw: bytes, words: list[str]) -> list[tuple[int, int, list[str]]]:
+        """Long audio: (first frame, end frame, words) pieces cut in pauses that a word-level pass
+        over the whole clip finds, so the memory-hungry phone pass only ever sees a piece."""
+        for beam in BEAMS:
+            decoder = self._decoder(beam)
+            decoder.set_align_text(" ".join(words))
+            _decode(decoder, raw)
+            if decoder.hyp() is not None:
+                break
+        else:
+            raise AlignmentError("The transcript could not be aligned to the audio.")
+        pieces, start, piece_words = [], 0, []
+        for seg in decoder.seg():
+            if _is_filler(seg.word):
+                if seg.end_frame + 1 - start >= CHUNK_FRAMES // 2 and piece_words:
+                    cut = (seg.start_frame + seg.end_frame + 1) // 2  # the middle of the pause
+                    pieces.append((start, cut, piece_words))
+                    start, piece_words = cut, []
+                continue
+            if seg.start_frame - start >= CHUNK_FRAMES and piece_words:  # no pause for a long time
+                pieces.append((start, seg.start_frame, piece_words))
+                start, piece_words = seg.start_frame, []
+            piece_words.append(_dictionary_word(seg.word))
+        if piece_words:
+            pieces.append((start, len(raw) // _FRAME_BYTES, piece_words))
+        elif pieces:  # trailing silence joins the last piece
+            pieces[-1] = (pieces[-1][0], len(raw) // _FRAME_BYTES, pieces[-1][2])
+        return pieces
+
+
+def _two_pass(decoder, raw: bytes, text: str):
+    """Word pass, then phone pass; None when no path survives the beam."""
+    decoder.set_align_text(text)
+    _decode(decoder, raw)
+    if decoder.hyp() is None:
+        return None
+    decoder.set_alignment()
+    _decode(decoder, raw)
+    # Read the alignment only: hyp() after set_alignment() crashes pocketsphinx 5.1.1.
+    return [(w.name, w.start, w.duration, w.score, [(p.name, p.start, p.duration) for p in w])
+            for w in decoder.get_alignment()]
 
 
 def _add_words(decoder, words: list[str]) -> None:

@@ -71,6 +71,19 @@ def test_alignment_of_a_synthetic_clip_is_within_30_ms_median(flite, aligner, vo
     assert times == sorted(times) and 0.0 <= times[0] and times[-1] <= samples.size / 16000
 
 
+def test_long_audio_is_aligned_in_pieces_as_exactly(flite, aligner):
+    sentences = [SENTENCE, "The birch canoe slid on the smooth planks.", "Glue the sheet to the dark blue background.",
+                 "Pick a plump vampire from the bumpy farm.", "A map of the moon was pinned above the bed."] * 2
+    text = " ".join(sentences)
+    samples, reference = flite(text, "slt")
+    assert samples.size / 16000 > alignment_module.CHUNK_FRAMES * alignment_module.FRAME_S  # really in pieces
+    result = aligner.align(samples, text)
+    assert [w.word for w in result.words] == transcript_words(text)
+    assert np.median(np.abs(onset_errors(result.phone_tuples(), reference))) < 0.030
+    starts = [p.start for p in result.phones]
+    assert starts == sorted(starts)
+
+
 def test_unknown_words_get_guessed_pronunciations_and_are_named(flite, aligner):
     text = "Bring me the zorblax before Monday."
     samples, reference = flite(text)
@@ -127,7 +140,7 @@ def test_decoder_failures_fall_back_to_the_audio(aligner, monkeypatch):
     def broken(*args):
         raise RuntimeError("search failed")
 
-    monkeypatch.setattr(ForcedAligner, "_two_pass", staticmethod(broken))
+    monkeypatch.setattr(alignment_module, "_two_pass", broken)
     outcome = align_transcript(np.zeros(16000, np.float32), "hello", aligner)
     assert outcome.alignment is None and "search failed" in outcome.message
 
