@@ -35,10 +35,10 @@ class Normaliser:
         return cls(np.zeros(dim, np.float32), np.ones(dim, np.float32))
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
-        return (x - torch.as_tensor(self.mean)) / torch.as_tensor(self.std)
+        return (x - torch.as_tensor(self.mean, device=x.device)) / torch.as_tensor(self.std, device=x.device)
 
     def decode(self, x: torch.Tensor) -> torch.Tensor:
-        return x * torch.as_tensor(self.std) + torch.as_tensor(self.mean)
+        return x * torch.as_tensor(self.std, device=x.device) + torch.as_tensor(self.mean, device=x.device)
 
     def to_json(self) -> dict:
         return {"mean": self.mean.tolist(), "std": self.std.tolist()}

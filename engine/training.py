@@ -7,8 +7,9 @@ Head (sec. 4.2.1, Algorithm 1): longer windows, the shared audio encoder frozen,
 masks (in-between windows, random windows, sparse keyframes, or none) with the known frames
 entering clean with flag 1, plus the mask loss on those frames.
 
-Runs on a CPU for small jobs and under torchrun (DistributedDataParallel) for big ones. Training
-is resumable: `state.pt` beside the model folder holds the optimiser and step (our own file,
+Runs on a CPU for small jobs and on a GPU, or several under torchrun (data parallel: rank 0's
+initial weights are broadcast and gradients are averaged over the ranks every step, so the
+effective batch is batch x ranks), for big ones. Training is resumable: `state.pt` beside the model folder holds the optimiser and step (our own file,
 read back with torch.load(weights_only=True)).
 """
 from __future__ import annotations
@@ -65,11 +66,30 @@ class TrainConfig:
     log_every: int = 50
     save_every: int = 500
     threads: int = 0  # 0: torch default
+    device: str = "auto"  # "auto": this process's GPU (LOCAL_RANK) when CUDA is available, else the CPU
     extra: dict = field(default_factory=dict)
 
 
 def _is_distributed() -> bool:
     return int(os.environ.get("WORLD_SIZE", "1")) > 1
+
+
+def _device(name: str) -> torch.device:
+    if name != "auto":
+        return torch.device(name)
+    if torch.cuda.is_available():
+        return torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+    return torch.device("cpu")
+
+
+def _average_gradients(params: list[torch.nn.Parameter]) -> None:
+    """Data parallelism across torchrun ranks: every rank steps with the mean gradient."""
+    world = torch.distributed.get_world_size()
+    for p in params:
+        if p.grad is None:
+            p.grad = torch.zeros_like(p)  # every rank must take part in every all-reduce
+        torch.distributed.all_reduce(p.grad)
+        p.grad /= world
 
 
 class WindowSampler:
@@ -154,6 +174,11 @@ class Trainer:
                  cfg: TrainConfig, out_dir: str | os.PathLike, log=print):
         self.model, self.cfg, self.out_dir, self.log = model, cfg, Path(out_dir), log
         self.rank = int(os.environ.get("RANK", "0"))
+        self.device = _device(cfg.device)
+        if self.device.type == "cuda":
+            torch.cuda.set_device(self.device)
+        for module in model.modules().values():
+            module.to(self.device)
         self.rng = np.random.default_rng(cfg.seed + 7919 * self.rank)
         torch.manual_seed(cfg.seed + self.rank)
         self.schedule = Schedule.cosine()
@@ -175,14 +200,12 @@ class Trainer:
         self.sampler = WindowSampler(clips, cfg.window, context, self.rng, cfg.augment)
         self.val = WindowSampler(val_clips or clips, cfg.window, context, np.random.default_rng(12345), 0.0)
         self.context = context
-        params = [p for p in self.trainable.parameters() if p.requires_grad]
-        self.opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.params = [p for p in self.trainable.parameters() if p.requires_grad]
+        self.opt = torch.optim.AdamW(self.params, lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.step = 0
-        self.net = self.trainable
         if _is_distributed():
-            from torch.nn.parallel import DistributedDataParallel
-
-            self.net = DistributedDataParallel(self.trainable)
+            for tensor in self.trainable.state_dict().values():
+                torch.distributed.broadcast(tensor, 0)  # all ranks start from rank 0's weights
 
     # --- one optimisation step -------------------------------------------------------------
     def _features(self, waves: torch.Tensor, train_encoder: bool) -> torch.Tensor:
@@ -192,12 +215,12 @@ class Trainer:
         return feats[:, self.context:self.context + w]
 
     def loss(self, batch, train: bool = True) -> torch.Tensor:
-        waves, face, head, valid, styles = batch
+        waves, face, head, valid, styles = (x.to(self.device) for x in batch)
         cfg, b = self.cfg, waves.shape[0]
-        t = torch.randint(0, self.schedule.n_steps, (b,))
+        t = torch.randint(0, self.schedule.n_steps, (b,), device=self.device)
         part = cfg.part
         feats = self._features(waves, train and part == "face")
-        drop = (torch.rand(b) < cfg.cond_drop)[:, None, None]
+        drop = (torch.rand(b, device=self.device) < cfg.cond_drop)[:, None, None]
         feats = torch.where(drop, torch.zeros_like(feats), feats)
         if part == "face":
             x0 = self.model.face_norm.encode(face)
@@ -210,13 +233,15 @@ class Trainer:
                 # model commit to closures (measured: see shared/notes/lip-sync-transfer.md).
                 from .phonemes import lip_aperture_proxy
 
-                shut = torch.from_numpy(lip_aperture_proxy(face.numpy(), self.model.layout.face) < 0.5)
+                shut = torch.from_numpy(lip_aperture_proxy(face.cpu().numpy(), self.model.layout.face) < 0.5)
+                shut = shut.to(self.device)
                 weight = valid * (1.0 + cfg.closure_weight * shut.float())
             mask_term = 0.0
         else:
             x0 = self.model.head_norm.encode(head)
             x_t = self.schedule.q_sample(x0, t, torch.randn_like(x0))
             mask = torch.from_numpy(np.stack([sgdiff_mask(self.rng, x0.shape[1]) for _ in range(b)]))[:, :, None]
+            mask = mask.to(self.device)
             x_in = torch.cat([torch.where(mask, x0, x_t), mask.float()], dim=2)
             pred = self.model.head(x_in, t, feats, None)
             weight = valid
@@ -240,6 +265,8 @@ class Trainer:
             loss = self.loss(self.sampler.batch(cfg.batch))
             self.opt.zero_grad(set_to_none=True)
             loss.backward()
+            if _is_distributed():
+                _average_gradients(self.params)
             torch.nn.utils.clip_grad_norm_(self.trainable.parameters(), 1.0)
             self.opt.step()
             self.step += 1
@@ -277,7 +304,7 @@ class Trainer:
         state_path = self.out_dir / "state.pt"
         if not state_path.is_file():
             return
-        state = torch.load(state_path, weights_only=True)
+        state = torch.load(state_path, weights_only=True, map_location=self.device)
         if state.get("part") != self.cfg.part:
             return
         saved = load_model(self.out_dir)
