@@ -12,6 +12,7 @@ dictionary get a pronunciation from `letter_to_sound` and are named in the messa
 """
 from __future__ import annotations
 
+import hashlib
 import re
 import threading
 from dataclasses import dataclass
@@ -114,6 +115,8 @@ class ForcedAligner:
         self._decoders: dict[float, object] = {}
         self._guessed: set[str] = set()  # words this aligner added to its dictionaries
         self._lock = threading.Lock()  # a decoder holds one utterance at a time
+        # Regenerate Range aligns the same clip and text again and again: keep the last result.
+        self._last: tuple[tuple, Alignment] | None = None
 
     def _decoder(self, beam: float):
         if beam not in self._decoders:
@@ -141,6 +144,14 @@ class ForcedAligner:
 
         Raises AlignmentError when the text is not English or does not match the audio.
         """
+        key = (hashlib.blake2b(np.ascontiguousarray(samples, np.float32).tobytes(), digest_size=16).digest(), transcript)
+        if self._last is not None and self._last[0] == key:
+            return self._last[1]
+        alignment = self._align(samples, transcript)
+        self._last = (key, alignment)
+        return alignment
+
+    def _align(self, samples: np.ndarray, transcript: str) -> Alignment:
         if latin_letter_share(transcript) < 0.8:
             raise AlignmentError("The transcript is not in the Latin alphabet, and only English can be aligned.")
         words = transcript_words(transcript)

@@ -81,7 +81,8 @@ def _compiled(letter: str):
 
 
 def letter_to_sound(word: str) -> tuple[str, ...]:
-    """A guessed ARPAbet pronunciation of an English-looking `word` (letters only are read)."""
+    """A guessed ARPAbet pronunciation of an English-looking `word` (letters only are read);
+    empty only when the word has no letter a-z."""
     text = re.sub(r"[^a-z]", "", word.lower())
     phones: list[str] = []
     i = 0
@@ -101,7 +102,8 @@ def letter_to_sound(word: str) -> tuple[str, ...]:
                 phones.extend(out)
                 i += len(letters)
                 break
-    return tuple(phones)
+    # A word whose letters are all silent ("hh") still takes its stretch of audio.
+    return tuple(phones) or (("AH",) if text else ())
 
 
 # --- transcript text to words -------------------------------------------------------------------

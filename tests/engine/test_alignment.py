@@ -93,8 +93,10 @@ def test_unknown_words_get_guessed_pronunciations_and_are_named(flite, aligner):
     assert "zorblax" in outcome.message and "dictionary" in outcome.message
     assert "zorblax" in [w.word for w in outcome.alignment.words]
     assert np.median(np.abs(onset_errors(outcome.alignment.phone_tuples(), reference))) < 0.030
-    # Known again next time, and still reported as guessed.
-    assert align_transcript(samples, text, aligner).alignment.guessed == ("zorblax",)
+    # Known again next time (here from a fresh decoder pass on changed audio), still reported as guessed.
+    again = align_transcript(samples * 0.9, text, aligner).alignment
+    assert again is not outcome.alignment and again.guessed == ("zorblax",)
+    assert aligner.align(samples * 0.9, text) is again  # the same clip and text again: the last result
 
 
 @pytest.mark.parametrize("transcript", [
@@ -159,6 +161,7 @@ def test_transcript_words_spell_out_numbers_and_drop_punctuation():
     ("zorblax", "Z AO R B L AE K S"), ("phone", "F OW N"), ("bubble", "B AH B AH L"), ("mumble", "M AH M B AH L"),
     ("thumb", "TH AH M"), ("knife", "N AY F"), ("wrap", "R AE P"), ("shipped", "SH IH P T"),
     ("voice", "V OY S"), ("nation", "N EY SH AH N"), ("quick", "K W IH K"), ("cube", "K Y UW B"),
+    ("hh", "AH"),  # all letters silent: still one sound to take the word's audio
 ])
 def test_letter_to_sound_examples(word, phones):
     if word == "cube":  # rule-based guesses miss the glide of long u: close, not exact
