@@ -15,8 +15,9 @@ from .falloff import bump, smoothstep
 
 JAW_PIVOT = np.array([0.0, 0.006, 0.196])   # temporomandibular joint, in front of the ear
 JAW_OPEN_ANGLE = np.radians(10.0)
-# mouthClose at weight 1 undoes this much jawOpen at the lips (ARKit: lips shut, jaw open).
-MOUTH_CLOSE_JAW = 0.3
+# ARKit semantics: mouthClose equal to jawOpen shuts the lips with the jaw open (the corpus and
+# the model use it that way); alone, it pushes the lips past each other, as ARKit's key does.
+MOUTH_CLOSE_JAW = 1.0
 MOUTH_CLOSE_LOWER_SHARE = 0.65            # the lower lip travels most of the way
 
 
@@ -135,7 +136,7 @@ def _mouth_press(r: FaceRegions, sign: float):
     """Lips pressed together: they meet, thin out toward the lip line and draw back a little."""
     half = r.lip_red * _side(r, sign)
     from_line = r.points[:, 2] - r.mouth_centre[2]
-    squeeze = -(0.00045 * _lips_apart(r) + 0.22 * from_line)
+    squeeze = -(0.0005 * _lips_apart(r) + 0.22 * from_line)  # both sides at 1 just close the rest gap
     d = np.stack([np.zeros(len(half)), np.full(len(half), 0.0010), squeeze], axis=1)
     return d * half[:, None]
 

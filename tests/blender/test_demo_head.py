@@ -127,7 +127,7 @@ def test_jaw_open_opens_and_mouth_close_shuts_the_lips(demo):
     assert aperture(head) <= 2.0
     assert 10.0 <= aperture(head, jawOpen=1.0) <= 30.0
     partly_open = aperture(head, jawOpen=0.3)
-    closed = aperture(head, jawOpen=0.3, mouthClose=1.0)
+    closed = aperture(head, jawOpen=0.3, mouthClose=0.3)  # ARKit: mouthClose = jawOpen shuts the lips
     assert closed < partly_open - 3.0 and closed <= 2.0
 
 
