@@ -77,7 +77,7 @@ def _transcript_constraints(args, samples, channels, n_frames):
 
 
 _TRAIN_FLAGS = ("steps", "batch", "window", "lr", "seed", "closure_weight", "augment", "threads", "save_every",
-                "log_every")
+                "log_every", "device")
 
 
 def _train(args) -> int:
@@ -210,6 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--threads", type=int, default=None)
     t.add_argument("--save-every", type=int, default=None)
     t.add_argument("--log-every", type=int, default=None)
+    t.add_argument("--device", default=None, help="cpu, cuda, cuda:1 ...; default: this rank's GPU if any, else cpu")
     t.add_argument("--encoder", default=None, help='encoder config as JSON, e.g. {"kind": "mel"}')
     t.add_argument("--face-config", default=None, help="face U-Net overrides as JSON")
     t.set_defaults(func=_train)
