@@ -17,7 +17,9 @@ whole protocol runs in CI). Lip aperture per layout:
 - arkit: engine.phonemes.lip_aperture_proxy (mm from channel values; chosen over the demo
   head's mesh in tools/quality.py because it lives in the engine and needs no geometry), with
   Div^L on the aperture.
-Every number is a mean over sequences (fidelity metrics also over the K samples).
+Every number is a mean over sequences (fidelity metrics also over the K samples). Test subjects
+are unseen, so every sequence is conditioned on one style (the model's default or --style),
+as in the paper's rows without personalisation ("w/o sty").
 """
 from __future__ import annotations
 
@@ -40,6 +42,7 @@ GUIDANCE_SCALES = (0.5, 1.0)
 EDIT_GUIDANCE = 0.5
 INBETWEEN_PERCENT = (5, 10, 20, 50)
 KEYFRAMES_PER_SECOND = (1, 2, 3)
+TAKE_BATCH_BYTES = 1 << 30  # face memory of the takes generated together
 COLUMNS = ("lip_sync", "lve_sq", "lve", "fdd", "div_l", "ba", "div_h")
 HEADERS = {"lip_sync": "Lip-Sync↓", "lve_sq": "LVE²↓", "lve": "LVE↓", "fdd": "FDD", "div_l": "Div^L↑",
            "ba": "BA↑", "div_h": "Div^H↑"}
@@ -174,11 +177,23 @@ def constraints_for(seq: EvalSequence, n_face: int, known: np.ndarray) -> Constr
 
 def generate(model, seq: EvalSequence, constraints: Constraints, guidance: float, samples: int,
              steps: int | None, seed: int, style: str | None) -> list[Motion]:
+    """K samples; take k uses seed + k, as one batch or, for long clips of many face channels
+    (minutes of HDTF through a vertex model), in smaller batches with the same takes. A face the
+    data lacks is dropped from the takes: it was given, not generated."""
     from .pipeline import GenerationJob, GenerationRequest, run
     from .sampling import SampleSettings
 
-    settings = SampleSettings(takes=samples, seed=seed, guidance=guidance, steps=steps, style=style)
-    return run(GenerationJob(model, GenerationRequest(seq.samples, MODEL_FPS, seq.n_frames, settings, constraints)))
+    # The pipeline holds about three float32 copies of every take's face.
+    per_take = 3 * 4 * seq.n_frames * len(model.layout.face)
+    batch = max(1, min(samples, TAKE_BATCH_BYTES // per_take))
+    takes = []
+    for first in range(0, samples, batch):
+        settings = SampleSettings(takes=min(batch, samples - first), seed=seed + first, guidance=guidance,
+                                  steps=steps, style=style)
+        request = GenerationRequest(seq.samples, MODEL_FPS, seq.n_frames, settings, constraints)
+        for take in run(GenerationJob(model, request)):
+            takes.append(take if seq.face is not None else Motion(take.fps, take.face[:, :0], take.head))
+    return takes
 
 
 class Scores:

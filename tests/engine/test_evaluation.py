@@ -154,3 +154,23 @@ def test_train_and_evaluate_on_a_synthetic_corpus(tmp_path, make_clip, capsys):
     assert 0 <= result["table1"]["ground truth"]["ba"] <= 1
     assert cli.main(["evaluate", "--model", str(out), "--data", str(tmp_path / "nothing")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_takes_generated_in_smaller_batches_are_the_same_takes(make_model, make_clip, monkeypatch):
+    torch.set_num_threads(1)
+    model = make_model()
+    torch.manual_seed(0)
+    with torch.no_grad():  # an untrained model's zero output layer would make every take the same
+        for net in (model.face, model.head):
+            for param in net.parameters():
+                param.add_(0.05 * torch.randn_like(param))
+    clip = make_clip(seconds=1.0, seed=2)
+    seq = EvalSequence("c", "c", clip.samples, clip.face, clip.head)
+    c = evaluation.constraints_for(seq, 3, np.zeros(seq.n_frames, bool))
+    together = evaluation.generate(model, seq, c, 0.5, 3, 2, 5, None)
+    monkeypatch.setattr(evaluation, "TAKE_BATCH_BYTES", 1)  # one take at a time
+    apart = evaluation.generate(model, seq, c, 0.5, 3, 2, 5, None)
+    for a, b in zip(together, apart):
+        np.testing.assert_allclose(a.face, b.face, atol=1e-5)
+        np.testing.assert_allclose(a.head, b.head, atol=1e-5)
+    assert not np.allclose(together[0].face, together[1].face)
