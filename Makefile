@@ -2,7 +2,7 @@
 #   make setup        .venv (Blender 5.0 bpy), .venv45 (Blender 4.5 LTS bpy) and the Debian
 #                     speech tools the corpus tests use; quick when done
 #   make test         the whole suite on .venv, then the Blender tests again on .venv45
-#   make demo         the end-to-end path that exists so far (see tools/demo.py)
+#   make demo         the animator's whole flow headless on the sample clip (see tools/demo.py)
 #   make zip          the installable extension zip, built by Blender's own builder, in out/
 #   make quality      the default model's lip-sync table on the held-out split -> out/quality.json
 #   make bench        speed and memory, the paper's sampler beside ours -> out/bench.json

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import bpy
 import numpy as np
-from mathutils import Vector
 
 from . import workflow
 from .bridge import audio_strip
@@ -24,7 +23,7 @@ from .engine.errors import UserError
 CONTACT_SHEET_NAME = "contact_sheet.png"
 VIDEO_NAME = "preview.mp4"
 _LENS_MM = 50.0
-_MARGIN = 1.25  # the character fills 1 / _MARGIN of the frame
+_MARGIN = 1.6  # the moving part of the character (the face) fills 1 / _MARGIN of the frame
 
 
 def _preview_frames(scene: bpy.types.Scene, mesh: bpy.types.Object) -> tuple[int, int]:
@@ -32,19 +31,37 @@ def _preview_frames(scene: bpy.types.Scene, mesh: bpy.types.Object) -> tuple[int
     return workflow.take_span(take) if take is not None else (scene.frame_start, scene.frame_end)
 
 
+def _moving_vertices(mesh: bpy.types.Object) -> np.ndarray:
+    """World positions of the vertices that some shape key moves: the face, whatever the body."""
+    key = mesh.data.shape_keys
+    count = len(mesh.data.vertices)
+    rest = np.empty(count * 3, np.float32)
+    key.reference_key.data.foreach_get("co", rest)
+    moves = np.zeros(count, bool)
+    shape = np.empty(count * 3, np.float32)
+    for block in key.key_blocks:
+        if block != key.reference_key:
+            block.data.foreach_get("co", shape)
+            distance = np.linalg.norm((shape - rest).reshape(count, 3), axis=1)
+            if distance.max() > 0:  # a tenth of the key's largest move: its own region, not the falloff
+                moves |= distance > 0.1 * distance.max()
+    points = rest.reshape(count, 3)[moves] if moves.any() else rest.reshape(count, 3)
+    world = np.array(mesh.matrix_world, np.float64)
+    return points @ world[:3, :3].T + world[:3, 3]
+
+
 def _add_front_camera(scene: bpy.types.Scene, mesh: bpy.types.Object) -> bpy.types.Object:
-    """A camera looking along +Y (Blender's front view) at the character's bounding box."""
-    corners = [mesh.matrix_world @ Vector(corner) for corner in mesh.bound_box]
-    low = Vector(tuple(min(c[i] for c in corners) for i in range(3)))
-    high = Vector(tuple(max(c[i] for c in corners) for i in range(3)))
+    """A camera looking along +Y (Blender's front view) at the part of the character that moves."""
+    points = _moving_vertices(mesh)
+    low, high = points.min(axis=0), points.max(axis=0)
     centre, size = (low + high) / 2, high - low
     camera_data = bpy.data.cameras.new("3DiFACE Preview Camera")
     camera_data.lens = _LENS_MM
     half_fov = camera_data.angle / 2
-    distance = _MARGIN * max(size.x, size.z) / 2 / math.tan(half_fov) + size.y / 2
+    distance = _MARGIN * max(size[0], size[2]) / 2 / math.tan(half_fov)
     camera = bpy.data.objects.new("3DiFACE Preview Camera", camera_data)
     scene.collection.objects.link(camera)
-    camera.location = (centre.x, low.y - distance + size.y / 2, centre.z)
+    camera.location = (centre[0], low[1] - distance, centre[2])
     camera.rotation_euler = (math.pi / 2, 0.0, 0.0)
     scene.camera = camera
     return camera

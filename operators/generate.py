@@ -93,6 +93,7 @@ class _GenerationOperator:
         state.status = self._session.status
         self._timer = context.window_manager.event_timer_add(_TIMER_SECONDS, window=context.window)
         context.window_manager.modal_handler_add(self)
+        _redraw_sidebars(context)
         return {'RUNNING_MODAL'}
 
     def modal(self, context, event):

@@ -6,10 +6,6 @@ from ..engine.errors import UserError
 from .sidebar import SidebarSection, short_list
 
 
-def _demo_head_available() -> bool:
-    return hasattr(bpy.types, "THREEDIFACE_OT_add_demo_head")
-
-
 class THREEDIFACE_PT_character(SidebarSection, bpy.types.Panel):
     bl_idname = "THREEDIFACE_PT_character"
     bl_label = "Character"
@@ -22,8 +18,9 @@ class THREEDIFACE_PT_character(SidebarSection, bpy.types.Panel):
         row.prop(settings, "character", text="")
         row.operator("threediface.use_selected_character", text="", icon='RESTRICT_SELECT_OFF')
         layout.prop(settings, "armature", text="", icon='ARMATURE_DATA')
-        if _demo_head_available():
-            layout.operator("threediface.add_demo_head", icon='MESH_MONKEY')
+        row = layout.row(align=True)
+        row.operator("threediface.add_demo_head", icon='MESH_MONKEY')
+        row.operator("threediface.add_flame_head", icon='USER')
         _draw_binding(layout, context)
 
 

@@ -526,8 +526,8 @@ jaw = {t: curves(bpy.data.actions[t])[("KEY", JAW, 0)][1].tolist() for t in (t1,
 neck = [curves(bpy.data.actions[t2])[("OBJECT", NECK, i)][1].tolist() for i in range(4)]
 for obj in bpy.data.objects:
     obj.select_set(obj in (head, rig))
-bpy.ops.export_scene.gltf(filepath=GLTF, export_format="GLTF_SEPARATE", use_selection=True,
-                          export_animations=True, export_animation_mode="ACTIVE_ACTIONS")
+# The exporter's defaults, as an animator exports: every take becomes a glTF animation.
+bpy.ops.export_scene.gltf(filepath=GLTF, export_format="GLTF_SEPARATE", use_selection=True)
 emit({"jaw": jaw, "neck": neck, "keys": [b.name for b in head.data.shape_keys.key_blocks][1:], "t2": t2})
 """
 
@@ -551,14 +551,15 @@ def test_gltf_export_keeps_the_active_takes_shape_key_and_neck_animation(tiny_mo
     gltf = json.loads(path.read_text())
     nodes = gltf["nodes"]
     weights = rotation = None
-    for animation in gltf["animations"]:
-        for channel in animation["channels"]:
-            node, target = nodes[channel["target"]["node"]]["name"], channel["target"]["path"]
-            sampler = animation["samplers"][channel["sampler"]]
-            if (node, target) == ("3DiFACE_DemoHead", "weights"):
-                weights = _accessor(gltf, tmp_path, sampler["output"])
-            if (node, target) == ("neck", "rotation"):
-                rotation = _accessor(gltf, tmp_path, sampler["output"])
+    animation = next((a for a in gltf["animations"] if a["name"] == out["t2"]), None)
+    assert animation is not None, [a["name"] for a in gltf["animations"]]
+    for channel in animation["channels"]:
+        node, target = nodes[channel["target"]["node"]]["name"], channel["target"]["path"]
+        sampler = animation["samplers"][channel["sampler"]]
+        if (node, target) == ("3DiFACE_DemoHead", "weights"):
+            weights = _accessor(gltf, tmp_path, sampler["output"])
+        if (node, target) == ("neck", "rotation"):
+            rotation = _accessor(gltf, tmp_path, sampler["output"])
     assert weights is not None and rotation is not None, "the export lost the take's animation"
     mesh = next(m for m in gltf["meshes"] if m.get("extras", {}).get("targetNames"))
     names = mesh["extras"]["targetNames"]
