@@ -642,3 +642,79 @@ def test_batch_command_generates_regenerates_and_previews(tiny_model, tmp_path):
     rate, length = out["video_audio"]
     assert rate > 0 and length > 0, "the preview video has no audio"
     assert out["video_frames"] == generated[0]["frames"]
+
+
+# --- modal(): the UI path, driven with stand-in events ----------------------------------------
+# Background Blender never calls invoke() and runs no timers, so the real modal(), _tick() and
+# _end() run here on a stand-in for the operator instance (report() and what invoke() sets).
+
+_MODAL = r"""
+scene = fresh_scene()
+head, rig = add_head()
+bpy.ops.threediface.add_sound_strip(filepath=CLIP)
+scene.threediface.steps = 6
+generate = addon.operators.generate
+generate._STEP_BUDGET_SECONDS = 0.0  # one engine step per tick, so the tiny model takes several ticks
+wm = bpy.context.window_manager
+state = wm.threediface_run
+
+class Operator:
+    modal, _tick, _end, _finish = (generate.THREEDIFACE_OT_generate.modal, generate.THREEDIFACE_OT_generate._tick,
+                                   generate.THREEDIFACE_OT_generate._end, generate.THREEDIFACE_OT_generate._finish)
+    def __init__(self):
+        self.reports = []
+        self._session = addon.generation.start_session(addon.generation.make_plan(bpy.context, "generate"))
+        self._timer = wm.event_timer_add(0.05, window=bpy.context.window)
+        state.running = True
+    def report(self, kind, text):
+        self.reports.append([sorted(kind)[0], text])
+
+def event(kind, timer=None, ctrl=False):
+    return SimpleNamespace(type=kind, timer=timer, ctrl=ctrl, oskey=False)
+
+out = {}
+before = snapshot()
+op = Operator()
+out["first_tick"] = sorted(op.modal(bpy.context, event("TIMER", op._timer)))
+out["progress_shown"] = [state.running, state.status]
+out["undo_key"] = sorted(op.modal(bpy.context, event("Z", ctrl=True)))
+out["mouse"] = sorted(op.modal(bpy.context, event("MOUSEMOVE")))
+out["other_timer"] = sorted(op.modal(bpy.context, event("TIMER", None)))
+out["esc"] = sorted(op.modal(bpy.context, event("ESC")))
+out["esc_reports"] = op.reports
+out["after_esc"] = [snapshot() == before, state.running, addon.generation.running_session() is None]
+
+op = Operator()
+op.modal(bpy.context, event("TIMER", op._timer))
+bpy.ops.threediface.cancel_generation()  # the sidebar's Cancel button
+out["cancel_button"] = sorted(op.modal(bpy.context, event("MOUSEMOVE")))
+out["after_cancel_button"] = [snapshot() == before, state.running, state.cancel_requested]
+
+op = Operator()
+ticks, fractions = [], []
+while True:
+    result = sorted(op.modal(bpy.context, event("TIMER", op._timer)))
+    ticks.append(result)
+    fractions.append(state.progress)
+    if result != ["RUNNING_MODAL"]:
+        break
+out["ticks"], out["fractions"], out["finish_reports"] = ticks, fractions, op.reports
+out["takes"] = takes_of(head)
+out["after_finish"] = [state.running, addon.generation.running_session() is None]
+emit(out)
+"""
+
+
+def test_modal_advances_on_timer_ticks_cancels_on_esc_or_the_button_and_finishes(tiny_model):
+    out = blender(_MODAL, tiny_model, CLIP=str(DEMO_CLIP))
+    assert out["first_tick"] == ["RUNNING_MODAL"] and out["progress_shown"][0] is True
+    assert out["undo_key"] == ["RUNNING_MODAL"], "Ctrl+Z must not reach undo while a run is live"
+    assert out["mouse"] == ["PASS_THROUGH"] and out["other_timer"] == ["PASS_THROUGH"]
+    assert out["esc"] == ["CANCELLED"]
+    assert out["esc_reports"] == [["WARNING", "Generation cancelled: nothing was changed."]]
+    assert out["after_esc"] == [True, False, True]
+    assert out["cancel_button"] == ["CANCELLED"] and out["after_cancel_button"] == [True, False, False]
+    assert out["ticks"][-1] == ["FINISHED"] and all(t == ["RUNNING_MODAL"] for t in out["ticks"][:-1])
+    assert len(out["ticks"]) >= 2 and max(out["fractions"][:-1]) > 0, "progress must move between ticks"
+    assert out["finish_reports"][0][0] == "INFO" and "Made 2 takes" in out["finish_reports"][0][1]
+    assert len(out["takes"]) == 2 and out["after_finish"] == [False, True]
