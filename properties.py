@@ -6,6 +6,8 @@ WindowManager.threediface_run (THREEDIFACE_RunState): whether a generation is ru
 progress and status line. Window-manager properties are never saved, so a file never opens
 "still running".
 """
+import os
+
 import bpy
 
 from . import models_registry, workflow
@@ -31,9 +33,12 @@ def _model_enum_items(settings, _context):
     ids = [model.id for model in models]
     items = [(model.id, model.name, model.description, 'NONE', index) for index, model in enumerate(models)]
     if settings.model_id and settings.model_id not in ids:
-        label = (f"{bpy.path.basename(settings.model_id.rstrip('/'))} (folder)" if settings.model_id.startswith("/")
-                 else f"{settings.model_id} (not installed)")
-        items.append((settings.model_id, label, settings.model_id, 'ERROR', len(items)))
+        # A folder named by path (scripts, the batch command) or a model this machine lacks.
+        if os.path.isabs(settings.model_id):
+            label, icon = f"{os.path.basename(os.path.normpath(settings.model_id))} (folder)", 'FILE_FOLDER'
+        else:
+            label, icon = f"{settings.model_id} (not installed)", 'ERROR'
+        items.append((settings.model_id, label, settings.model_id, icon, len(items)))
     if not items:
         items.append(("", "No model installed", "Install a model folder with a card.json", 'ERROR', 0))
     _model_items[:] = items
