@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import bpy
@@ -55,9 +56,20 @@ class Plan:
         return self.clip_last - self.clip_first + 1
 
 
+@contextmanager
+def engine_imports():
+    """Turn a missing optional package (torch, soundfile, ...) into one sentence for the user."""
+    try:
+        yield
+    except ModuleNotFoundError as error:
+        raise UserError(f"The Python package '{error.name}' is missing: install the dependencies in the "
+                        "3DiFACE preferences (Edit > Preferences > Add-ons > 3DiFACE).") from None
+
+
 def make_plan(context: bpy.types.Context, mode: str, frame_range: tuple[int, int] | None = None) -> Plan:
     """Everything a run needs, read from the scene now. `frame_range` overrides the scene's ranges."""
-    from .engine.audio import SAMPLE_RATE, load_audio  # soundfile and soxr, no torch
+    with engine_imports():
+        from .engine.audio import SAMPLE_RATE, load_audio  # soundfile and soxr, no torch
 
     scene = context.scene
     settings = workflow.settings_of(scene)
@@ -111,11 +123,12 @@ class GenerationSession:
         self._steps = self._run()
 
     def _run(self):
-        from .engine.pipeline import GenerationJob, GenerationRequest  # torch, on the first step only
-        from .engine.sampling import SampleSettings
+        with engine_imports():
+            from .engine.pipeline import GenerationJob, GenerationRequest  # torch, on the first step only
+            from .engine.sampling import SampleSettings
 
+            model = models_registry.load(self.plan.model)
         plan = self.plan
-        model = models_registry.load(plan.model)
         settings = SampleSettings(takes=plan.takes, seed=plan.seed, guidance=plan.guidance, steps=plan.steps)
         job = GenerationJob(model, GenerationRequest(plan.samples, plan.fps, plan.n_frames, settings, plan.constraints))
         self.status = "Listening to the audio"

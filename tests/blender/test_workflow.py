@@ -478,6 +478,15 @@ settings.model_id = "tiny"
 attempt("no_take", bpy.ops.threediface.regenerate_range)
 attempt("half_range", bpy.ops.threediface.generate, range_start=5)
 attempt("range_outside_audio", bpy.ops.threediface.generate, range_start=900, range_end=950)
+import sys
+class NoTorch:  # an animator who has not installed the dependencies yet
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] == "torch":
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+assert "torch" not in sys.modules
+sys.meta_path.insert(0, NoTorch())
+attempt("no_torch", bpy.ops.threediface.generate)
+del sys.meta_path[0]
 bpy.ops.threediface.generate()
 attempt("range_outside_take", bpy.ops.threediface.regenerate_range, range_start=500, range_end=520)
 attempt("bad_take_name", bpy.ops.threediface.activate_take, take="nope")
@@ -501,6 +510,7 @@ def test_bad_input_is_one_sentence_and_leaves_the_scene_untouched(tiny_model, tm
         "no_take": "has no active take",
         "half_range": "Give both range_start and range_end",
         "range_outside_audio": "does not overlap",
+        "no_torch": "The Python package 'torch' is missing: install the dependencies",
         "range_outside_take": "does not overlap the clip's frames",
         "bad_take_name": "no 3DiFACE take named 'nope'",
         "nothing_binds": "None of the model's 24 channels",
