@@ -3,7 +3,7 @@
   python -m engine generate AUDIO [--model DIR] --out FILE.{npz,json,csv} [--fps 30] [--takes K]
                                   [--seed S] [--guidance s] [--steps N] [--style NAME]
                                   [--transcript TEXT|FILE|auto] [--transcript-strength 1]
-                                  [--transcript-span 0.05] [--transcript-rounding]
+                                  [--transcript-span 0.02] [--transcript-rounding]
      --transcript pins the lip closures of P, B, M (and the tuck of F, V) at the times a forced
      alignment finds; "auto" reads AUDIO's .txt (speech.wav -> speech.txt). A transcript that
      cannot be aligned is reported and ignored: the takes then come from the audio alone.
@@ -11,6 +11,11 @@
                          [--dataset vocaset|hdtf|corpus] [--part face|head] [--steps N] ...
   python -m engine evaluate --model DIR --data DIR [--dataset ...] [--clips N] [--samples K]
                             [--steps N] [--lips FILE] [--flame FILE] [--out FILE.json]
+  python -m engine personalise --model BASE --data FOLDER --out NEW [--style-name NAME] [--steps N]
+                               [--params style_out|decoder|all] [--lr X] [--protocol vocaset]
+     learns a new speaking style from a folder of (audio, motion) pairs of one speaker (the folder
+     format: engine/reference_data.py); --protocol vocaset cuts it 60 s train / 30 s val / 30 s
+     test and records the test metrics in the new model's card.
 """
 from __future__ import annotations
 
@@ -169,6 +174,22 @@ def _evaluate(args) -> int:
     return 0
 
 
+def _personalise(args) -> int:
+    from .personalise import PersonaliseConfig, personalise_folder
+
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    given = {name: getattr(args, name) for name in ("params", "steps", "lr", "init", "seed") if getattr(args, name) is not None}
+    config = PersonaliseConfig(style_name=args.style_name or args.out.name, **given)
+    summary = personalise_folder(args.model, args.data, args.out, config, args.protocol, args.val_fraction,
+                                 progress=lambda p: p.val_loss is not None and print(json.dumps(
+                                     {"step": p.step, "val_loss": round(p.val_loss, 5)}), file=sys.stderr))
+    print(json.dumps(summary))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m engine", description="3DiFACE engine without Blender.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -186,7 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="what is said (text, a .txt file, or 'auto' for the .txt beside AUDIO): pins lip closures")
     g.add_argument("--transcript-strength", type=float, default=1.0,
                    help="share of the lip closing that the transcript pins (0 < x <= 1)")
-    g.add_argument("--transcript-span", type=float, default=0.05, help="seconds pinned at each P, B, M, F, V")
+    g.add_argument("--transcript-span", type=float, default=0.02,
+                   help="seconds pinned at the middle of each P, B, M, F, V (at least one frame)")
     g.add_argument("--transcript-rounding", action="store_true", help="also pin the lip rounding of UW, OW, W")
     g.set_defaults(func=_generate)
     t = sub.add_parser("train", help="train the face or head model on a dataset folder")
@@ -231,6 +253,23 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", type=Path, default=None, help="also write the numbers as JSON")
     e.add_argument("--threads", type=int, default=0)
     e.set_defaults(func=_evaluate)
+    p = sub.add_parser("personalise", help="learn a new speaking style from (audio, motion) pairs of one speaker")
+    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="the base model folder")
+    p.add_argument("--data", type=Path, required=True, help="folder of NAME.wav + NAME.npz/.json/.csv pairs")
+    p.add_argument("--out", type=Path, required=True, help="the new model folder (must not hold a model)")
+    p.add_argument("--style-name", default=None, help="name of the new style; default: the --out folder's name")
+    # None = not given: engine.personalise.PersonaliseConfig's measured defaults apply.
+    p.add_argument("--params", choices=["style_out", "decoder", "all"], default=None,
+                   help="what is fine-tuned: style row + output layer, + the U-Net decoder, or the whole face U-Net")
+    p.add_argument("--steps", type=int, default=None, help="most steps; early stopping on the held-out part may end sooner")
+    p.add_argument("--lr", type=float, default=None)
+    p.add_argument("--init", choices=["nearest", "mean"], default=None, help="start of the new style row")
+    p.add_argument("--protocol", choices=["vocaset"], default=None,
+                   help="vocaset: 60 s train / 30 s val / 30 s test, the test part measured")
+    p.add_argument("--val-fraction", type=float, default=0.2, help="held-out share without --protocol")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--threads", type=int, default=0)
+    p.set_defaults(func=_personalise)
     return parser
 
 

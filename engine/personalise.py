@@ -484,3 +484,32 @@ def save_personalised(result: PersonaliseResult, folder: str | os.PathLike, base
         "training": base.card.get("training", {}),
     }
     return save_model(result.model, folder, card)
+
+
+def personalise_folder(base_dir: str | os.PathLike, data_dir: str | os.PathLike, out_dir: str | os.PathLike,
+                       config: PersonaliseConfig, protocol: str | None = None, val_fraction: float = 0.2,
+                       progress=None) -> dict:
+    """The command line's personalisation: a pairs folder (engine/reference_data.py) in, a new model
+    folder out. With a protocol (e.g. "vocaset": 60 s train / 30 s val / 30 s test) the test part
+    is measured before (the nearest existing style) and after, and recorded in the card."""
+    from .checkpoint import load_model
+    from .reference_data import protocol_split, read_pairs, split_held_out
+
+    out_dir = Path(out_dir)
+    if (out_dir / "card.json").exists():
+        raise UserError(f"{out_dir} already holds a model; choose a new folder.")
+    base = load_model(base_dir)
+    clips, _names = read_pairs(data_dir, base.layout)
+    if protocol:
+        train, val, test = protocol_split(clips, protocol)
+    else:
+        (train, val), test = split_held_out(clips, val_fraction), []
+    result = personalise(base, train, val, config, progress)
+    metrics = None
+    if test:
+        aperture = default_aperture(base)
+        metrics = {"protocol": protocol, "test_s": round(seconds_of(test), 2),
+                   "before": measure(base, test, result.report["init"].get("style"), aperture),
+                   "after": measure(result.model, test, None, aperture)}
+    save_personalised(result, out_dir, base_dir, base, metrics=metrics)
+    return {"out": str(out_dir), **result.report, **({"metrics": metrics} if metrics else {})}

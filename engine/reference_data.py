@@ -29,7 +29,7 @@ import numpy as np
 from .audio import SAMPLE_RATE, load_audio
 from .channels import ChannelLayout
 from .errors import UserError
-from .timing import MODEL_FPS, resample_frames
+from .timing import MODEL_FPS, frames_for_duration, resample_frames
 from .training import Clip
 
 AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".mp3")
@@ -90,8 +90,8 @@ def read_motion_file(path: Path, layout: ChannelLayout) -> np.ndarray:
     face = face[:, [names.index(c) for c in layout.face]]
     if not np.isfinite(face).all():
         raise UserError(f"{path.name} holds values that are not finite numbers.")
-    n_model = int(np.floor((face.shape[0] - 1) * MODEL_FPS / fps + 1e-9)) + 1
-    return resample_frames(face.astype(np.float32), fps, MODEL_FPS, n_model)
+    # T frames at fps span T / fps seconds, as frames of the same duration at 30 fps do.
+    return resample_frames(face.astype(np.float32), fps, MODEL_FPS, frames_for_duration(face.shape[0] / fps, MODEL_FPS))
 
 
 def clip_from_arrays(samples: np.ndarray, face: np.ndarray, name: str) -> Clip:
