@@ -36,7 +36,10 @@ ROUNDED_PHONES = frozenset({"UW", "OW", "W"})
 @dataclass(frozen=True)
 class TranscriptSettings:
     strength: float = 1.0  # share of each pose's lip closing (or rounding) that is pinned, 0..1
-    span_s: float = 0.05  # pinned span at each phone's middle (never longer than the phone)
+    # Pinned span at each phone's middle, never longer than the phone; at least the frame nearest
+    # the middle. 20 ms is one frame at 24-30 fps: measured on the held-out split, wider spans
+    # close no more bilabials but hold the lips shut into short neighbouring vowels.
+    span_s: float = 0.02
     labiodentals: bool = True  # F, V: lower lip tucked
     rounding: bool = False  # UW, OW, W: lips rounded
 

@@ -1,11 +1,13 @@
 """What a transcript buys: lip sync with and without it, and how exactly the aligner times phones.
 
     .venv/bin/python -m tools.transcript_quality [--model DIR] [--corpus data/corpus] [--clips 60]
-        [--timing-per-voice 8] [--real-speech LIST.tsv] [--json out/transcript_quality.json]
+        [--takes 3] [--span S] [--strength X] [--rounding] [--timing-per-voice 8]
+        [--real-speech LIST.tsv] [--json out/transcript_quality.json]
 
 1. Held-out synthetic split (the quality table's clips; their transcripts are the corpus 'text'):
-   bilabial-closure share, open-vowel share and lip DTW (mm, demo head) of one take per clip
-   generated from the audio alone and with the transcript's lip constraints (same seed), plus
+   bilabial-closure share, open-vowel share and lip DTW (mm; on the demo head and with the
+   channel proxy of engine.phonemes) of K takes per clip generated from the audio alone and with
+   the transcript's lip constraints (same seeds), plus
    the aligner's phone-onset error against the corpus's exact phone timings.
 2. Alignment timing per voice on the other splits (every synthetic voice of the corpus), cheap.
 3. Real speech, when a list of recordings with known text is given (lines: audio path, a tab,
@@ -15,6 +17,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -73,7 +76,8 @@ def _timing_summary(errors: list[float], accepted: int, tried: int) -> dict:
             "share_within_20ms": float(np.mean(np.abs(e) <= 0.02)) if e.size else float("nan")}
 
 
-def held_out(model_dir: Path, corpus: Path, n_clips: int, steps: int, guidance: float, log=print) -> dict:
+def held_out(model_dir: Path, corpus: Path, n_clips: int, steps: int, guidance: float, takes: int,
+             transcript, log=print) -> dict:
     import torch
 
     from engine.alignment import shared_aligner
@@ -98,23 +102,27 @@ def held_out(model_dir: Path, corpus: Path, n_clips: int, steps: int, guidance: 
     for i, u in enumerate(clips):
         n = u.face.shape[0]
         t0 = time.perf_counter()
-        tc = transcript_constraints(u.samples, u.text, model.layout.face, 30.0, n, aligner=aligner)
+        tc = transcript_constraints(u.samples, u.text, model.layout.face, 30.0, n, settings=transcript, aligner=aligner)
         align_seconds += time.perf_counter() - t0
         if tc.alignment is not None:
             accepted += 1
             errors.extend(onset_errors(tc.alignment.phone_tuples(), u.phones).tolist())
         if tc.message:
             messages[tc.message] += 1
-        settings = SampleSettings(steps=steps, guidance=guidance, seed=i)
-        plain.append(run(GenerationJob(model, GenerationRequest(u.samples, 30.0, n, settings)))[0].face)
-        pinned.append(run(GenerationJob(model, GenerationRequest(u.samples, 30.0, n, settings, tc.constraints)))[0].face)
+        # K takes from one job: each take is one sample, the shares average over all of them.
+        settings = SampleSettings(takes=takes, steps=steps, guidance=guidance, seed=i)
+        plain.extend(t.face for t in run(GenerationJob(model, GenerationRequest(u.samples, 30.0, n, settings))))
+        pinned.extend(t.face for t in run(GenerationJob(model, GenerationRequest(u.samples, 30.0, n, settings,
+                                                                                tc.constraints))))
         if (i + 1) % 10 == 0:
             log(f"  {i + 1}/{len(clips)} clips, {time.perf_counter() - started:.0f} s")
+    repeated = [u for u in clips for _ in range(takes)]
     audio_seconds = sum(u.samples.shape[0] for u in clips) / 16000
-    return {"clips": len(clips), "voices": sorted({u.voice for u in clips}), "guidance": guidance, "steps": steps,
+    return {"clips": len(clips), "takes_per_clip": takes, "voices": sorted({u.voice for u in clips}),
+            "guidance": guidance, "steps": steps, "transcript_settings": dataclasses.asdict(transcript),
             "results": {kind: {"target": lip_sync_scores(aperture, clips, [u.face for u in clips]),
-                               "without_transcript": lip_sync_scores(aperture, clips, plain),
-                               "with_transcript": lip_sync_scores(aperture, clips, pinned)}
+                               "without_transcript": lip_sync_scores(aperture, repeated, plain),
+                               "with_transcript": lip_sync_scores(aperture, repeated, pinned)}
                         for kind, aperture in apertures.items()},
             "alignment": {**_timing_summary(errors, accepted, len(clips)),
                           "realtime_factor": audio_seconds / max(align_seconds, 1e-9)},
@@ -176,7 +184,8 @@ def real_speech(list_file: Path) -> dict:
 def print_report(q: dict) -> None:
     h = q.get("held_out")
     if h:
-        print(f"held-out synthetic split: {h['clips']} clips ({', '.join(h['voices'])}), s = {h['guidance']}")
+        print(f"held-out synthetic split: {h['clips']} clips x {h['takes_per_clip']} takes ({', '.join(h['voices'])}), "
+              f"s = {h['guidance']}, {h['steps']} steps, transcript settings {h['transcript_settings']}")
         print(f"{'aperture':<15}{'predictor':<22}{'closure share':>15}{'open share':>12}{'lip DTW mm':>12}")
         for kind, rows in h["results"].items():
             for name, r in rows.items():
@@ -208,6 +217,10 @@ def main(argv=None) -> int:
     p.add_argument("--clips", type=int, default=60, help="held-out clips to generate (0: skip generation)")
     p.add_argument("--steps", type=int, default=None, help="sampler steps (default: the model card's)")
     p.add_argument("--guidance", type=float, default=0.5)
+    p.add_argument("--takes", type=int, default=3, help="takes per clip with and without the transcript")
+    p.add_argument("--span", type=float, default=None, help="pinned span in seconds (default: TranscriptSettings')")
+    p.add_argument("--strength", type=float, default=1.0)
+    p.add_argument("--rounding", action="store_true")
     p.add_argument("--timing-per-voice", type=int, default=8, help="utterances per voice for the timing table (0: skip)")
     p.add_argument("--real-speech", type=Path, default=None, help="TSV of real recordings: audio path <TAB> transcript")
     p.add_argument("--json", type=Path, default=ROOT / "out" / "transcript_quality.json")
@@ -218,7 +231,11 @@ def main(argv=None) -> int:
 
         card = json.loads((args.model / "card.json").read_text())
         steps = args.steps or card.get("sampler", {}).get("steps", DEFAULT_STEPS)
-        q["held_out"] = held_out(args.model, args.corpus, args.clips, steps, args.guidance)
+        from engine.transcript_constraints import TranscriptSettings
+
+        transcript = TranscriptSettings(strength=args.strength, rounding=args.rounding,
+                                        **({"span_s": args.span} if args.span else {}))
+        q["held_out"] = held_out(args.model, args.corpus, args.clips, steps, args.guidance, args.takes, transcript)
     if args.timing_per_voice:
         q["timing_per_voice"] = timing_per_voice(args.corpus, args.timing_per_voice)
     q["real_speech"] = real_speech(args.real_speech) if args.real_speech else None

@@ -41,7 +41,7 @@ def test_short_phones_get_the_frame_nearest_their_middle_and_spans_never_exceed_
 @pytest.mark.parametrize("fps", [24.0, 30.0])
 def test_bilabials_close_the_lips_on_exactly_their_frames(fps):
     phones = [("SIL", 0.0, 0.3), ("M", 0.3, 0.38), ("AA", 0.38, 0.6), ("P", 0.6, 0.7), ("SIL", 0.7, 1.0)]
-    c = lip_constraints(phones, CH, fps, int(fps), TranscriptSettings(labiodentals=False))
+    c = lip_constraints(phones, CH, fps, int(fps), TranscriptSettings(labiodentals=False, span_s=0.05))
     frames = np.nonzero(c.face_mask.any(axis=1))[0].tolist()
     m_frames = pinned_frames(0.3, 0.38, fps, int(fps), 0.05).tolist()
     p_frames = pinned_frames(0.6, 0.7, fps, int(fps), 0.05).tolist()
@@ -60,11 +60,13 @@ def test_bilabials_close_the_lips_on_exactly_their_frames(fps):
 
 def test_labiodentals_tuck_the_lower_lip_and_rounding_is_optional():
     phones = [("F", 0.2, 0.3), ("UW", 0.3, 0.5), ("V", 0.5, 0.6)]
-    plain = lip_constraints(phones, CH, 30.0, 30)
-    f_frame = pinned_frames(0.2, 0.3, 30.0, 30, 0.05)[0]
+    plain = lip_constraints(phones, CH, 30.0, 30)  # the default span: one frame per phone at 30 fps
+    f_frame = pinned_frames(0.2, 0.3, 30.0, 30, TranscriptSettings().span_s)
+    assert f_frame.tolist() == [8]  # 0.25 s is 7.5 frames: none lies within 10 ms, the nearest is 8
+    f_frame = f_frame[0]
     assert plain.face_values[f_frame, IDX["mouthRollLower"]] == pytest.approx(0.55)
     assert not plain.face_mask[:, IDX["mouthPucker"]].any()  # no rounding unless asked
-    uw_frames = pinned_frames(0.3, 0.5, 30.0, 30, 0.05)
+    uw_frames = pinned_frames(0.3, 0.5, 30.0, 30, TranscriptSettings().span_s)
     assert not plain.face_mask[uw_frames].any()
     rounded = lip_constraints(phones, CH, 30.0, 30, TranscriptSettings(rounding=True))
     assert rounded.face_values[uw_frames, IDX["mouthPucker"]] == pytest.approx(0.75)
@@ -84,7 +86,7 @@ def test_a_closure_wins_over_rounding_on_a_shared_frame():
 def test_strength_scales_the_closing_channels_only():
     full = lip_constraints([("B", 0.3, 0.4)], CH, 30.0, 30)
     half = lip_constraints([("B", 0.3, 0.4)], CH, 30.0, 30, TranscriptSettings(strength=0.5))
-    f = pinned_frames(0.3, 0.4, 30.0, 30, 0.05)[0]
+    f = pinned_frames(0.3, 0.4, 30.0, 30, TranscriptSettings().span_s)[0]
     for name in ("mouthClose", "mouthPress_L"):
         assert half.face_values[f, IDX[name]] == pytest.approx(0.5 * full.face_values[f, IDX[name]])
     assert half.face_values[f, IDX["jawOpen"]] == full.face_values[f, IDX["jawOpen"]]
@@ -108,7 +110,7 @@ def test_only_the_layouts_own_lip_channels_are_pinned():
 
 def test_animator_keys_win_over_transcript_constraints():
     transcript = lip_constraints([("M", 0.3, 0.38)], CH, 30.0, 30)
-    frame = pinned_frames(0.3, 0.38, 30.0, 30, 0.05)[0]
+    frame = pinned_frames(0.3, 0.38, 30.0, 30, TranscriptSettings().span_s)[0]
     animator = Constraints.empty(30, len(CH))
     animator.face_mask[frame, IDX["jawOpen"]] = True  # the animator wants the jaw open here
     animator.face_values[frame, IDX["jawOpen"]] = 0.7
@@ -134,13 +136,14 @@ def test_generation_meets_transcript_constraints_and_animator_keys_exactly(make_
     n = int(2.0 * fps)
     transcript = lip_constraints([("B", 0.4, 0.5), ("M", 1.2, 1.3)], layout, fps, n)
     animator = Constraints.empty(n, len(layout))
-    b_frame = pinned_frames(0.4, 0.5, fps, n, 0.05)[0]
+    span = TranscriptSettings().span_s
+    b_frame = pinned_frames(0.4, 0.5, fps, n, span)[0]
     animator.face_mask[b_frame, 0] = True
     animator.face_values[b_frame, 0] = 0.9
     merged = merge_constraints(animator, transcript)
     take = run(GenerationJob(model, GenerationRequest(clip.samples, fps, n, SampleSettings(steps=3), merged)))[0]
     assert take.face[b_frame, 0] == pytest.approx(0.9, abs=1e-6)  # the animator's jaw
-    m_frame = pinned_frames(1.2, 1.3, fps, n, 0.05)[0]
+    m_frame = pinned_frames(1.2, 1.3, fps, n, span)[0]
     assert take.face[m_frame, :2] == pytest.approx(viseme_target("M", layout)[:2], abs=1e-6)
     assert take.face[b_frame, 1] == pytest.approx(viseme_target("B", layout)[1], abs=1e-6)
 
@@ -176,7 +179,7 @@ def test_an_aligned_transcript_adds_constraints_around_the_existing_ones():
     aligner = _FixedAligner(_alignment(("M", 0.3, 0.38), ("AA", 0.38, 0.6)))
     out = transcript_constraints(np.zeros(16000, np.float32), "ma", CH, 30.0, 30, existing, aligner=aligner)
     assert out.alignment is aligner.alignment
-    m_frame = pinned_frames(0.3, 0.38, 30.0, 30, 0.05)[0]
+    m_frame = pinned_frames(0.3, 0.38, 30.0, 30, TranscriptSettings().span_s)[0]
     assert out.constraints.face_mask[0].all() and out.constraints.face_mask[m_frame, IDX["mouthClose"]]
     assert out.constraints.face_mask.sum() == len(CH) + len(LIP_COLUMNS)
     assert "word" in out.message  # the guessed word is named
