@@ -22,7 +22,7 @@ import numpy as np
 from . import models_registry, workflow
 from .bridge import action_compat
 from .bridge.binding import Binding, bind_character
-from .bridge.read import read_constraints
+from .bridge.read import read_constraints, scene_fps
 from .bridge.takes import TAKE_PROPERTY, activate_take, is_take, write_take
 from .engine.errors import UserError
 from .engine.motion import Constraints
@@ -75,7 +75,7 @@ def make_plan(context: bpy.types.Context, mode: str, frame_range: tuple[int, int
     settings = workflow.settings_of(scene)
     model = workflow.chosen_model(scene)
     binding = workflow.character_binding(scene, model.layout, context.view_layer)
-    fps = workflow.fps_of(scene)
+    fps = scene_fps(scene)
     placement = workflow.audio_placement(scene)
     samples = load_audio(placement.path)
     audio_span = workflow.audio_frames(placement, samples.shape[0], SAMPLE_RATE, fps)
@@ -175,7 +175,7 @@ def _resolve_binding(plan: Plan) -> tuple[bpy.types.Scene, Binding]:
     mesh = bpy.data.objects.get(plan.mesh_name)
     if scene is None or mesh is None:
         raise UserError(f"The scene or character ('{plan.mesh_name}') went away while generating; nothing was written.")
-    if abs(workflow.fps_of(scene) - plan.fps) > 1e-9 * plan.fps:
+    if abs(scene_fps(scene) - plan.fps) > 1e-9 * plan.fps:
         raise UserError("The scene's frame rate changed while generating; nothing was written, please run it again.")
     armature = bpy.data.objects.get(plan.armature_name) if plan.armature_name else None
     return scene, bind_character(mesh, plan.model.layout, armature)

@@ -25,7 +25,6 @@ import numpy as np
 from . import models_registry
 from .bridge import audio_strip
 from .bridge.binding import Binding, bind_character
-from .bridge.read import scene_fps
 from .bridge.takes import TAKE_PROPERTY, activate_take, active_take, is_take, take_metadata
 from .engine.channels import ChannelLayout
 from .engine.errors import UserError
@@ -158,10 +157,6 @@ def intersect(span: tuple[int, int], window: tuple[int, int] | None, what: str) 
     if last < first:
         raise UserError(f"The {what} {window[0]}-{window[1]} does not overlap the clip's frames {span[0]}-{span[1]}.")
     return first, last
-
-
-def fps_of(scene: bpy.types.Scene) -> float:
-    return scene_fps(scene)
 
 
 # --- Takes --------------------------------------------------------------------------------------
