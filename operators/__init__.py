@@ -10,6 +10,7 @@ SUBMODULES = (
     "character",
     "generate",
     "takes",
+    "learn_style",
 )
 
 classes = collect_classes(__name__, SUBMODULES)

@@ -8,6 +8,7 @@ SUBMODULES = (
     "character_panel",
     "model_panel",
     "takes_panel",
+    "style_panel",
 )
 
 classes = collect_classes(__name__, SUBMODULES)
