@@ -226,10 +226,11 @@ def _fixed_loss(model, schedule, fixed: _FixedSet, style_index: int, vel_weight:
     return total / max(weight_sum, 1e-9)
 
 
-def nearest_style(model: TalkingHeadModel, schedule, fixed: _FixedSet, vel_weight: float) -> tuple[int, list[float]]:
-    """The existing style whose one-hot gives the lowest denoising loss on the reference."""
-    losses = [_fixed_loss(model, schedule, fixed, i, vel_weight) for i in range(len(model.styles))]
-    return int(np.argmin(losses)), losses
+def style_losses(model: TalkingHeadModel, schedule, fixed: _FixedSet, vel_weight: float):
+    """Yield the denoising loss on `fixed` under each existing style's one-hot, in style order
+    (one at a time, so a caller can report progress between them)."""
+    for index in range(len(model.styles)):
+        yield _fixed_loss(model, schedule, fixed, index, vel_weight)
 
 
 # --- the job ---------------------------------------------------------------------------------
@@ -296,11 +297,16 @@ class PersonaliseJob:
         w = cfg.window
         val_set = _FixedSet.tile(val, w, schedule.n_steps, cfg.seed + 1)
         if cfg.init == "nearest":
+            # The existing style under which the base explains the reference best.
             select_set = _FixedSet.tile(train, w, schedule.n_steps, cfg.seed + 2, _MAX_SELECTION_WINDOWS)
-            start_index, style_losses = nearest_style(model, schedule, select_set, cfg.vel_weight)
+            losses = []
+            for loss in style_losses(model, schedule, select_set, cfg.vel_weight):
+                losses.append(loss)
+                yield PersonaliseProgress("preparing", 0, cfg.steps)
+            start_index = int(np.argmin(losses))
             row = model.face.style.weight[:, start_index].detach().clone()
             init = {"kind": "nearest", "style": model.styles[start_index],
-                    "losses": dict(zip(model.styles, [round(x, 5) for x in style_losses]))}
+                    "losses": dict(zip(model.styles, [round(x, 5) for x in losses]))}
         else:
             row = model.face.style.weight.detach().mean(dim=1)
             init = {"kind": "mean"}

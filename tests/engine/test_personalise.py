@@ -233,3 +233,19 @@ def test_cli_personalises_a_folder_and_reports_errors(base, target_clip, tmp_pat
     assert "needs 120 s" in capsys.readouterr().err
     assert main(["personalise", "--model", str(base_dir), "--data", str(data), "--out", str(tmp_path / "mine")]) == 2
     assert "already holds a model" in capsys.readouterr().err
+
+
+def test_vocaset_protocol_measures_the_test_part_and_records_it_in_the_card(base, target_clip, tmp_path):
+    base_dir = save_model(base, tmp_path / "base")
+    data = tmp_path / "subject"
+    data.mkdir()
+    for s in range(3):
+        write_pair(data, f"sentence{s:02d}", target_clip(41.0, s), fps=30.0)
+    summary = P.personalise_folder(base_dir, data, tmp_path / "subject_model", P.PersonaliseConfig(steps=3, batch=8),
+                                   protocol="vocaset")
+    assert summary["reference_s"] == {"train": 60.0, "val": 30.0}
+    card = json.loads((tmp_path / "subject_model" / "card.json").read_text())
+    metrics = card["personalisation"]["metrics"]
+    assert metrics["protocol"] == "vocaset" and metrics["test_s"] == pytest.approx(30.0)
+    for when in ("before", "after"):
+        assert {"style_distance", "lip_dtw_mm"} <= set(metrics[when])
