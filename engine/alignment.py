@@ -35,9 +35,10 @@ BEAMS = (1e-48, 1e-80, 1e-120)
 # dither about 76 dB below full scale removes that without changing any real recording.
 DITHER = 1.5e-4
 # The path score per frame: pocketsphinx's scaled log-likelihood relative to the best senone of
-# each frame, so it does not depend on loudness. Measured on the corpus: matching transcripts
-# -6 to -16 for flite, festival and Piper voices (also with noise at 20 dB SNR), -10 to -47 for
-# the robotic espeak-ng voices; another sentence of the same voice -26 to -65 (median -45).
+# each frame, so it does not depend on loudness. Measured: matching transcripts -6 to -16 for
+# flite, festival and Piper voices (also with noise at 20 dB SNR) and -7 to -12 for real read
+# words, -10 to -47 for the robotic espeak-ng voices; another sentence of the same voice -26 to
+# -65 (median -45).
 MIN_SCORE_PER_FRAME = -30.0
 # More unknown words than this share means the text is probably not English.
 MAX_GUESSED_SHARE = 0.5

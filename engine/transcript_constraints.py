@@ -37,8 +37,9 @@ ROUNDED_PHONES = frozenset({"UW", "OW", "W"})
 class TranscriptSettings:
     strength: float = 1.0  # share of each pose's lip closing (or rounding) that is pinned, 0..1
     # Pinned span at each phone's middle, never longer than the phone; at least the frame nearest
-    # the middle. 20 ms is one frame at 24-30 fps: measured on the held-out split, wider spans
-    # close no more bilabials but hold the lips shut into short neighbouring vowels.
+    # the middle. 20 ms is one frame at 24-30 fps. Measured on the held-out split: 50 ms closes
+    # slightly more bilabials (0.99 against 0.97) but holds the lips shut into short neighbouring
+    # vowels (open-vowel share 0.84, below the 0.85 of the audio alone; 20 ms: 0.855).
     span_s: float = 0.02
     labiodentals: bool = True  # F, V: lower lip tucked
     rounding: bool = False  # UW, OW, W: lips rounded
