@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from .channels import ChannelLayout
@@ -109,6 +109,8 @@ def load_model(folder: str | os.PathLike) -> TalkingHeadModel:
     try:
         layout = ChannelLayout.from_json(card["layout"])
         styles = list(card["styles"])
+        if not styles:
+            raise UserError(f"The model card in {folder} names no speaking style.")
         encoder = build_encoder(card["encoder"])
         face = face_unet(len(layout.face), encoder.out_dim, len(styles),
                          **{k: v for k, v in card["face"]["config"].items()
@@ -124,8 +126,10 @@ def load_model(folder: str | os.PathLike) -> TalkingHeadModel:
     except (KeyError, TypeError, ValueError):
         raise UserError(f"The model card in {folder} is incomplete or inconsistent.") from None
     tensors = _load_tensors(folder / card.get("weights", WEIGHTS_NAME), card.get("weights_sha256"))
-    model = TalkingHeadModel(layout, encoder, face, face_norm, head, head_norm, styles,
-                             card.get("default_style") or styles[0], card)
+    default_style = card.get("default_style") or styles[0]
+    if default_style not in styles:
+        raise UserError(f"The model card in {folder} is incomplete or inconsistent.")
+    model = TalkingHeadModel(layout, encoder, face, face_norm, head, head_norm, styles, default_style, card)
     for name, module in model.modules().items():
         prefix = name + "."
         state = {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
@@ -135,7 +139,12 @@ def load_model(folder: str | os.PathLike) -> TalkingHeadModel:
         if not all(torch.isfinite(v).all() for v in state.values() if v.is_floating_point()):
             raise UserError(f"The weights in {folder} contain non-finite values (NaN or Inf).")
         module.load_state_dict(state)
-    if face_norm.mean.shape[0] != len(layout.face) or not all(
-            math.isfinite(float(v)) for v in list(face_norm.mean) + list(face_norm.std)):
+    if not (_fits(face_norm, len(layout.face)) and _fits(head_norm, 3)):
         raise UserError(f"The normalisation statistics in {folder} do not fit its channel layout.")
     return model.eval()
+
+
+def _fits(norm: Normaliser, size: int) -> bool:
+    """Finite statistics of the layout's size with a positive spread (known values are divided by it)."""
+    return (norm.mean.shape == (size,) and norm.std.shape == (size,) and bool(np.isfinite(norm.mean).all())
+            and bool(np.isfinite(norm.std).all()) and bool((norm.std > 0).all()))

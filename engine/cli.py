@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -34,11 +35,15 @@ DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "assets" / "models" / "
 def _generate(args) -> int:
     from .audio import SAMPLE_RATE, load_audio
     from .checkpoint import load_model
-    from .export import write_takes
+    from .export import check_output_path, write_takes
     from .pipeline import GenerationJob, GenerationRequest, run
     from .sampling import SampleSettings
     from .timing import frames_for_duration
 
+    # Mistakes in the command line are reported before minutes of work, not after.
+    check_output_path(args.out)
+    if not (math.isfinite(args.fps) and args.fps > 0):
+        raise UserError("The scene frame rate must be a positive number (--fps).")
     model = load_model(args.model)
     samples = load_audio(args.audio)
     n = frames_for_duration(samples.shape[0] / SAMPLE_RATE, args.fps)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pickle import UnpicklingError
 from pathlib import Path
 
@@ -343,5 +344,8 @@ def _reads_normalize_flag(path: Path) -> bool:
 
 
 def _first_line(error: Exception) -> str:
+    """The first sentence of an error's text: the message it goes into must stay one sentence."""
     lines = str(error).strip().splitlines()
-    return lines[0].rstrip(".") if lines else type(error).__name__
+    if not lines:
+        return type(error).__name__
+    return re.split(r"(?<=\.)\s+(?=[A-Z])", lines[0])[0].rstrip(".")

@@ -21,14 +21,20 @@ def take_paths(out: Path, n_takes: int) -> list[Path]:
     return [out.with_name(f"{out.stem}_take{i + 1}{out.suffix}") for i in range(n_takes)]
 
 
-def write_takes(out: str | Path, takes: list[Motion], layout: ChannelLayout, meta: dict) -> list[Path]:
-    """Write K takes; returns the files written. The folder must exist."""
+def check_output_path(out: str | Path) -> None:
+    """Refuse an output path write_takes cannot write (checked before the work starts, too)."""
     out = Path(out)
-    suffix = out.suffix.lower()
-    if suffix not in FORMATS:
+    if out.suffix.lower() not in FORMATS:
         raise UserError(f"Unknown output format {out.suffix or '(none)'}; use .npz, .json or .csv.")
     if not out.parent.is_dir():
         raise UserError(f"The output folder {out.parent} does not exist.")
+
+
+def write_takes(out: str | Path, takes: list[Motion], layout: ChannelLayout, meta: dict) -> list[Path]:
+    """Write K takes; returns the files written. The folder must exist."""
+    out = Path(out)
+    check_output_path(out)
+    suffix = out.suffix.lower()
     fps = takes[0].fps
     if suffix == ".npz":
         np.savez_compressed(out, face=np.stack([t.face for t in takes]), head=np.stack([t.head for t in takes]),

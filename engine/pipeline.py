@@ -54,8 +54,10 @@ def validate(model: TalkingHeadModel, request: GenerationRequest) -> None:
         raise UserError("The guidance scale s must be between 0 and 10.")
     if not (1 <= s.takes <= MAX_TAKES):
         raise UserError(f"The number of takes must be between 1 and {MAX_TAKES}.")
-    if not (0 <= s.seed < 2**31):
-        raise UserError("The seed must be between 0 and 2147483647.")
+    # Take k uses seed + k, and every take's seed must fit the 32-bit integers a .blend stores.
+    if not (0 <= s.seed and s.seed + s.takes - 1 < 2**31):
+        highest = "" if s.takes == 1 else f" (with {s.takes} takes at most {2**31 - s.takes}: take k uses seed + k)"
+        raise UserError(f"The seed must be between 0 and 2147483647{highest}.")
     if s.style is not None and s.style not in model.styles:
         raise UserError(f"The model has no style named {s.style!r}.")
     c = request.constraints
@@ -105,6 +107,9 @@ class GenerationJob:
                 head[:, head_win[0]:head_win[1]] = model.head_norm.decode(y).numpy()
         else:
             yield Progress(1, 1)
+        if not (np.isfinite(face).all() and np.isfinite(head).all()):
+            raise UserError("The model produced non-finite motion (NaN or Inf): it is damaged or unsuitable, "
+                            "choose another model.")
         takes = []
         for i in range(k):
             m = impose(Motion(MODEL_FPS, face[i], head[i]), c)
