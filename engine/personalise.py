@@ -48,8 +48,10 @@ PARAM_GROUPS = ("style_out", "decoder", "all")
 INIT_CHOICES = ("nearest", "mean")
 MIN_TRAIN_SECONDS = 5.0  # below this there are too few distinct windows to learn anything
 RECOMMENDED_SECONDS = 30.0  # the paper's Table 3: 30 s suffice, 5 s do not
-_TIMESTEPS_PER_WINDOW = 4  # fixed evaluation windows are scored at this many spread-out noise levels
-_MAX_SELECTION_WINDOWS = 128
+# Fixed evaluation windows overlap by half and are scored at this many spread-out noise levels:
+# a held-out loss precise enough that early stopping follows the weights, not the sampling.
+_TIMESTEPS_PER_WINDOW = 8
+_MAX_SELECTION_WINDOWS = 64
 
 
 @dataclass
@@ -192,7 +194,7 @@ class _FixedSet:
 
     @classmethod
     def tile(cls, clips: list[_Prepared], w: int, n_steps: int, seed: int, limit: int | None = None):
-        picks = [(ci, s) for ci, c in enumerate(clips) for s in range(0, max(1, c.n_frames - w // 2), w)]
+        picks = [(ci, s) for ci, c in enumerate(clips) for s in range(0, max(1, c.n_frames - w // 2), w // 2)]
         if limit is not None and len(picks) > limit:
             keep = np.random.default_rng(seed).choice(len(picks), limit, replace=False)
             picks = [picks[i] for i in sorted(keep)]

@@ -4,16 +4,19 @@ of reference, lip-sync DTW and style distance on their held-out speech before an
     .venv/bin/python -m tools.personalise_report [--base assets/models/default] [--budgets 30,60,100]
                                                  [--no-sweep] [--json out/personalise/report.json]
 
-1. The speaker (tools/personalise_speaker.py): ~165 s of held-out sentences; the last utterances
-   (at least 55 s, whole) are the test part, the first 100 s of the rest the reference pool.
-   A reference of B seconds is the first B s of the pool; its last 20 % is held out for early
-   stopping (engine.reference_data.split_held_out).
-2. Sweep (at --sweep-budget seconds): parameter group x learning rate, nearest-style start; then
-   the start (nearest vs mean) for the best of them. "Best" = lowest held-out loss on the
-   reference, the one criterion a user has; the test metrics are printed beside it.
-3. Table: before (the base model's default style, and the existing style nearest to the
-   speaker), after (the authors' style_out group and the swept choice) for every budget, with
-   the seconds fine-tuning took on this machine (one thread).
+1. The speaker (tools/personalise_speaker.py): ~190 s of held-out sentences in speaking order:
+   the reference pool (the first 100 s), a selection part (the next >= 30 s, whole utterances)
+   and the test part (the last >= 55 s, whole utterances). A reference of B seconds is the
+   first B s of the pool; its last 20 % is held out for early stopping
+   (engine.reference_data.split_held_out).
+2. Sweep (at --sweep-budget seconds): parameter group x learning rate from the nearest style,
+   then the mean start for the best of them. Chosen on the selection part: the lowest style
+   distance among the runs whose lip DTW is no worse than the authors' group (style_out) at its
+   best learning rate. The test part plays no role in the choice.
+3. Table on the test part: before (the base model's default style, and the existing style
+   nearest to the speaker), after (the authors' style_out group and the chosen one) for every
+   budget, with the seconds fine-tuning took on this machine (one thread). "Floor" compares the
+   speaker's own reference pool with the test part: what a perfect model of the speaker scores.
 Lip aperture in mm on the demo head (tools.quality.DemoHeadAperture); style distance as defined
 in engine.personalise.style_distance. Two takes per test clip (seeds 0 and 1000), 20 sampler
 steps, guidance 0.5.
@@ -29,27 +32,36 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-TEST_SECONDS, POOL_SECONDS, VAL_FRACTION = 55.0, 100.0, 0.2
+TEST_SECONDS, SELECTION_SECONDS, POOL_SECONDS, VAL_FRACTION = 55.0, 30.0, 100.0, 0.2
 SWEEP_LRS = (3e-4, 1e-3, 3e-3)
 TAKE_SEEDS = (0, 1000)
 
 
-def speaker_parts(folder: Path) -> tuple[list, list]:
-    """(reference pool, test clips) of the synthetic speaker, built when missing."""
-    from engine.datasets import read_utterance
+def _last_seconds(clips: list, seconds: float) -> int:
+    """How many clips from the end hold at least `seconds`."""
     from engine.personalise import seconds_of
+
+    n = 0
+    while seconds_of(clips[len(clips) - n:]) < seconds:
+        n += 1
+    return n
+
+
+def speaker_parts(folder: Path) -> tuple[list, list, list]:
+    """(reference pool, selection clips, test clips) of the synthetic speaker, built when missing."""
+    from engine.datasets import read_utterance
     from engine.reference_data import split_by_seconds
     from engine.training import Clip
 
     from .personalise_speaker import build_speaker
 
-    files = build_speaker(folder, TEST_SECONDS + POOL_SECONDS + 10.0)
+    files = build_speaker(folder, TEST_SECONDS + SELECTION_SECONDS + POOL_SECONDS + 10.0)
     clips = [Clip(u.samples, u.face, u.head, 0) for u in map(read_utterance, files)]
-    n_test = 0
-    while seconds_of(clips[len(clips) - n_test:]) < TEST_SECONDS:
-        n_test += 1
-    pool = split_by_seconds(clips[:-n_test], [POOL_SECONDS])[0]
-    return pool, clips[-n_test:]
+    test = clips[len(clips) - _last_seconds(clips, TEST_SECONDS):]
+    rest = clips[:len(clips) - len(test)]
+    selection = rest[len(rest) - _last_seconds(rest, SELECTION_SECONDS):]
+    pool = split_by_seconds(rest[:len(rest) - len(selection)], [POOL_SECONDS])[0]
+    return pool, selection, test
 
 
 def measure(model, test, style, aperture) -> dict:
@@ -66,7 +78,8 @@ def measure(model, test, style, aperture) -> dict:
     return out
 
 
-def fine_tune(base, pool, seconds: float, test, aperture, **config) -> dict:
+def fine_tune(base, pool, seconds: float, evaluation: list, aperture, **config) -> dict:
+    """Personalise on the first `seconds` of the pool; the run with its metrics on `evaluation`."""
     from engine.personalise import PersonaliseConfig, personalise
     from engine.reference_data import split_by_seconds, split_held_out
 
@@ -77,32 +90,44 @@ def fine_tune(base, pool, seconds: float, test, aperture, **config) -> dict:
            "init": report["init"]["kind"], "nearest_style": report["init"].get("style"),
            "steps_done": report["steps_done"], "best_step": report["best_step"],
            "stopped_by": report["stopped_by"], "val_loss": report["val_loss"], "seconds": report["seconds"],
-           "test": measure(result.model, test, None, aperture)}
+           "metrics": measure(result.model, evaluation, None, aperture)}
     print(json.dumps(row), file=sys.stderr, flush=True)
     return row
 
 
-def sweep(base, pool, test, aperture, seconds: float, steps: int) -> tuple[list[dict], dict]:
+def sweep(base, pool, selection, aperture, seconds: float, steps: int) -> tuple[list[dict], dict]:
     from engine.personalise import PARAM_GROUPS
 
-    rows = [fine_tune(base, pool, seconds, test, aperture, params=group, lr=lr, steps=steps)
+    rows = [fine_tune(base, pool, seconds, selection, aperture, params=group, lr=lr, steps=steps)
             for group in PARAM_GROUPS for lr in SWEEP_LRS]
-    best = min(rows, key=lambda r: r["val_loss"]["best"])
-    rows.append(fine_tune(base, pool, seconds, test, aperture, params=best["params"], lr=best["lr"], steps=steps,
-                          init="mean"))
-    best = min(rows, key=lambda r: r["val_loss"]["best"])
+
+    def choose(candidates):
+        authors = min((r for r in rows if r["params"] == "style_out"), key=lambda r: r["metrics"]["style_distance"])
+        fair = [r for r in candidates if r["metrics"]["lip_dtw_mm"] <= authors["metrics"]["lip_dtw_mm"]]
+        return min(fair, key=lambda r: r["metrics"]["style_distance"])
+
+    best = choose(rows)
+    rows.append(fine_tune(base, pool, seconds, selection, aperture, params=best["params"], lr=best["lr"],
+                          steps=steps, init="mean"))
+    best = choose(rows)
     return rows, {"params": best["params"], "lr": best["lr"], "init": best["init"]}
 
 
-def budget_table(base, pool, test, aperture, budgets, choice: dict, steps: int) -> list[dict]:
+def budget_table(base, pool, test, aperture, budgets, choice: dict, authors_lr: float, steps: int) -> list[dict]:
     rows = []
     for seconds in budgets:
-        authors = fine_tune(base, pool, seconds, test, aperture, params="style_out", lr=choice["lr"], steps=steps)
-        chosen = (authors if choice["params"] == "style_out" and choice["init"] == "nearest"
-                  else fine_tune(base, pool, seconds, test, aperture, steps=steps, **choice))
+        authors = fine_tune(base, pool, seconds, test, aperture, params="style_out", lr=authors_lr, steps=steps)
+        chosen = fine_tune(base, pool, seconds, test, aperture, steps=steps, **choice)
         rows.append({"reference_s": seconds, "before_nearest": measure(base, test, authors["nearest_style"], aperture),
                      "nearest_style": authors["nearest_style"], "after_style_out": authors, "after_chosen": chosen})
     return rows
+
+
+def floor(pool, test) -> dict:
+    """The speaker's own reference pool against the test part (style only; no lip sync across texts)."""
+    from engine.personalise import style_distance
+
+    return style_distance([c.face for c in pool], [c.face for c in test])
 
 
 def print_report(report: dict) -> None:
@@ -114,21 +139,22 @@ def print_report(report: dict) -> None:
     print(f"\nbase {report['base']}; test {report['test_s']:.0f} s of the held-out speaker; "
           f"GT aperture mean / std {gt['gt_aperture_mean_mm']:.2f} / {gt['gt_aperture_std_mm']:.2f} mm")
     if report.get("sweep"):
-        print(f"\nsweep at {report['sweep_budget']:.0f} s (chosen by held-out loss: {report['choice']})")
+        print(f"\nsweep at {report['sweep_budget']:.0f} s, metrics on the selection part (chosen: {report['choice']})")
         print("| params    | lr     | init    | steps (best) | val loss  | lip DTW mm | style dist | s    |")
         for r in report["sweep"]:
             print(f"| {r['params']:<9} | {r['lr']:<6g} | {r['init']:<7} | {r['steps_done']:>4} ({r['best_step']:>4}) "
-                  f"| {r['val_loss']['best']:.4f}    | {r['test']['lip_dtw_mm']:>10.3f} | {r['test']['style_distance']:>10.4f} "
+                  f"| {r['val_loss']['best']:.4f}    | {r['metrics']['lip_dtw_mm']:>10.3f} | {r['metrics']['style_distance']:>10.4f} "
                   f"| {r['seconds']:>4.0f} |")
     print("\n| reference / model                        | lip DTW mm  | style dist | aperture mm   | tune s |")
+    label = "floor: the speaker's own reference"
+    print(f"| {label:<40} | {'':>11} | {report['floor']['style_distance']:>10.4f} | {'':13} | {'':>6} |")
     line("before: base, default style", gt)
     for row in report["budgets"]:
         s = row["reference_s"]
         line(f"{s:.0f} s before: nearest ({row['nearest_style']})"[:40], row["before_nearest"])
         a, c = row["after_style_out"], row["after_chosen"]
-        line(f"{s:.0f} s after: style_out (authors)", a["test"], f"{a['seconds']:.0f}")
-        if c is not a:
-            line(f"{s:.0f} s after: {c['params']} lr {c['lr']:g} {c['init']}", c["test"], f"{c['seconds']:.0f}")
+        line(f"{s:.0f} s after: style_out lr {a['lr']:g} (authors)", a["metrics"], f"{a['seconds']:.0f}")
+        line(f"{s:.0f} s after: {c['params']} lr {c['lr']:g} {c['init']}", c["metrics"], f"{c['seconds']:.0f}")
 
 
 def main(argv=None) -> int:
@@ -153,18 +179,20 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     started = time.perf_counter()
     base = load_model(args.base)
-    pool, test = speaker_parts(args.speaker)
+    pool, selection, test = speaker_parts(args.speaker)
     aperture = DemoHeadAperture(base.layout.face)
     report = {"base": str(args.base), "test_s": sum(c.n_frames for c in test) / 30.0,
-              "before_default": measure(base, test, None, aperture)}
+              "before_default": measure(base, test, None, aperture), "floor": floor(pool, test)}
     if args.no_sweep:
-        choice = {"params": args.params, "lr": args.lr, "init": args.init}
+        choice, authors_lr = {"params": args.params, "lr": args.lr, "init": args.init}, args.lr
     else:
-        report["sweep"], choice = sweep(base, pool, test, aperture, args.sweep_budget, args.steps)
+        report["sweep"], choice = sweep(base, pool, selection, aperture, args.sweep_budget, args.steps)
         report["sweep_budget"] = args.sweep_budget
+        authors_lr = min((r for r in report["sweep"] if r["params"] == "style_out"),
+                         key=lambda r: r["metrics"]["style_distance"])["lr"]
     report["choice"] = choice
     budgets = [float(b) for b in args.budgets.split(",")]
-    report["budgets"] = budget_table(base, pool, test, aperture, budgets, choice, args.steps)
+    report["budgets"] = budget_table(base, pool, test, aperture, budgets, choice, authors_lr, args.steps)
     report["total_seconds"] = round(time.perf_counter() - started, 1)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(report, indent=1))
