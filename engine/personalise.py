@@ -208,6 +208,27 @@ class _FixedSet:
                    t, torch.randn(len(picks) * k, w, x0.shape[2], generator=gen))
 
 
+class _RandomWindows:
+    """Training batches: windows drawn in proportion to clip length, audio dropped for `cond_drop`
+    of them (so guidance keeps its unconditional branch), random timesteps and noise."""
+
+    def __init__(self, clips: list[_Prepared], seed: int):
+        self.clips = clips
+        lengths = np.array([c.n_frames for c in clips], np.float64)
+        self.p = lengths / lengths.sum()
+        self.rng = np.random.default_rng(seed)
+        self.gen = torch.Generator().manual_seed(seed)
+
+    def draw(self, batch: int, w: int, cond_drop: float, n_steps: int):
+        picks = [(int(ci), int(self.rng.integers(0, max(1, self.clips[ci].n_frames - w + 1))))
+                 for ci in self.rng.choice(len(self.clips), size=batch, p=self.p)]
+        feats, x0, weight = _windows(self.clips, picks, w)
+        drop = torch.rand(batch, generator=self.gen) < cond_drop
+        feats = torch.where(drop[:, None, None], torch.zeros_like(feats), feats)
+        t = torch.randint(0, n_steps, (batch,), generator=self.gen)
+        return feats, x0, weight, t, torch.randn(x0.shape, generator=self.gen)
+
+
 def _loss(model, schedule, x0, feats, weight, style, t, noise, vel_weight):
     """Eq. (4) on a batch of windows: x0 MSE + vel_weight x velocity MSE, per-frame weights."""
     pred = model.face(schedule.q_sample(x0, t, noise), t, feats, style)
@@ -298,20 +319,7 @@ class PersonaliseJob:
         val = _prepare(model, self.val, closure)
         w = cfg.window
         val_set = _FixedSet.tile(val, w, schedule.n_steps, cfg.seed + 1)
-        if cfg.init == "nearest":
-            # The existing style under which the base explains the reference best.
-            select_set = _FixedSet.tile(train, w, schedule.n_steps, cfg.seed + 2, _MAX_SELECTION_WINDOWS)
-            losses = []
-            for loss in style_losses(model, schedule, select_set, cfg.vel_weight):
-                losses.append(loss)
-                yield PersonaliseProgress("preparing", 0, cfg.steps)
-            start_index = int(np.argmin(losses))
-            row = model.face.style.weight[:, start_index].detach().clone()
-            init = {"kind": "nearest", "style": model.styles[start_index],
-                    "losses": dict(zip(model.styles, [round(x, 5) for x in losses]))}
-        else:
-            row = model.face.style.weight.detach().mean(dim=1)
-            init = {"kind": "mean"}
+        row, init = yield from self._starting_row(model, schedule, train)
         add_style(model, cfg.style_name, row)
         new_index = len(model.styles) - 1
         yield PersonaliseProgress("preparing", 0, cfg.steps)
@@ -319,10 +327,7 @@ class PersonaliseJob:
         params = trainable_parameters(model, cfg.params)
         # No weight decay: it would also shrink the old styles' rows, which get no gradient.
         opt = torch.optim.Adam(params, lr=cfg.lr)
-        rng = np.random.default_rng(cfg.seed)
-        gen = torch.Generator().manual_seed(cfg.seed)
-        lengths = np.array([c.n_frames for c in train], np.float64)
-        p = lengths / lengths.sum()
+        windows = _RandomWindows(train, cfg.seed)
         val_before = best = _fixed_loss(model, schedule, val_set, new_index, cfg.vel_weight)
         best_state, best_step, since_best, step, history = _snapshot(params), 0, 0, 0, []
         stopped_by = "steps"
@@ -331,13 +336,7 @@ class PersonaliseJob:
                 stopped_by = "cancel"
                 break
             model.face.train()
-            picks = [(int(ci), int(rng.integers(0, max(1, train[ci].n_frames - w + 1))))
-                     for ci in rng.choice(len(train), size=cfg.batch, p=p)]
-            feats, x0, weight = _windows(train, picks, w)
-            drop = torch.rand(cfg.batch, generator=gen) < cfg.cond_drop
-            feats = torch.where(drop[:, None, None], torch.zeros_like(feats), feats)
-            t = torch.randint(0, schedule.n_steps, (cfg.batch,), generator=gen)
-            noise = torch.randn(x0.shape, generator=gen)
+            feats, x0, weight, t, noise = windows.draw(cfg.batch, w, cfg.cond_drop, schedule.n_steps)
             for group in opt.param_groups:
                 group["lr"] = cfg.lr * 0.5 * (1 + math.cos(math.pi * step / cfg.steps))
             loss = _loss(model, schedule, x0, feats, weight, _one_hot(model, new_index, cfg.batch), t, noise,
@@ -381,6 +380,23 @@ class PersonaliseJob:
                                  f"{RECOMMENDED_SECONDS:.0f} s or more give a reliable style.")
         yield PersonaliseProgress("done", step, cfg.steps, None, best)
         return PersonaliseResult(model, report)
+
+
+    def _starting_row(self, model: TalkingHeadModel, schedule, train: list[_Prepared]):
+        """(embedding row, what it is) the new style starts from; yields progress per style tried."""
+        cfg = self.config
+        if cfg.init == "mean":
+            return model.face.style.weight.detach().mean(dim=1), {"kind": "mean"}
+        # The existing style under which the base explains the reference best.
+        select_set = _FixedSet.tile(train, cfg.window, schedule.n_steps, cfg.seed + 2, _MAX_SELECTION_WINDOWS)
+        losses = []
+        for loss in style_losses(model, schedule, select_set, cfg.vel_weight):
+            losses.append(loss)
+            yield PersonaliseProgress("preparing", 0, cfg.steps)
+        start = int(np.argmin(losses))
+        return (model.face.style.weight[:, start].detach().clone(),
+                {"kind": "nearest", "style": model.styles[start],
+                 "losses": dict(zip(model.styles, [round(x, 5) for x in losses]))})
 
 
 def _base_closure_weight(model: TalkingHeadModel) -> float:
