@@ -3,6 +3,8 @@
     blender --command threediface generate --blend IN.blend --out OUT.blend [--audio FILE]
         [--audio-start FRAME] [--character MESH] [--armature RIG] [--model ID|FOLDER]
         [--takes K] [--seed S] [--s GUIDANCE] [--steps N] [--range A B]
+        [--transcript TEXT|FILE|auto] [--transcript-strength X] [--transcript-span SECONDS]
+        [--[no-]transcript-rounding] [--[no-]word-markers]
     blender --command threediface regenerate --blend IN.blend --out OUT.blend --range A B
         [--take NAME] [same options as generate]
     blender --command threediface preview --blend IN.blend --out-dir DIR [--character MESH]
@@ -12,6 +14,10 @@ Options left out keep the settings saved in the .blend (Scene > 3DiFACE), so a f
 the UI runs the same way here. --audio adds the file as a sound strip at --audio-start (default:
 the scene's start frame), as the Audio panel's button does. generate --range makes takes for
 frames A..B only; regenerate --range remakes A..B of the active take (or --take).
+--transcript pins the lip closures at the times a forced alignment of the text finds (as the
+Transcript panel does): the text itself, a text file, or "auto" for the .txt beside the audio.
+It is stored in the file's Transcript field; --transcript "" clears it. A transcript that
+cannot be read or aligned is reported as a warning and the takes come from the audio alone.
 """
 from __future__ import annotations
 
@@ -21,8 +27,10 @@ import sys
 
 import bpy
 
-from . import workflow
+from . import transcript_workflow, workflow
+from .bridge.takes import take_metadata
 from .engine.errors import UserError
+from .generation import engine_imports
 
 
 def _parser(command: str, description: str) -> argparse.ArgumentParser:
@@ -44,6 +52,14 @@ def _generation_parser(command: str, description: str) -> argparse.ArgumentParse
     parser.add_argument("--s", type=float, dest="guidance", help="guidance scale s")
     parser.add_argument("--steps", type=int, help="denoising steps")
     parser.add_argument("--range", type=int, nargs=2, metavar=("A", "B"), help="frame range A..B")
+    parser.add_argument("--transcript", metavar="TEXT|FILE|auto",
+                        help="what is said: the text, a text file, or 'auto' for the .txt beside the audio")
+    parser.add_argument("--transcript-strength", type=float, help="share of each lip closure pinned (0 < x <= 1)")
+    parser.add_argument("--transcript-span", type=float, help="seconds pinned at the middle of each P, B, M, F, V")
+    parser.add_argument("--transcript-rounding", action=argparse.BooleanOptionalAction,
+                        help="also pin the lip rounding of UW, OW, W")
+    parser.add_argument("--word-markers", action=argparse.BooleanOptionalAction,
+                        help="timeline markers at the aligned words")
     return parser
 
 
@@ -73,6 +89,27 @@ def _apply_settings(args) -> None:
     if args.audio:
         start = {} if args.audio_start is None else {"frame_start": args.audio_start}
         _call(bpy.ops.threediface.add_sound_strip, filepath=os.path.abspath(args.audio), **start)
+    if args.transcript is not None:  # after the audio: "auto" reads the .txt beside it
+        settings.transcript = _transcript_text(scene, args.transcript)
+    for name, value in (("transcript_strength", args.transcript_strength), ("transcript_span", args.transcript_span),
+                        ("transcript_rounding", args.transcript_rounding), ("word_markers", args.word_markers)):
+        if value is not None:
+            setattr(settings, name, value)
+
+
+def _transcript_text(scene: bpy.types.Scene, value: str) -> str:
+    """--transcript's text (a file's content for a file), empty when it cannot be read (a warning says why)."""
+    from .engine.transcript_constraints import resolve_transcript
+
+    try:
+        audio_path = workflow.audio_placement(scene).path
+    except UserError:
+        audio_path = None  # the run itself says what is wrong with the audio
+    with engine_imports():  # it imports the audio libraries
+        text, note = resolve_transcript(value, audio_path)
+    if note:
+        print(f"warning: {note}", file=sys.stderr)
+    return text or ""
 
 
 def _call(operator, **kwargs) -> None:
@@ -100,6 +137,8 @@ def _run_generation(args, operator) -> int:
     before = {action.name for action in bpy.data.actions}
     _call(operator, **frame_range)
     made = sorted(action.name for action in bpy.data.actions if action.name not in before)
+    for level, text in transcript_workflow.report_lines(take_metadata(bpy.data.actions[made[0]])):
+        print(f"{level.lower()}: {text}", file=sys.stderr if level == 'WARNING' else sys.stdout)
     out = os.path.abspath(args.out)
     os.makedirs(os.path.dirname(out), exist_ok=True)
     bpy.ops.wm.save_as_mainfile(filepath=out)

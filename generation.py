@@ -1,13 +1,17 @@
 """One Generate or Regenerate Range run: planned from the scene, stepped through the engine, written.
 
 make_plan() reads everything from the scene up front (character binding, audio, clip frames,
-the animator's keys as constraints) and checks it, raising UserError with one sentence.
+the animator's keys as constraints, the transcript) and checks it, raising UserError with one
+sentence.
 start_session() turns a plan into the one GenerationSession that may run at a time:
 advance() steps the engine (the model is loaded, lazily importing torch, on the first step),
-finish() writes the takes, close() releases the slot. The operators drive a session:
-execute() drains it at once (background mode, scripts, the batch command) and modal() advances
-it on a window timer; both go through the same methods. Nothing in the file changes before
-finish(), so a cancelled or failed run leaves the scene exactly as it was.
+finish() writes the takes, close() releases the slot. With a transcript (transcript_workflow.py)
+the first step aligns it and merges its lip constraints into the animator's; whatever goes
+wrong there only leaves the run audio-only, with the reason in session.transcript.
+The operators drive a session: execute() drains it at once (background mode, scripts, the
+batch command) and modal() advances it on a window timer; both go through the same methods.
+Nothing in the file changes before finish(), so a cancelled or failed run leaves the scene
+exactly as it was.
 """
 from __future__ import annotations
 
@@ -19,7 +23,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from . import models_registry, workflow
+from . import models_registry, transcript_workflow, workflow
 from .bridge import action_compat
 from .bridge.binding import Binding, bind_character
 from .bridge.read import read_constraints, scene_fps
@@ -50,6 +54,7 @@ class Plan:
     constraints: Constraints | None = None  # REGENERATE: known values on the clip's frames
     source_take: str | None = None  # REGENERATE: the take the new ones are made from
     edit_range: tuple[int, int] | None = None  # REGENERATE: the frames remade
+    transcript: transcript_workflow.TranscriptPlan | None = None  # None: none given
 
     @property
     def n_frames(self) -> int:
@@ -95,7 +100,8 @@ def make_plan(context: bpy.types.Context, mode: str, frame_range: tuple[int, int
         armature_name=binding.armature_obj.name if binding.armature_obj is not None else None,
         model=model, fps=fps, clip_first=clip[0], clip_last=clip[1],
         samples=workflow.clip_samples(samples, SAMPLE_RATE, placement, clip[0], fps), audio=placement,
-        takes=settings.takes, seed=settings.seed, guidance=settings.guidance, steps=settings.steps, **extra)
+        takes=settings.takes, seed=settings.seed, guidance=settings.guidance, steps=settings.steps,
+        transcript=transcript_workflow.plan_transcript(scene, placement, samples, audio_span), **extra)
 
 
 _running: GenerationSession | None = None
@@ -118,19 +124,28 @@ class GenerationSession:
     def __init__(self, plan: Plan):
         self.plan = plan
         self.fraction = 0.0
-        self.status = "Loading the model"
+        self.status = "Aligning the transcript" if plan.transcript is not None else "Loading the model"
+        self.transcript: transcript_workflow.TranscriptOutcome | None = None
         self._motions = None
         self._steps = self._run()
 
     def _run(self):
+        plan = self.plan
+        constraints = plan.constraints
+        if plan.transcript is not None:
+            self.transcript = transcript_workflow.transcript_outcome(
+                plan.transcript, plan.model.layout.face, plan.fps, plan.clip_first, plan.n_frames,
+                plan.constraints, plan.edit_range)
+            constraints = self.transcript.constraints
+            self.status = "Loading the model"
+            yield
         with engine_imports():
             from .engine.pipeline import GenerationJob, GenerationRequest  # torch, on the first step only
             from .engine.sampling import SampleSettings
 
-            model = models_registry.load(self.plan.model)
-        plan = self.plan
+            model = models_registry.load(plan.model)
         settings = SampleSettings(takes=plan.takes, seed=plan.seed, guidance=plan.guidance, steps=plan.steps)
-        job = GenerationJob(model, GenerationRequest(plan.samples, plan.fps, plan.n_frames, settings, plan.constraints))
+        job = GenerationJob(model, GenerationRequest(plan.samples, plan.fps, plan.n_frames, settings, constraints))
         self.status = "Listening to the audio"
         yield
         for progress in job:
@@ -159,7 +174,7 @@ class GenerationSession:
         """Write the finished takes; the first one becomes active. All or nothing."""
         if not self.done:
             raise RuntimeError("finish() before the engine is done")
-        return _write_takes(self.plan, self._motions)
+        return _write_takes(self.plan, self._motions, self.transcript)
 
     def close(self) -> None:
         """Stop the engine (if still running) and free the slot for the next run."""
@@ -181,12 +196,14 @@ def _resolve_binding(plan: Plan) -> tuple[bpy.types.Scene, Binding]:
     return scene, bind_character(mesh, plan.model.layout, armature)
 
 
-def _metadata(plan: Plan, k: int) -> dict:
+def _metadata(plan: Plan, k: int, transcript: transcript_workflow.TranscriptOutcome | None) -> dict:
     info = {"mode": plan.mode, "seed": plan.seed + k, "guidance": plan.guidance, "steps": plan.steps,
             "model": plan.model.id, "layout_kind": plan.model.layout.kind,
             "audio": plan.audio.path, "audio_start_frame": float(plan.audio.start_frame)}
     if plan.edit_range is not None:
         info["range_start"], info["range_end"] = plan.edit_range
+    if transcript is not None:
+        info.update(transcript.metadata())
     return info
 
 
@@ -209,7 +226,8 @@ def _restore(assignments: list[tuple], *, fake_users: bool) -> None:
             action.use_fake_user = fake_user
 
 
-def _write_takes(plan: Plan, motions) -> list[bpy.types.Action]:
+def _write_takes(plan: Plan, motions, transcript: transcript_workflow.TranscriptOutcome | None
+                 ) -> list[bpy.types.Action]:
     scene, binding = _resolve_binding(plan)
     parent = None
     if plan.source_take is not None:
@@ -224,7 +242,7 @@ def _write_takes(plan: Plan, motions) -> list[bpy.types.Action]:
     try:
         for k, motion in enumerate(motions):
             name = f"{binding.mesh_obj.name} Take {first_serial + k}"
-            written.append(write_take(binding, motion, plan.clip_first, name, _metadata(plan, k),
+            written.append(write_take(binding, motion, plan.clip_first, name, _metadata(plan, k, transcript),
                                       parent=parent, scene=scene))
             # Every take replaces what was there before the run, not the take written just now.
             _restore(before, fake_users=False)
@@ -236,4 +254,6 @@ def _write_takes(plan: Plan, motions) -> list[bpy.types.Action]:
             binding.key.key_blocks[name].slider_min, binding.key.key_blocks[name].slider_max = low, high
         raise
     activate_take(binding, written[0])
+    if transcript is not None:  # a run with a transcript replaces our markers, also by none
+        transcript_workflow.replace_word_markers(scene, transcript.markers)
     return written

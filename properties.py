@@ -1,7 +1,8 @@
 """The animator's settings (saved in the .blend, per scene) and the running state (per session).
 
 Scene.threediface (THREEDIFACE_SceneSettings): audio source, character, model, sampling
-settings, the Regenerate Range fields and the take list's selection.
+settings, the Regenerate Range fields, the take list's selection, the transcript and its
+settings, and the word markers the transcript placed (transcript_workflow.py).
 WindowManager.threediface_run (THREEDIFACE_RunState): whether a generation is running, its
 progress and status line. Window-manager properties are never saved, so a file never opens
 "still running".
@@ -12,6 +13,7 @@ import bpy
 
 from . import models_registry, workflow
 from .engine.errors import UserError
+from .engine.transcript_constraints import TranscriptSettings
 
 _MAX_SEED = 2**31 - 1
 
@@ -74,6 +76,11 @@ def _set_take_index(settings, index: int) -> None:
         workflow.activate_take_named(settings.id_data, bpy.data.actions[index].name)
     except UserError as error:
         print(f"3DiFACE: {error}")  # a list click has no report area; the row simply stays
+
+
+class THREEDIFACE_WordMarker(bpy.types.PropertyGroup):
+    """A timeline marker the transcript placed, as placed (name: the word), so only ours are replaced."""
+    frame: bpy.props.IntProperty(name="Frame")
 
 
 class THREEDIFACE_SceneSettings(bpy.types.PropertyGroup):
@@ -157,6 +164,45 @@ class THREEDIFACE_SceneSettings(bpy.types.PropertyGroup):
         get=_get_take_index,
         set=_set_take_index,
     )
+    transcript: bpy.props.StringProperty(
+        name="Transcript",
+        description="What is said in the audio (English). Generate and Regenerate Range pin the lip closures "
+                    "of P, B, M and the lip tuck of F, V at the times a forced alignment finds; your own keys "
+                    "always win. Empty: the .txt beside the audio when that option is on, else no transcript",
+    )
+    transcript_beside_audio: bpy.props.BoolProperty(
+        name="Use .txt Beside Audio",
+        description="When the Transcript field is empty, read the transcript from the text file next to the "
+                    "audio file with the same name (speech.wav: speech.txt), if there is one",
+        default=True,
+    )
+    transcript_strength: bpy.props.FloatProperty(
+        name="Strength",
+        description="Share of each lip closure (and rounding) that the transcript pins: 1 shuts the lips fully",
+        default=TranscriptSettings.strength, min=0.01, max=1.0, subtype='FACTOR',
+    )
+    transcript_span: bpy.props.FloatProperty(
+        name="Closure Span",
+        description="Time pinned at the middle of each P, B, M, F, V (never longer than the sound, at least one "
+                    "frame): longer spans close more surely but hold the lips shut into short vowels",
+        default=TranscriptSettings.span_s, min=0.005, max=0.5, precision=3, step=1, unit='TIME_ABSOLUTE',
+    )
+    transcript_rounding: bpy.props.BoolProperty(
+        name="Pin Rounding",
+        description="Also pin the lip rounding of the OO, OH and W sounds (UW, OW, W)",
+        default=TranscriptSettings.rounding,
+    )
+    word_markers: bpy.props.BoolProperty(
+        name="Word Markers",
+        description="Mark each aligned word on the timeline where it starts. The next run with a transcript "
+                    "replaces only these markers (yours, and ours you renamed or moved, stay); undo removes them",
+        default=True,
+    )
+    word_marker_record: bpy.props.CollectionProperty(
+        name="Word Marker Record",
+        description="The timeline markers the transcript placed (name and frame as placed)",
+        type=THREEDIFACE_WordMarker,
+    )
 
 
 class THREEDIFACE_RunState(bpy.types.PropertyGroup):
@@ -166,7 +212,7 @@ class THREEDIFACE_RunState(bpy.types.PropertyGroup):
     cancel_requested: bpy.props.BoolProperty(name="Cancel Requested", default=False)
 
 
-classes = (THREEDIFACE_SceneSettings, THREEDIFACE_RunState)
+classes = (THREEDIFACE_WordMarker, THREEDIFACE_SceneSettings, THREEDIFACE_RunState)
 
 
 def attach() -> None:

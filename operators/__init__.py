@@ -9,6 +9,7 @@ SUBMODULES = (
     "audio",
     "character",
     "generate",
+    "transcript",
     "takes",
     "learn_style",
 )

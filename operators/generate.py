@@ -8,7 +8,7 @@ takes; a cancelled run has written nothing.
 """
 import bpy
 
-from .. import generation
+from .. import generation, transcript_workflow
 from ..engine.errors import UserError
 
 _TIMER_SECONDS = 0.05
@@ -69,6 +69,9 @@ class _GenerationOperator:
             return {'CANCELLED'}
         self.report({'INFO'}, f"Made {len(takes)} take{'s' if len(takes) > 1 else ''}: "
                               + ", ".join(take.name for take in takes))
+        if session.transcript is not None:  # last, so the status bar shows whether it was used
+            for level, text in transcript_workflow.report_lines(session.transcript.metadata()):
+                self.report({level}, text)
         return {'FINISHED'}
 
     def execute(self, context):

@@ -5,6 +5,7 @@ from ..registration import collect_classes
 SUBMODULES = (
     "main_panel",
     "audio_panel",
+    "transcript_panel",
     "character_panel",
     "model_panel",
     "takes_panel",

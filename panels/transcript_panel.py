@@ -1,0 +1,58 @@
+"""Transcript section: what is said, where it comes from, its settings, and what the active take got."""
+import os
+
+import bpy
+
+from .. import transcript_workflow, workflow
+from ..bridge.takes import take_metadata
+from ..engine.errors import UserError
+from .sidebar import SidebarSection
+
+
+def _source_label(source: str | None) -> str:
+    if source is None:
+        return "No transcript: the takes come from the audio alone"
+    if source == transcript_workflow.FIELD_SOURCE:
+        return "Uses the text above"
+    return f"Uses {os.path.basename(source)} beside the audio"
+
+
+class THREEDIFACE_PT_transcript(SidebarSection, bpy.types.Panel):
+    bl_idname = "THREEDIFACE_PT_transcript"
+    bl_label = "Transcript"
+
+    def draw(self, context):
+        layout = self.layout
+        scene = context.scene
+        settings = workflow.settings_of(scene)
+        layout.prop(settings, "transcript", text="")
+        layout.prop(settings, "transcript_beside_audio")
+        try:
+            audio_path = workflow.audio_placement(scene).path
+        except UserError:
+            audio_path = None  # the Audio section says why
+        source = transcript_workflow.chosen_source(settings, audio_path)
+        layout.label(text=_source_label(source), icon='INFO' if source is None else 'TEXT')
+        if source is not None and transcript_workflow.pocketsphinx_missing():
+            layout.label(text="Needs pocketsphinx: Install Dependencies in the preferences", icon='ERROR')
+
+        column = layout.column(align=True)
+        column.prop(settings, "transcript_strength")
+        column.prop(settings, "transcript_span")
+        row = layout.row()
+        row.prop(settings, "transcript_rounding")
+        row.prop(settings, "word_markers")
+
+        take = workflow.assigned_take(workflow.character_object(scene, context.view_layer, required=False))
+        lines = transcript_workflow.report_lines(take_metadata(take)) if take is not None else []
+        if lines:
+            box = layout.box()
+            box.label(text=f"{take.name}:")
+            for level, text in lines:
+                box.label(text=text, icon='ERROR' if level == 'WARNING' else 'CHECKMARK')
+        placed = len(settings.word_marker_record)
+        if placed:
+            layout.operator("threediface.clear_word_markers", text=f"Clear {placed} Word Markers", icon='MARKER')
+
+
+classes = (THREEDIFACE_PT_transcript,)

@@ -1,0 +1,217 @@
+"""The optional transcript in Generate and Regenerate Range: which text, its lip constraints, word markers.
+
+Which transcript: the Transcript field when it holds text; when it is empty and "Use .txt
+Beside Audio" is on, the .txt file next to the audio file (speech.wav -> speech.txt);
+otherwise none, and nothing changes.
+
+Frames: the engine aligns the whole audio file, whose first sample plays at scene frame
+`audio_start_frame` (fractional with a sound offset). The aligned times are moved onto the
+clip's grid before the engine turns phones into constraints (its frame 0 is time 0): clip
+frame k is scene frame clip_first + k, at file time (clip_first + k - audio_start_frame) / fps,
+the mapping workflow.clip_samples uses for the samples. So the closures land on the right scene
+frames wherever the strip starts and whatever part of the clip is generated, and a preview
+range or a Regenerate Range still aligns the whole text against the whole file.
+
+Merging: the animator's constraints win per channel and frame (engine merge_constraints), and a
+Regenerate Range takes transcript constraints inside its range only.
+
+A transcript never stops a run: a missing pocketsphinx, a text that does not match the audio, a
+decoder error all become one sentence in the outcome, and the takes come from the audio alone.
+
+Word markers: a timeline marker named by each aligned word, on the frame where it starts.
+Scene.threediface.word_marker_record lists the markers placed here (name and frame), so a later
+run with a transcript replaces those and no others: the animator's own markers, and ours once
+renamed or moved, stay. They are written with the takes, inside the operator's undo step.
+
+The engine is imported inside the functions that align: nothing here loads pocketsphinx,
+soundfile or torch when Blender starts.
+"""
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import os
+from collections import Counter
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+
+from . import workflow
+from .engine.motion import Constraints
+from .engine.transcript_constraints import TranscriptSettings
+
+FIELD_SOURCE = "the Transcript field"
+
+
+@dataclass(frozen=True)
+class TranscriptPlan:
+    """A run's transcript, read from the scene when the run is planned."""
+    text: str | None  # None: a transcript file was meant but could not be read (see message)
+    source: str  # where the text comes from, for the animator: FIELD_SOURCE or a file name
+    message: str
+    settings: TranscriptSettings
+    samples: np.ndarray  # the whole audio file, mono 16 kHz
+    audio_start_frame: float  # the scene frame where the file's first sample plays
+    audio_frames: tuple[int, int]  # the scene frames the audio plays on: only words there get markers
+    markers: bool
+
+
+@dataclass(frozen=True)
+class TranscriptOutcome:
+    constraints: Constraints | None  # the run's constraints with the transcript's merged in
+    used: bool  # the transcript aligned and its constraints are in
+    message: str  # one sentence for the animator; empty when every word aligned as written
+    source: str
+    words: int = 0
+    guessed: tuple[str, ...] = ()  # words the dictionary lacked, pronounced by letter-to-sound
+    markers: tuple[tuple[str, int], ...] = ()  # (word, scene frame) to place
+
+    def metadata(self) -> dict:
+        """What a take records about its transcript (ID-property values)."""
+        return {"transcript_used": self.used, "transcript_source": self.source, "transcript_words": self.words,
+                "transcript_guessed": ", ".join(self.guessed), "transcript_message": self.message}
+
+
+# --- Which transcript ---------------------------------------------------------------------------
+
+
+def beside_audio(audio_path: str) -> str:
+    return os.path.splitext(audio_path)[0] + ".txt"
+
+
+def chosen_source(settings, audio_path: str | None) -> str | None:
+    """Where the next run's transcript comes from (FIELD_SOURCE or a .txt path), or None."""
+    if settings.transcript.strip():
+        return FIELD_SOURCE
+    if settings.transcript_beside_audio and audio_path and os.path.isfile(beside_audio(audio_path)):
+        return beside_audio(audio_path)
+    return None
+
+
+def engine_settings(settings) -> TranscriptSettings:
+    return TranscriptSettings(strength=settings.transcript_strength, span_s=settings.transcript_span,
+                              rounding=settings.transcript_rounding)
+
+
+def plan_transcript(scene: bpy.types.Scene, placement: workflow.AudioPlacement, samples: np.ndarray,
+                    audio_frames: tuple[int, int]) -> TranscriptPlan | None:
+    """The run's transcript, or None when there is none (the run is then exactly as without)."""
+    from .engine.transcript_constraints import resolve_transcript
+
+    settings = workflow.settings_of(scene)
+    source = chosen_source(settings, placement.path)
+    if source is None:
+        return None
+    if source == FIELD_SOURCE:
+        text, message = settings.transcript, ""
+    else:
+        text, message = resolve_transcript(source, placement.path)
+        source = os.path.basename(source)
+        if text is not None and not text.strip():
+            return None  # an empty file says nothing
+    return TranscriptPlan(text, source, message, engine_settings(settings), samples, placement.start_frame,
+                          audio_frames, settings.word_markers)
+
+
+# --- Constraints --------------------------------------------------------------------------------
+
+
+def _shifted(alignment, seconds: float):
+    """The alignment with every time moved by `seconds`."""
+    def phone(p):
+        return dataclasses.replace(p, start=p.start + seconds, end=p.end + seconds)
+
+    words = tuple(dataclasses.replace(w, start=w.start + seconds, end=w.end + seconds,
+                                      phones=tuple(map(phone, w.phones))) for w in alignment.words)
+    return dataclasses.replace(alignment, words=words, phones=tuple(map(phone, alignment.phones)))
+
+
+def _align(plan: TranscriptPlan):
+    """(Alignment or None, message). Never raises: the transcript must not stop a run."""
+    from .engine.alignment import FALLBACK, align_transcript
+
+    try:
+        outcome = align_transcript(plan.samples, plan.text)
+    except Exception as error:  # noqa: BLE001 - whatever the aligner raises, the audio alone still works
+        return None, f"The transcript could not be aligned ({error})" + FALLBACK
+    return outcome.alignment, outcome.message
+
+
+def transcript_outcome(plan: TranscriptPlan, channels: tuple[str, ...], fps: float, clip_first: int,
+                       n_frames: int, existing: Constraints | None = None,
+                       edit_range: tuple[int, int] | None = None) -> TranscriptOutcome:
+    """Align the transcript and merge its lip constraints (clip frames clip_first.. on `channels`)
+    into `existing` (the animator's), inside `edit_range` only when one is given."""
+    from .engine.alignment import FALLBACK
+    from .engine.transcript_constraints import has_lip_channels, lip_constraints, merge_constraints, word_markers
+
+    if plan.text is None:
+        return TranscriptOutcome(existing, False, plan.message, plan.source)
+    if not has_lip_channels(channels):
+        return TranscriptOutcome(existing, False, "The model has no ARKit lip channels for the transcript to pin"
+                                 + FALLBACK, plan.source)
+    alignment, message = _align(plan)
+    if alignment is None:
+        return TranscriptOutcome(existing, False, message, plan.source)
+    on_clip = _shifted(alignment, (plan.audio_start_frame - clip_first) / fps)
+    lips = lip_constraints(on_clip.phone_tuples(), channels, fps, n_frames, plan.settings)
+    if edit_range is not None:
+        frames = clip_first + np.arange(n_frames)
+        lips.face_mask[(frames < edit_range[0]) | (frames > edit_range[1])] = False
+    base = existing if existing is not None else Constraints.empty(n_frames, len(channels))
+    first, last = plan.audio_frames
+    markers = tuple((word, frame) for word, frame in word_markers(on_clip, fps, clip_first)
+                    if first <= frame <= last) if plan.markers else ()
+    return TranscriptOutcome(merge_constraints(base, lips), True, message, plan.source, len(alignment.words),
+                             tuple(alignment.guessed), markers)
+
+
+# --- Word markers -------------------------------------------------------------------------------
+
+
+def clear_word_markers(scene: bpy.types.Scene) -> int:
+    """Remove the markers the transcript placed (still named and placed as recorded); how many."""
+    record = workflow.settings_of(scene).word_marker_record
+    wanted = Counter((item.name, item.frame) for item in record)
+    removed = 0
+    for marker in list(scene.timeline_markers):
+        key = (marker.name, marker.frame)
+        if wanted[key] > 0:
+            wanted[key] -= 1
+            scene.timeline_markers.remove(marker)
+            removed += 1
+    record.clear()
+    return removed
+
+
+def replace_word_markers(scene: bpy.types.Scene, markers) -> None:
+    """Our markers from an earlier run go, `markers` ((word, frame) pairs) come."""
+    clear_word_markers(scene)
+    record = workflow.settings_of(scene).word_marker_record
+    for word, frame in markers:
+        scene.timeline_markers.new(word, frame=frame)
+        item = record.add()
+        item.name, item.frame = word, frame
+
+
+# --- What the animator sees ---------------------------------------------------------------------
+
+
+def report_lines(info: dict) -> list[tuple[str, str]]:
+    """(report level, sentence) about a take's transcript, from its metadata; empty without one."""
+    if "transcript_used" not in info:
+        return []
+    source = info.get("transcript_source", "")
+    if not info["transcript_used"]:
+        return [('WARNING', f"The transcript from {source} was not used: {info.get('transcript_message', '')}")]
+    lines = [('INFO', f"The transcript from {source} was used: {info.get('transcript_words', 0)} words aligned, "
+                      "their lip closures pinned.")]
+    if info.get("transcript_guessed"):
+        lines.append(('WARNING', f"Not in the dictionary (pronunciation guessed): {info['transcript_guessed']}."))
+    return lines
+
+
+def pocketsphinx_missing() -> bool:
+    # find_spec only: importing the aligner on a redraw would cost a second.
+    return importlib.util.find_spec("pocketsphinx") is None
