@@ -85,7 +85,7 @@ def _apply_settings(args) -> None:
     for name in ("takes", "seed", "guidance", "steps"):
         value = getattr(args, name)
         if value is not None:
-            setattr(settings, name, value)
+            setattr(settings, name, _in_range(settings, name, value))
     if args.audio:
         start = {} if args.audio_start is None else {"frame_start": args.audio_start}
         _call(bpy.ops.threediface.add_sound_strip, filepath=os.path.abspath(args.audio), **start)
@@ -112,6 +112,38 @@ def _transcript_text(scene: bpy.types.Scene, value: str) -> str:
     return text or ""
 
 
+_FLAGS = {"takes": "--takes", "seed": "--seed", "guidance": "--s", "steps": "--steps"}
+
+
+def _in_range(settings, name: str, value):
+    """Blender clamps an out-of-range value silently; a command line says so instead."""
+    prop = settings.bl_rna.properties[name]
+    if not (prop.hard_min <= value <= prop.hard_max):  # NaN fails too
+        raise UserError(f"{_FLAGS[name]} must be between {prop.hard_min} and {prop.hard_max}, not {value}.")
+    return value
+
+
+def _output_path(path: str) -> str:
+    """The absolute --out path, refused before any work when it cannot be written."""
+    out = os.path.abspath(path)
+    if os.path.isdir(out):
+        raise UserError(f"--out '{path}' is a folder: name the .blend file to write.")
+    existing = os.path.dirname(out)
+    while not os.path.exists(existing):
+        existing = os.path.dirname(existing)
+    if not os.path.isdir(existing) or not os.access(existing, os.W_OK):
+        raise UserError(f"--out '{path}' cannot be written: '{existing}' is not a writable folder.")
+    return out
+
+
+def _save(out: str) -> None:
+    os.makedirs(os.path.dirname(out), exist_ok=True)
+    try:
+        bpy.ops.wm.save_as_mainfile(filepath=out)
+    except RuntimeError as error:
+        raise UserError(f"Saving '{out}' failed ({str(error).removeprefix('Error: ').strip().rstrip('.')}).") from None
+
+
 def _call(operator, **kwargs) -> None:
     """Run an operator; its ERROR report (Blender raises it as RuntimeError) becomes a UserError."""
     try:
@@ -125,10 +157,15 @@ def _call(operator, **kwargs) -> None:
 def _open(path: str) -> None:
     if not os.path.isfile(path):
         raise UserError(f"The file '{path}' does not exist.")
-    bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path))
+    try:
+        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path))
+    except RuntimeError as error:
+        detail = str(error).removeprefix("Error: ").strip().rstrip(".")
+        raise UserError(f"'{path}' could not be opened as a .blend file ({detail}).") from None
 
 
 def _run_generation(args, operator) -> int:
+    out = _output_path(args.out)
     _open(args.blend)
     _apply_settings(args)
     if getattr(args, "take", None):
@@ -139,9 +176,7 @@ def _run_generation(args, operator) -> int:
     made = sorted(action.name for action in bpy.data.actions if action.name not in before)
     for level, text in transcript_workflow.report_lines(take_metadata(bpy.data.actions[made[0]])):
         print(f"{level.lower()}: {text}", file=sys.stderr if level == 'WARNING' else sys.stdout)
-    out = os.path.abspath(args.out)
-    os.makedirs(os.path.dirname(out), exist_ok=True)
-    bpy.ops.wm.save_as_mainfile(filepath=out)
+    _save(out)
     print(f"wrote {out}: {', '.join(made)}")
     return 0
 

@@ -54,6 +54,7 @@ class Plan:
     constraints: Constraints | None = None  # REGENERATE: known values on the clip's frames
     source_take: str | None = None  # REGENERATE: the take the new ones are made from
     edit_range: tuple[int, int] | None = None  # REGENERATE: the frames remade
+    targets: tuple = ()  # what the binding drove when planned (binding_targets); checked before writing
     transcript: transcript_workflow.TranscriptPlan | None = None  # None: none given
 
     @property
@@ -98,7 +99,7 @@ def make_plan(context: bpy.types.Context, mode: str, frame_range: tuple[int, int
     return Plan(
         mode=mode, scene_name=scene.name, mesh_name=binding.mesh_obj.name,
         armature_name=binding.armature_obj.name if binding.armature_obj is not None else None,
-        model=model, fps=fps, clip_first=clip[0], clip_last=clip[1],
+        model=model, fps=fps, clip_first=clip[0], clip_last=clip[1], targets=binding_targets(binding),
         samples=workflow.clip_samples(samples, SAMPLE_RATE, placement, clip[0], fps), audio=placement,
         takes=settings.takes, seed=settings.seed, guidance=settings.guidance, steps=settings.steps,
         transcript=transcript_workflow.plan_transcript(scene, placement, samples, audio_span), **extra)
@@ -184,6 +185,11 @@ class GenerationSession:
             _running = None
 
 
+def binding_targets(binding: Binding) -> tuple:
+    """The shape keys and bones a binding drives: a run writes only when they are still the same."""
+    return binding.face_targets, binding.neck_bone, binding.jaw_bone
+
+
 def _resolve_binding(plan: Plan) -> tuple[bpy.types.Scene, Binding]:
     """Fresh bpy references: the user may have undone, renamed or deleted things meanwhile."""
     scene = bpy.data.scenes.get(plan.scene_name)
@@ -193,7 +199,11 @@ def _resolve_binding(plan: Plan) -> tuple[bpy.types.Scene, Binding]:
     if abs(scene_fps(scene) - plan.fps) > 1e-9 * plan.fps:
         raise UserError("The scene's frame rate changed while generating; nothing was written, please run it again.")
     armature = bpy.data.objects.get(plan.armature_name) if plan.armature_name else None
-    return scene, bind_character(mesh, plan.model.layout, armature)
+    binding = bind_character(mesh, plan.model.layout, armature)
+    if binding_targets(binding) != plan.targets:
+        raise UserError(f"The shape keys or bones of '{plan.mesh_name}' changed while generating; "
+                        "nothing was written, please run it again.")
+    return scene, binding
 
 
 def _metadata(plan: Plan, k: int, transcript: transcript_workflow.TranscriptOutcome | None) -> dict:

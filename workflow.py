@@ -88,6 +88,8 @@ def audio_placement(scene: bpy.types.Scene) -> AudioPlacement:
         if not settings.audio_file:
             raise UserError("Choose an audio file in the Audio panel.")
         path = os.path.abspath(bpy.path.abspath(settings.audio_file))
+        if os.path.isdir(path):
+            raise UserError(f"The audio file '{settings.audio_file}' is a folder, not an audio file.")
         if not os.path.isfile(path):
             raise UserError(f"The audio file '{settings.audio_file}' does not exist.")
         return AudioPlacement(path, float(scene.frame_start), None, None, os.path.basename(path))

@@ -52,11 +52,14 @@ def pick_sound_strip(scene: bpy.types.Scene) -> SoundStripInfo | None:
 def add_sound_strip(scene: bpy.types.Scene, filepath: str, frame_start: int, *, channel: int | None = None) -> SoundStripInfo:
     """Add `filepath` as a sound strip starting at `frame_start` (reusing an identical strip)."""
     path = os.path.abspath(bpy.path.abspath(filepath))
+    if os.path.isdir(path):
+        raise UserError(f"The audio file '{filepath}' is a folder, not an audio file.")
     if not os.path.isfile(path):
         raise UserError(f"The audio file '{filepath}' does not exist.")
     for info in sound_strips(scene):
         if os.path.normcase(info.filepath) == os.path.normcase(path) and info.audio_start_frame == frame_start:
             return info
+    had_editor = scene.sequence_editor is not None
     editor = scene.sequence_editor or scene.sequence_editor_create()
     if channel is None:
         channel = 1 + max((strip.channel for strip in editor.strips_all), default=0)
@@ -64,6 +67,15 @@ def add_sound_strip(scene: bpy.types.Scene, filepath: str, frame_start: int, *, 
         strip = editor.strips.new_sound(os.path.basename(path), path, channel, int(frame_start))
     except RuntimeError as error:
         raise UserError(f"Blender could not load '{os.path.basename(path)}' as sound ({error}).") from error
+    if strip.sound.samplerate == 0:
+        # Blender adds a one-frame silent strip for a file it cannot decode: take it away again.
+        sound = strip.sound
+        editor.strips.remove(strip)
+        if sound.users == 0:
+            bpy.data.sounds.remove(sound)
+        if not had_editor:
+            scene.sequence_editor_clear()
+        raise UserError(f"Blender could not read '{os.path.basename(path)}' as audio (wav, flac, ogg or mp3).")
     return _info(strip, scene.render.fps / scene.render.fps_base)
 
 

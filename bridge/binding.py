@@ -288,4 +288,8 @@ def bind_character(
                       jaw_bone, jaw_mode)
     if not binding.mapped_face and not binding.drives_armature:
         raise UserError(f"None of the model's {len(layout.face)} channels match a shape key or bone of '{mesh_obj.name}'.")
+    if not binding.mapped_face and not binding.has_jaw:
+        # A model made for other characters would only turn the head: refuse it rather than write such takes.
+        raise UserError(f"None of the model's {len(layout.face)} face channels match a shape key of '{mesh_obj.name}': "
+                        "choose a model made for this character's shape keys.")
     return binding

@@ -1,0 +1,170 @@
+"""Shared by the reliability tests (bad input, properties, files): a tiny model, test audio files
+and the in-Blender prelude with a fingerprint of everything a tool could change in a file.
+
+The fingerprint covers every datablock collection's names, every action's f-curves (keys,
+handles, key types) and ID properties, objects (type, parent, transforms, pose-bone rotations
+and modes), shape-key values and slider ranges, action assignments (action and slot), and the
+scene's frame, rate and 3DiFACE settings and sound strips.
+"""
+from pathlib import Path
+
+import numpy as np
+
+from extension_sandbox import REPO_ROOT, run_blender_snippet
+
+DEMO_CLIP = REPO_ROOT / "assets" / "audio" / "demo_speech.wav"
+# Two CPU cores shared by everything: torch's default thread pool only thrashes here.
+SINGLE_THREAD = {"OMP_NUM_THREADS": "1"}
+
+
+def save_tiny_model(folder: Path, layout=None, seed: int = 0) -> Path:
+    """A small random model (ARKit layout by default) whose output layers are not zero."""
+    import torch
+
+    from engine.channels import ARKIT_LAYOUT
+    from engine.checkpoint import save_model
+    from engine.model import TalkingHeadModel
+
+    torch.manual_seed(seed)
+    model = TalkingHeadModel.create(layout or ARKIT_LAYOUT, ["voiceA"], face_config={"ch": 16, "mults": [1, 2]},
+                                    head_config={"ch": 8, "mults": [1, 2, 2]})
+    torch.nn.init.normal_(model.face.out.weight, std=0.05)
+    torch.nn.init.normal_(model.head.out.weight, std=0.05)
+    return save_model(model, folder)
+
+
+def speech_like(seconds: float, rate: int, channels: int = 1, seed: int = 0) -> np.ndarray:
+    """Bursts of a voiced tone with noise: audio the encoder reacts to, (samples, channels)."""
+    rng = np.random.default_rng(seed)
+    n = max(1, int(round(seconds * rate)))
+    t = np.arange(n) / rate
+    envelope = (np.sin(2 * np.pi * 3.0 * t) > 0).astype(np.float32)
+    tone = 0.3 * np.sin(2 * np.pi * 180.0 * t) + 0.05 * rng.standard_normal(n)
+    mono = (envelope * tone).astype(np.float32)
+    return np.stack([mono * (1.0 - 0.1 * c) for c in range(channels)], axis=1)
+
+
+# Defined inside every Blender snippet (after `TINY_MODEL = ...` and the snippet's own names).
+PRELUDE = r"""
+import hashlib, math, os, shutil
+import numpy as np
+from types import SimpleNamespace
+
+if TINY_MODEL:
+    shutil.copytree(TINY_MODEL, addon.models_registry.user_models_folder() / "tiny", dirs_exist_ok=True)
+fcurve_io, compat, bridge_takes = addon.bridge.fcurve_io, addon.bridge.action_compat, addon.bridge.takes
+
+def set_fps(fps):
+    render = bpy.context.scene.render
+    if float(fps).is_integer():
+        render.fps, render.fps_base = int(fps), 1.0
+    else:  # 29.97 is 30 / 1.001, as Blender's presets store it
+        render.fps, render.fps_base = round(fps), round(fps) / fps
+
+def fresh_scene(fps=24, frame_start=1, frame_end=250):
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    set_fps(fps)
+    scene.frame_start, scene.frame_end = frame_start, frame_end
+    settings = scene.threediface
+    settings.model_id, settings.steps, settings.takes, settings.seed = "tiny", 2, 1, 5
+    return scene
+
+def add_head():
+    bpy.ops.threediface.add_demo_head()
+    return bpy.data.objects["3DiFACE_DemoHead"], bpy.data.objects["3DiFACE_DemoHead_Rig"]
+
+def curves(action):
+    # (slot type, data path, index) -> (frames, values, key types) of every curve of every slot
+    out = {}
+    for slot in action.slots:
+        bag = compat.channelbag_for_slot(action, slot)
+        for fc in (bag.fcurves if bag is not None else []):
+            co = fcurve_io.key_field(fc, "co", np.float32, 2)
+            out[(slot.target_id_type, fc.data_path, fc.array_index)] = (co[:, 0], co[:, 1], fcurve_io.key_field(fc, "type", np.int32))
+    return out
+
+def _digest(*arrays):
+    h = hashlib.sha1()
+    for a in arrays:
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+def action_fingerprint(action):
+    bags = {}
+    for slot in action.slots:
+        bag = compat.channelbag_for_slot(action, slot)
+        for fc in (bag.fcurves if bag is not None else []):
+            fields = [fcurve_io.key_field(fc, name, np.float32, 2) for name in ("co", "handle_left", "handle_right")]
+            fields += [fcurve_io.key_field(fc, name, np.int32) for name in ("type", "interpolation")]
+            bags[f"{slot.identifier}|{fc.data_path}|{fc.array_index}"] = [_digest(*fields), fc.mute, fc.extrapolation]
+    return {"fake_user": action.use_fake_user, "curves": bags, "props": sorted(action.keys()),
+            "slots": sorted(s.identifier for s in action.slots), "library": bool(action.library)}
+
+def _anim(id_block):
+    anim = id_block.animation_data
+    if anim is None:
+        return None
+    return [anim.action.name if anim.action else None, anim.action_slot.identifier if anim.action_slot else None]
+
+def _transform(obj):
+    return [round(v, 7) for v in (*obj.location, *obj.rotation_euler, *obj.rotation_quaternion, *obj.scale)]
+
+def fingerprint():
+    # Everything a tool could change in the file (see the module docstring).
+    scene = bpy.context.scene
+    settings = scene.threediface
+    collections = ("objects", "meshes", "armatures", "actions", "shape_keys", "sounds", "scenes", "cameras",
+                   "images", "texts", "libraries", "collections", "materials")
+    out = {"names": {c: sorted(i.name for i in getattr(bpy.data, c)) for c in collections}}
+    out["actions"] = {a.name: action_fingerprint(a) for a in bpy.data.actions}
+    out["objects"] = {o.name: [o.type, o.parent.name if o.parent else None, _transform(o), _anim(o),
+                               {b.name: [b.rotation_mode, [round(v, 7) for v in (*b.rotation_quaternion, *b.rotation_euler, *b.rotation_axis_angle)]]
+                                for b in (o.pose.bones if o.pose else [])}]
+                      for o in bpy.data.objects}
+    out["shape_keys"] = {k.name: [_anim(k), [[b.name, b.value, b.slider_min, b.slider_max, b.mute] for b in k.key_blocks]]
+                         for k in bpy.data.shape_keys}
+    out["scene"] = [scene.frame_start, scene.frame_end, scene.frame_current, scene.render.fps, scene.render.fps_base,
+                    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end]
+    out["settings"] = {p.identifier: str(getattr(settings, p.identifier)) for p in settings.bl_rna.properties
+                       if p.identifier not in ("rna_type", "name", "model", "take_index")}
+    editor = scene.sequence_editor
+    out["strips"] = sorted([s.name, s.type, s.frame_start, s.channel, getattr(s.sound, "filepath", None)]
+                           for s in (editor.strips_all if editor else []))
+    return out
+
+def file_state(path):
+    # Bytes and modification time of a file on disk (None when it does not exist).
+    if not os.path.exists(path):
+        return None
+    with open(path, "rb") as handle:
+        return [hashlib.sha1(handle.read()).hexdigest(), os.stat(path).st_mtime_ns]
+
+def call(operator, *args, **kwargs):
+    try:
+        return sorted(operator(*args, **kwargs)), ""
+    except RuntimeError as error:
+        return ["ERROR"], str(error).removeprefix("Error: ").strip()
+
+def takes_of(mesh):
+    return [a.name for a in addon.workflow.takes_of_key(mesh.data.shape_keys)]
+
+def write_wav(path, seconds, rate=16000, channels=1, subtype="PCM_16", fmt=None, seed=0, silent=False):
+    import soundfile
+    n = max(1, int(round(seconds * rate)))
+    t = np.arange(n) / rate
+    mono = np.zeros(n, np.float32) if silent else ((np.sin(2 * np.pi * 3.0 * t) > 0) * 0.3 * np.sin(2 * np.pi * 180.0 * t)
+                                                   + 0.02 * np.random.default_rng(seed).standard_normal(n)).astype(np.float32)
+    data = np.stack([mono * (1.0 - 0.1 * c) for c in range(channels)], axis=1)
+    soundfile.write(path, data, rate, subtype=subtype, format=fmt)
+    return path
+
+JAW = fcurve_io.shape_key_data_path("jawOpen")
+NECK = fcurve_io.pose_bone_data_path("neck", "rotation_quaternion")
+"""
+
+
+def blender(code: str, tiny_model: Path | None, *, timeout: float = 300, env: dict | None = None, **names):
+    """Run `code` after the prelude in a fresh sandboxed Blender; `names` become variables (repr'd)."""
+    header = f"TINY_MODEL = {str(tiny_model) if tiny_model else ''!r}\n" + "".join(f"{k} = {v!r}\n" for k, v in names.items())
+    return run_blender_snippet(header + PRELUDE + code, timeout=timeout, env={**SINGLE_THREAD, **(env or {})}).result
