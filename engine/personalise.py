@@ -56,15 +56,19 @@ _MAX_SELECTION_WINDOWS = 64
 
 @dataclass
 class PersonaliseConfig:
+    """Defaults measured by tools/personalise_report.py (the decoder group at 3e-3 from the mean
+    row gave the smallest style distance at no loss of lip sync on a held-out synthetic speaker;
+    the authors' style_out group reached about half the lip-sync gain)."""
+
     style_name: str = "personal"
-    params: str = "style_out"
+    params: str = "decoder"
     steps: int = 600
-    lr: float = 1e-3
+    lr: float = 3e-3
     batch: int = 32
     window: int = 30  # frames, as the face model was trained
     eval_every: int = 25
     patience: int = 6  # evaluations without a better held-out loss before stopping
-    init: str = "nearest"
+    init: str = "mean"
     vel_weight: float = 10.0
     cond_drop: float = 0.1
     closure_weight: float | None = None  # None: the value the base model was trained with

@@ -79,7 +79,8 @@ def test_personalising_moves_the_style_towards_the_reference_and_leaves_the_base
     before_weights = {k: v.clone() for k, v in base.face.state_dict().items()}
     test = [target_clip(2.0, 20), target_clip(2.0, 21)]
     before = P.measure(base, test, "a", steps=4)
-    result = P.personalise(base, train, val, P.PersonaliseConfig(style_name="target", params="decoder", **FAST))
+    result = P.personalise(base, train, val, P.PersonaliseConfig(style_name="target", params="decoder",
+                                                                 init="nearest", **FAST))
     after = P.measure(result.model, test, None, steps=4)
     assert after["style_distance"] < 0.7 * before["style_distance"]
     assert result.report["val_loss"]["best"] < result.report["val_loss"]["before"]
