@@ -250,6 +250,12 @@ def run(text):
 
 out["audio_only"] = run("")
 out["aligned"] = run(TEXT)
+# The UI's path: the modal operator's first timer tick aligns, the progress line says so first.
+session = addon.generation.start_session(addon.generation.make_plan(bpy.context, "generate"))
+out["session"] = [session.status]
+session.advance(0.0)
+out["session"] += [session.status, session.transcript.used]
+session.close()
 out["misspelt"] = run(TEXT.replace("lips", "lipz").replace("speak", "speek"))
 out["wrong"] = run(WRONG_TEXT)
 out["gibberish"] = run("zxqv blorf wumpt")
@@ -322,6 +328,7 @@ scene = bpy.context.scene
 info = bridge_takes.take_metadata(newest_take(bpy.data.objects["3DiFACE_DemoHead"]))
 out["batch_file"] = [scene.threediface.transcript.strip(), round(scene.threediface.transcript_strength, 6),
                      info.get("transcript_used"), info.get("transcript_source"), len(markers(scene))]
+out["clear"] = [call(bpy.ops.threediface.clear_word_markers), markers(scene)]
 emit(out)
 """
 
@@ -338,6 +345,7 @@ def test_without_a_transcript_nothing_changes_and_a_failed_one_is_a_warning(degr
     assert audio_only["status"][0] == ["FINISHED"] and audio_only["used"] is None
     assert audio_only["markers"] == [["Animator Cue", 40]]
     assert out["aligned"]["used"] and out["aligned"]["face"] != audio_only["face"]
+    assert out["session"] == ["Aligning the transcript", "Loading the model", True]
     failures = {"wrong": "could not be aligned to the audio", "gibberish": "not in the English dictionary",
                 "not_latin": "not in the Latin alphabet", "no_pocketsphinx": "optional package pocketsphinx",
                 "aligner_crash": "decoder exploded"}
@@ -387,3 +395,4 @@ def test_batch_command_takes_a_transcript_and_reports_a_wrong_one(degrade_run, a
     status, text = out["batch_wrong"]
     assert status == 0 and "warning: The transcript from the Transcript field was not used" in text, text
     assert out["batch_file"] == [TEXT, 0.6, True, "the Transcript field", 1 + len(alignment.words)]
+    assert out["clear"] == [[["FINISHED"], ""], [["Animator Cue", 40]]]
