@@ -519,7 +519,8 @@ def personalise_folder(base_dir: str | os.PathLike, data_dir: str | os.PathLike,
                        progress=None) -> dict:
     """The command line's personalisation: a pairs folder (engine/reference_data.py) in, a new model
     folder out. With a protocol (e.g. "vocaset": 60 s train / 30 s val / 30 s test) the test part
-    is measured before (the nearest existing style) and after, and recorded in the card."""
+    is measured before (the base with the nearest existing style, or its default style after a
+    mean start) and after, and recorded in the card."""
     from .checkpoint import load_model
     from .reference_data import protocol_split, read_pairs, split_held_out
 
