@@ -113,6 +113,12 @@ out["card"] = {"name": card["name"], "styles": card["styles"], "default_style": 
                "reference_s": card["personalisation"]["reference_s"], "steps": card["personalisation"]["steps_done"]}
 shutil.copytree(folder, OUT_DIR)
 
+from types import SimpleNamespace
+from layout_probe import RecordingLayout
+layout = RecordingLayout()
+addon.panels.style_panel.THREEDIFACE_PT_style.draw(SimpleNamespace(layout=layout), bpy.context)
+out["panel"] = {"texts": layout.texts, "operators": layout.operators}
+
 out["rename_default"] = call(bpy.ops.threediface.rename_model, model_id="default", new_name="x")
 out["rename"] = call(bpy.ops.threediface.rename_model, new_name="Bobby")
 out["after_rename"] = [scene.threediface.model_id, addon.models_registry.find_model("Bobby").name]
@@ -159,6 +165,10 @@ def test_learn_style_saves_a_listed_model_that_reloads_in_a_new_blender(tiny_mod
     assert card["default_style"] == "Bob's Style" and card["base"] == ["voiceA", "voiceB"]
     assert card["frames"] == [1, 816] and card["steps"] <= 4
     assert card["reference_s"]["train"] + card["reference_s"]["val"] == pytest.approx(34.0, abs=0.05)
+
+    assert out["panel"]["operators"] == ["threediface.learn_style", "threediface.rename_model",
+                                         "threediface.delete_model"]
+    assert "Bob's Style" in out["panel"]["texts"] and "From frames 1-816 (at least 30 s with audio)" in out["panel"]["texts"]
 
     assert out["rename_default"][0] == ["ERROR"] and "not the default model" in out["rename_default"][1]
     assert out["rename"] == [["FINISHED"], ""] and out["after_rename"] == ["Bobby", "Bobby"]
