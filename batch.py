@@ -22,6 +22,7 @@ cannot be read or aligned is reported as a warning and the takes come from the a
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 
@@ -91,10 +92,14 @@ def _apply_settings(args) -> None:
         _call(bpy.ops.threediface.add_sound_strip, filepath=os.path.abspath(args.audio), **start)
     if args.transcript is not None:  # after the audio: "auto" reads the .txt beside it
         settings.transcript = _transcript_text(scene, args.transcript)
-    for name, value in (("transcript_strength", args.transcript_strength), ("transcript_span", args.transcript_span),
-                        ("transcript_rounding", args.transcript_rounding), ("word_markers", args.word_markers)):
-        if value is not None:
-            setattr(settings, name, value)
+    given = {"strength": args.transcript_strength, "span_s": args.transcript_span}
+    wanted = dataclasses.replace(transcript_workflow.engine_settings(settings),
+                                 **{name: value for name, value in given.items() if value is not None})
+    wanted.validate()  # out of range: the engine's one sentence, before any work
+    settings.transcript_strength, settings.transcript_span = wanted.strength, wanted.span_s
+    for name in ("transcript_rounding", "word_markers"):
+        if getattr(args, name) is not None:
+            setattr(settings, name, getattr(args, name))
 
 
 def _transcript_text(scene: bpy.types.Scene, value: str) -> str:

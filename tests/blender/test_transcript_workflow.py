@@ -323,6 +323,8 @@ out["batch_auto"] = batch(["generate", "--blend", SAVED, "--out", generated, "--
                            "--transcript-strength", "0.6", "--word-markers"])
 out["batch_wrong"] = batch(["regenerate", "--blend", generated, "--out", os.path.join(folder, "regenerated.blend"),
                             "--range", "20", "40", "--transcript", WRONG_TEXT])
+out["batch_strength"] = batch(["generate", "--blend", SAVED, "--out", os.path.join(folder, "never.blend"),
+                               "--transcript-strength", "2"])
 bpy.ops.wm.open_mainfile(filepath=generated)
 scene = bpy.context.scene
 info = bridge_takes.take_metadata(newest_take(bpy.data.objects["3DiFACE_DemoHead"]))
@@ -394,5 +396,6 @@ def test_batch_command_takes_a_transcript_and_reports_a_wrong_one(degrade_run, a
     assert status == 0 and "The transcript from the Transcript field was used" in text, text
     status, text = out["batch_wrong"]
     assert status == 0 and "warning: The transcript from the Transcript field was not used" in text, text
+    assert out["batch_strength"] == [1, "error: The transcript strength must be above 0 and at most 1.\n"]
     assert out["batch_file"] == [TEXT, 0.6, True, "the Transcript field", 1 + len(alignment.words)]
     assert out["clear"] == [[["FINISHED"], ""], [["Animator Cue", 40]]]
