@@ -111,8 +111,10 @@ def _transform(obj):
     return [round(v, 7) for v in (*obj.location, *obj.rotation_euler, *obj.rotation_quaternion, *obj.scale)]
 
 def fingerprint():
-    # Everything a tool could change in the file (see the module docstring).
+    # Everything a tool could change in the file (see the module docstring). Animated values are
+    # taken as the animation gives them on the current frame (undo re-evaluates the animation).
     scene = bpy.context.scene
+    scene.frame_set(scene.frame_current)
     settings = scene.threediface
     collections = ("objects", "meshes", "armatures", "actions", "shape_keys", "sounds", "scenes", "cameras",
                    "images", "texts", "libraries", "collections", "materials")
@@ -132,6 +134,18 @@ def fingerprint():
     out["strips"] = sorted([s.name, s.type, s.frame_start, s.channel, getattr(s.sound, "filepath", None)]
                            for s in (editor.strips_all if editor else []))
     return out
+
+def fingerprint_diff(before, after):
+    # Where two fingerprints differ, briefly (for assertion messages).
+    found = []
+    for part in sorted(set(before) | set(after)):
+        a, b = before.get(part), after.get(part)
+        if isinstance(a, dict) and isinstance(b, dict):
+            found += [f"{part}[{key!r}]: {str(a.get(key))[:300]} -> {str(b.get(key))[:300]}"
+                      for key in sorted(set(a) | set(b), key=str) if a.get(key) != b.get(key)]
+        elif a != b:
+            found.append(f"{part}: {str(a)[:300]} -> {str(b)[:300]}")
+    return "; ".join(found)[:3000]
 
 def file_state(path):
     # Bytes and modification time of a file on disk (None when it does not exist).
