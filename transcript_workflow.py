@@ -39,7 +39,7 @@ import numpy as np
 
 from . import workflow
 from .engine.motion import Constraints
-from .engine.transcript_constraints import TranscriptSettings
+from .engine.transcript_constraints import TranscriptSettings, resolve_transcript
 
 FIELD_SOURCE = "the Transcript field"
 
@@ -97,8 +97,6 @@ def engine_settings(settings) -> TranscriptSettings:
 def plan_transcript(scene: bpy.types.Scene, placement: workflow.AudioPlacement, samples: np.ndarray,
                     audio_frames: tuple[int, int]) -> TranscriptPlan | None:
     """The run's transcript, or None when there is none (the run is then exactly as without)."""
-    from .engine.transcript_constraints import resolve_transcript
-
     settings = workflow.settings_of(scene)
     source = chosen_source(settings, placement.path)
     if source is None:
