@@ -63,8 +63,10 @@ def add_sound_strip(scene: bpy.types.Scene, filepath: str, frame_start: int, *, 
     editor = scene.sequence_editor or scene.sequence_editor_create()
     if channel is None:
         channel = 1 + max((strip.channel for strip in editor.strips_all), default=0)
+    # A path relative to the .blend ("//") stays relative, so the project folder can move.
+    stored_path = filepath if filepath.startswith("//") else path
     try:
-        strip = editor.strips.new_sound(os.path.basename(path), path, channel, int(frame_start))
+        strip = editor.strips.new_sound(os.path.basename(path), stored_path, channel, int(frame_start))
     except RuntimeError as error:
         raise UserError(f"Blender could not load '{os.path.basename(path)}' as sound ({error}).") from error
     if strip.sound.samplerate == 0:
