@@ -379,8 +379,9 @@ class PersonaliseJob:
             "trainable_parameters": sum(p.numel() for p in params),
             "seconds": round(time.perf_counter() - started, 2),
         }
-        if seconds_of(self.train) < RECOMMENDED_SECONDS:
-            report["warning"] = (f"Only {seconds_of(self.train):.0f} s of reference: "
+        reference_s = seconds_of(self.train) + seconds_of(self.val)
+        if reference_s < RECOMMENDED_SECONDS - 0.5:
+            report["warning"] = (f"Only {reference_s:.0f} s of reference: "
                                  f"{RECOMMENDED_SECONDS:.0f} s or more give a reliable style.")
         yield PersonaliseProgress("done", step, cfg.steps, None, best)
         return PersonaliseResult(model, report)

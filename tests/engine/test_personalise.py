@@ -86,6 +86,7 @@ def test_personalising_moves_the_style_towards_the_reference_and_leaves_the_base
     assert result.report["val_loss"]["best"] < result.report["val_loss"]["before"]
     assert result.report["init"]["kind"] == "nearest" and result.report["init"]["style"] in ("a", "b")
     assert result.report["reference_s"] == {"train": 9.0, "val": 2.0}
+    assert result.report["warning"] == "Only 11 s of reference: 30 s or more give a reliable style."
     assert all(torch.equal(v, before_weights[k]) for k, v in base.face.state_dict().items())
     assert base.styles == ["a", "b"]
 
@@ -244,7 +245,7 @@ def test_vocaset_protocol_measures_the_test_part_and_records_it_in_the_card(base
         write_pair(data, f"sentence{s:02d}", target_clip(41.0, s), fps=30.0)
     summary = P.personalise_folder(base_dir, data, tmp_path / "subject_model", P.PersonaliseConfig(steps=3, batch=8),
                                    protocol="vocaset")
-    assert summary["reference_s"] == {"train": 60.0, "val": 30.0}
+    assert summary["reference_s"] == {"train": 60.0, "val": 30.0} and "warning" not in summary
     card = json.loads((tmp_path / "subject_model" / "card.json").read_text())
     metrics = card["personalisation"]["metrics"]
     assert metrics["protocol"] == "vocaset" and metrics["test_s"] == pytest.approx(30.0)
