@@ -67,6 +67,7 @@ class TrainConfig:
     save_every: int = 500
     threads: int = 0  # 0: torch default
     device: str = "auto"  # "auto": this process's GPU (LOCAL_RANK) when CUDA is available, else the CPU
+    train_encoder: bool = True  # face only; False fine-tunes the U-Net and keeps the head model's features valid
     extra: dict = field(default_factory=dict)
 
 
@@ -182,14 +183,24 @@ class Trainer:
         self.rng = np.random.default_rng(cfg.seed + 7919 * self.rank)
         torch.manual_seed(cfg.seed + self.rank)
         self.schedule = Schedule.cosine()
+        # A part trained before keeps its normalisation: refitting it on other data would change
+        # what the trained network's outputs mean. Its earlier runs move to the card's history.
+        earlier = model.card.get("training", {}).get(cfg.part)
+        if earlier and self._state() is None:
+            self.history = [*model.card.get("training", {}).get("history", []), {"part": cfg.part, **earlier}]
+        else:
+            self.history = list(model.card.get("training", {}).get("history", []))
         if cfg.part == "face":
-            model.face_norm = Normaliser.fit(np.concatenate([c.face for c in clips]))
-            model.encoder.set_trainable(True)
-            self.trainable = torch.nn.ModuleDict({"encoder": model.encoder, "net": model.face})
+            if not earlier:
+                model.face_norm = Normaliser.fit(np.concatenate([c.face for c in clips]))
+            model.encoder.set_trainable(cfg.train_encoder)
+            parts = {"encoder": model.encoder, "net": model.face} if cfg.train_encoder else {"net": model.face}
+            self.trainable = torch.nn.ModuleDict(parts)
         elif cfg.part == "head":
             if model.head is None:
                 raise ValueError("this model has no head network")
-            model.head_norm = Normaliser.fit(np.concatenate([c.head for c in clips]))
+            if not earlier:
+                model.head_norm = Normaliser.fit(np.concatenate([c.head for c in clips]))
             model.encoder.set_trainable(False)
             self.trainable = torch.nn.ModuleDict({"net": model.head})
         else:
@@ -295,17 +306,24 @@ class Trainer:
             return
         training = dict(self.model.card.get("training", {}))
         training[self.cfg.part] = {"config": asdict(self.cfg), "steps_done": self.step}
+        if self.history:
+            training["history"] = self.history
         save_model(self.model, self.out_dir, {"training": training})
         tmp = self.out_dir / "state.pt.tmp"
         torch.save({"part": self.cfg.part, "step": self.step, "opt": self.opt.state_dict()}, tmp)
         os.replace(tmp, self.out_dir / "state.pt")
 
-    def _resume(self) -> None:
+    def _state(self) -> dict | None:
+        """The saved state of this part, when this run continues an interrupted one."""
         state_path = self.out_dir / "state.pt"
         if not state_path.is_file():
-            return
-        state = torch.load(state_path, weights_only=True, map_location=self.device)
-        if state.get("part") != self.cfg.part:
+            return None
+        state = torch.load(state_path, weights_only=True, map_location="cpu")
+        return state if state.get("part") == self.cfg.part else None
+
+    def _resume(self) -> None:
+        state = self._state()
+        if state is None:
             return
         saved = load_model(self.out_dir)
         for name, module in saved.modules().items():

@@ -39,7 +39,7 @@ def main(argv=None) -> int:
     p.add_argument("--utterances", type=int, default=3000)
     p.add_argument("--work", type=Path, default=ROOT / "out" / "models" / "default")
     p.add_argument("--face-steps", type=int, default=4000)
-    p.add_argument("--head-steps", type=int, default=2000)
+    p.add_argument("--head-steps", type=int, default=1500)
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
 
@@ -50,8 +50,8 @@ def main(argv=None) -> int:
         run("-m", "engine", "train", "--part", "face", "--steps", str(args.face_steps), "--closure-weight", "4",
             *common)
     if not stage_done(args.work, "head", args.head_steps):
-        run("-m", "engine", "train", "--part", "head", "--steps", str(args.head_steps), "--window", "240",
-            "--batch", "16", *common)
+        run("-m", "engine", "train", "--part", "head", "--steps", str(args.head_steps), "--window", "90",
+            "--batch", "32", *common)
     card_path = args.work / "card.json"
     card = json.loads(card_path.read_text())
     card.update({"name": "3DiFACE default (synthetic voices, ARKit)", "default_style": DEFAULT_STYLE,

@@ -77,3 +77,19 @@ def test_sgdiff_masks_cover_all_modes():
     assert ((share > 0) & (share < 0.2)).mean() > 0.1  # sparse keys / short in-between ends
     assert (share > 0.5).mean() > 0.05  # a noisy window inside a known sequence
     assert masks[:, 0].mean() > 0.2 and masks[:, -1].mean() > 0.2
+
+
+def test_fine_tuning_keeps_normalisation_history_and_a_frozen_encoder(make_model, make_clip, tmp_path):
+    clip = make_clip()
+    _train(make_model(), [clip], tmp_path, steps=4)
+    base = load_model(tmp_path)
+    encoder_before = {k: v.clone() for k, v in base.encoder.state_dict().items()}
+    other = make_clip(seed=5)
+    other.face = other.face * 0.5 + 0.3  # data with other statistics must not refit the normaliser
+    (tmp_path / "state.pt").unlink()  # a new run, not a resumed one
+    _, result, _ = _train(base, [other], tmp_path, steps=3, train_encoder=False)
+    tuned = load_model(tmp_path)
+    assert np.array_equal(tuned.face_norm.mean, base.face_norm.mean)
+    assert all(torch.equal(v, encoder_before[k]) for k, v in tuned.encoder.state_dict().items())
+    training = tuned.card["training"]
+    assert training["face"]["steps_done"] == 3 and training["history"][0]["steps_done"] == 4
