@@ -18,6 +18,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 ASSET = ROOT / "assets" / "models" / "default"
 DEFAULT_STYLE = "festival/slt_hts"  # the most natural training voice: a neutral default style
+# Chosen by measurement on the held-out split (README, "Quality"): 10 steps matched 20 and 50.
+SAMPLER = {"steps": 10, "eta": 0.5, "guidance": 1.0}
 
 
 def run(*args: str) -> None:
@@ -25,12 +27,19 @@ def run(*args: str) -> None:
     subprocess.run([sys.executable, *args], cwd=ROOT, check=True)
 
 
-def stage_done(work: Path, part: str, steps: int) -> bool:
+def runs(work: Path) -> list[dict]:
+    """Every training run recorded in the card: earlier ones (history) and the latest per part."""
     card = work / "card.json"
     if not card.is_file():
-        return False
-    done = json.loads(card.read_text()).get("training", {}).get(part, {}).get("steps_done", 0)
-    return done >= steps
+        return []
+    training = json.loads(card.read_text()).get("training", {})
+    latest = [{"part": part, **run} for part, run in training.items() if part in ("face", "head")]
+    return training.get("history", []) + latest
+
+
+def stage_done(work: Path, part: str, steps: int, train_encoder: bool = True) -> bool:
+    return any(r["part"] == part and r["steps_done"] >= steps
+               and r["config"].get("train_encoder", True) == train_encoder for r in runs(work))
 
 
 def main(argv=None) -> int:
@@ -40,6 +49,7 @@ def main(argv=None) -> int:
     p.add_argument("--work", type=Path, default=ROOT / "out" / "models" / "default")
     p.add_argument("--face-steps", type=int, default=4000)
     p.add_argument("--head-steps", type=int, default=1500)
+    p.add_argument("--finetune-steps", type=int, default=1500)
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
 
@@ -52,10 +62,17 @@ def main(argv=None) -> int:
     if not stage_done(args.work, "head", args.head_steps):
         run("-m", "engine", "train", "--part", "head", "--steps", str(args.head_steps), "--window", "90",
             "--batch", "32", *common)
+    # A last pass on the face U-Net alone, at a lower rate: the encoder stays as the head learned it.
+    if not stage_done(args.work, "face", args.finetune_steps, train_encoder=False):
+        run("-m", "engine", "train", "--part", "face", "--steps", str(args.finetune_steps), "--lr", "0.0003",
+            "--freeze-encoder", "--closure-weight", "4", *common)
     card_path = args.work / "card.json"
     card = json.loads(card_path.read_text())
     card.update({"name": "3DiFACE default (synthetic voices, ARKit)", "default_style": DEFAULT_STYLE,
-                 "data": json.loads((args.corpus / "manifest.json").read_text())["hours"]})
+                 "sampler": SAMPLER,
+                 "data": {"corpus": "tools/corpus (synthetic voices with exact phone timings)",
+                          "training_voices": card["styles"],
+                          "hours": json.loads((args.corpus / "manifest.json").read_text())["hours"]}})
     card_path.write_text(json.dumps(card, indent=2))
     run("-m", "tools.quality", "--model", str(args.work), "--corpus", str(args.corpus), "--write-card")
     ASSET.mkdir(parents=True, exist_ok=True)
