@@ -131,12 +131,12 @@ class THREEDIFACE_SceneSettings(bpy.types.PropertyGroup):
     guidance: bpy.props.FloatProperty(
         name="Guidance s",
         description="Guidance scale s: below 1 gives more varied takes, 1 follows the audio most closely",
-        default=0.5, min=0.0, max=10.0, soft_max=2.0, step=10,
+        default=1.0, min=0.0, max=10.0, soft_max=2.0, step=10,
     )
     steps: bpy.props.IntProperty(
         name="Steps",
         description="Denoising steps: more is slower and smoother",
-        default=20, min=1, max=1000, soft_max=200,
+        default=10, min=1, max=1000, soft_max=200,
     )
     seed: bpy.props.IntProperty(
         name="Seed",

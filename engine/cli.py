@@ -205,8 +205,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--fps", type=float, default=30.0)
     g.add_argument("--takes", type=int, default=1)
     g.add_argument("--seed", type=int, default=0)
-    g.add_argument("--guidance", type=float, default=0.5, help="classifier-free guidance scale s")
-    g.add_argument("--steps", type=int, default=20, help="sampling steps; 0 = the full 1000-step DDPM")
+    g.add_argument("--guidance", type=float, default=1.0, help="classifier-free guidance scale s (below 1: more varied)")
+    g.add_argument("--steps", type=int, default=10, help="sampling steps; 0 = the full 1000-step DDPM")
     g.add_argument("--style", default=None)
     g.add_argument("--transcript", default=None, metavar="TEXT_OR_FILE",
                    help="what is said (text, a .txt file, or 'auto' for the .txt beside AUDIO): pins lip closures")

@@ -19,14 +19,15 @@ import torch
 from .diffusion import Schedule
 from .model import TalkingHeadModel
 
-DEFAULT_STEPS = 20
+# Measured on the held-out split: 10 respaced steps match 20 and 50 (README, Quality).
+DEFAULT_STEPS = 10
 
 
 @dataclass
 class SampleSettings:
     takes: int = 1
     seed: int = 0
-    guidance: float = 0.5  # face classifier-free guidance scale s (paper default 0.5)
+    guidance: float = 1.0  # face guidance scale s: 1 follows the audio best; the paper's 0.5 varies more
     head_guidance: float = 1.0  # the authors run the head model without guidance
     steps: int | None = DEFAULT_STEPS  # None: the paper's full 1000-step ancestral DDPM
     eta: float | None = None  # None: 1.0 for the full DDPM, 0.5 for respaced sampling

@@ -134,6 +134,6 @@ def test_regenerating_a_range_denoises_only_the_range_plus_receptive_field(make_
 
 def test_unbatched_guidance_gives_the_same_samples(make_model):
     model = _randomised(make_model())
-    a = run(GenerationJob(model, _request(45, steps=4, seed=9)))[0]
-    b = run(GenerationJob(model, _request(45, steps=4, seed=9, batched_guidance=False)))[0]
+    a = run(GenerationJob(model, _request(45, steps=4, seed=9, guidance=0.5)))[0]
+    b = run(GenerationJob(model, _request(45, steps=4, seed=9, guidance=0.5, batched_guidance=False)))[0]
     assert np.allclose(a.face, b.face, atol=1e-5) and np.allclose(a.head, b.head, atol=1e-5)
