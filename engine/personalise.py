@@ -454,15 +454,16 @@ def style_distance(pred_faces: list[np.ndarray], gt_faces: list[np.ndarray]) -> 
             "std_diff": float(std_diff.mean())}
 
 
-def generate_faces(model: TalkingHeadModel, clips: list[Clip], style: str | None, steps: int = 20,
-                   guidance: float = 0.5, seed: int = 0) -> list[np.ndarray]:
-    """One take per clip on the model grid (seed + clip index)."""
+def generate_faces(model: TalkingHeadModel, clips: list[Clip], style: str | None, seed: int = 0,
+                   **sampling) -> list[np.ndarray]:
+    """One take per clip on the model grid (seed + clip index); `sampling` overrides the
+    sampler's defaults (SampleSettings fields: steps, guidance, ...)."""
     from .pipeline import GenerationJob, GenerationRequest, run
     from .sampling import SampleSettings
 
     faces = []
     for i, clip in enumerate(clips):
-        settings = SampleSettings(steps=steps, guidance=guidance, seed=seed + i, style=style)
+        settings = SampleSettings(seed=seed + i, style=style, **sampling)
         faces.append(run(GenerationJob(model, GenerationRequest(clip.samples, MODEL_FPS, clip.n_frames, settings)))[0].face)
     return faces
 
@@ -512,6 +513,8 @@ def save_personalised(result: PersonaliseResult, folder: str | os.PathLike, base
         "personalisation": json.loads(json.dumps(record)),
         "training": base.card.get("training", {}),
     }
+    if "sampler" in base.card:
+        card["sampler"] = base.card["sampler"]  # the base's measured sampler defaults still apply
     return save_model(result.model, folder, card)
 
 

@@ -18,8 +18,8 @@ of reference, lip-sync DTW and style distance on their held-out speech before an
    budget, with the seconds fine-tuning took on this machine (one thread). "Floor" compares the
    speaker's own reference pool with the test part: what a perfect model of the speaker scores.
 Lip aperture in mm on the demo head (tools.quality.DemoHeadAperture); style distance as defined
-in engine.personalise.style_distance. Two takes per test clip (seeds 0 and 1000), 20 sampler
-steps, guidance 0.5.
+in engine.personalise.style_distance. Two takes per test clip (seeds 0 and 1000) with the
+sampler's defaults (engine.sampling.SampleSettings).
 """
 from __future__ import annotations
 

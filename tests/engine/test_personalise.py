@@ -129,11 +129,13 @@ def test_style_distance_is_zero_for_the_same_style_and_counts_mean_and_spread():
 
 def test_saved_model_reloads_and_generates_in_the_new_style(base, reference, target_clip, tmp_path):
     result = P.personalise(base, *reference, P.PersonaliseConfig(style_name="target", steps=10, batch=8))
+    base.card["sampler"] = {"steps": 10}
     folder = P.save_personalised(result, tmp_path / "target", "/models/base", base, metrics={"x": 1.0})
     card = json.loads((folder / "card.json").read_text())
     assert card["base_model"]["folder"] == "/models/base" and card["base_model"]["styles"] == ["a", "b"]
     assert card["personalisation"]["reference_s"]["train"] == 9.0 and card["personalisation"]["metrics"] == {"x": 1.0}
     assert card["personalisation"]["config"]["params"] == P.PersonaliseConfig.params
+    assert card["sampler"] == {"steps": 10}
     model = load_model(folder)
     assert model.default_style == "target"
     clip = target_clip(1.0, 5)
