@@ -79,8 +79,20 @@ class GenerationJob:
         self.result: list[Motion] | None = None
 
     def __iter__(self):
-        with torch.inference_mode():
-            self.result = yield from self._run()
+        # Inference mode is thread-wide state: it is on only while a step computes, never across
+        # a yield, so jobs advanced in turn (and training in between) each see their own mode.
+        steps = self._run()
+        try:
+            while True:
+                with torch.inference_mode():
+                    try:
+                        progress = next(steps)
+                    except StopIteration as finished:
+                        self.result = finished.value
+                        return
+                yield progress
+        finally:
+            steps.close()
 
     def _run(self):
         model, req = self.model, self.request

@@ -395,7 +395,9 @@ def test_two_generations_at_once_do_not_disturb_each_other():
     first, second = GenerationJob(model, _request(40, steps=4, seed=1, takes=2)), \
         GenerationJob(model, _request(40, steps=4, seed=2, takes=2))
     for _ in itertools.zip_longest(first, second):  # interleaved step by step, as two Blender timers would run them
-        pass
+        # Between steps the thread is as the caller left it (a training run may share it).
+        assert torch.is_grad_enabled() and not torch.is_inference_mode_enabled()
+    assert torch.is_grad_enabled() and not torch.is_inference_mode_enabled()
     for together, single in zip((first.result, second.result), alone):
         for a, b in zip(together, single):
             assert np.array_equal(a.face, b.face) and np.array_equal(a.head, b.head)
