@@ -18,6 +18,7 @@ bpy.ops.preferences.addon_disable(module=ADDON_MODULE)
 t = time.perf_counter()
 bpy.ops.preferences.addon_enable(module=ADDON_MODULE)
 enable_s = time.perf_counter() - t
+torch_after_enable = "torch" in sys.modules
 binding_mod = import_module(ADDON_MODULE + ".bridge.binding")
 takes_mod = import_module(ADDON_MODULE + ".bridge.takes")
 read_mod = import_module(ADDON_MODULE + ".bridge.read")
@@ -37,9 +38,23 @@ write_s = time.perf_counter() - t
 t = time.perf_counter()
 c = read_mod.read_constraints(b, 1, n, 800, 860)
 read_s = time.perf_counter() - t
-emit({"enable_s": enable_s, "torch_loaded_after_enable": "torch" in sys.modules, "write_take_60s_s": write_s, "read_constraints_60s_s": read_s})
+# First Generate in this Blender: includes the lazy torch import and loading the default model.
+scene.threediface.character = mesh
+bpy.ops.threediface.add_sound_strip(filepath=DEMO_AUDIO, frame_start=1)
+scene.threediface.takes = 1
+t = time.perf_counter()
+result = bpy.ops.threediface.generate()
+first_generate_s = time.perf_counter() - t
+t = time.perf_counter()
+bpy.ops.threediface.generate()
+second_generate_s = time.perf_counter() - t
+emit({"enable_s": enable_s, "first_generate_incl_torch_import_s": first_generate_s,
+      "second_generate_s": second_generate_s,
+      "generate_result": sorted(result), "torch_loaded_after_enable": torch_after_enable, "write_take_60s_s": write_s, "read_constraints_60s_s": read_s})
 """
 
 
 def measure(model_dir: Path) -> dict:
-    return run_in_blender(TAKE_IO, timeout=300)
+    """Timings in a fresh Blender; the default model ships in the zip (`model_dir` is for the record)."""
+    audio = ROOT / "assets" / "audio" / "demo_speech.wav"
+    return run_in_blender(f"DEMO_AUDIO = {str(audio)!r}\n" + TAKE_IO, timeout=300, env={"OMP_NUM_THREADS": "1"})
