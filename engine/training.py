@@ -282,6 +282,8 @@ class Trainer:
             self.opt.step()
             self.step += 1
             history.append(float(loss.detach()))
+            if self.rank == 0:
+                _progress_bar(self.step, cfg.steps, history[-1], time.time() - started)
             if self.step % cfg.log_every == 0 or self.step == cfg.steps:
                 val = self.validate()
                 self.log(json.dumps({"part": cfg.part, "step": self.step, "loss": float(np.mean(history[-cfg.log_every:])),
@@ -332,6 +334,18 @@ class Trainer:
         self.opt.load_state_dict(state["opt"])
         self.step = int(state["step"])
         self.log(json.dumps({"resumed_at_step": self.step, "part": self.cfg.part}))
+
+
+def _progress_bar(step: int, total: int, loss: float, elapsed: float) -> None:
+    """One updating line on an interactive terminal (logs carry the figures everywhere else)."""
+    if not sys.stderr.isatty():
+        return
+    done = int(30 * step / total)
+    eta = elapsed / max(step, 1) * (total - step)
+    sys.stderr.write(f"\r[{'#' * done}{'.' * (30 - done)}] {step}/{total} loss {loss:.4f} eta {eta / 60:.1f} min")
+    if step == total:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
 
 
 def setup_distributed() -> None:
