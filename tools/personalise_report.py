@@ -9,14 +9,15 @@ of reference, lip-sync DTW and style distance on their held-out speech before an
    and the test part (the last >= 55 s, whole utterances). A reference of B seconds is the
    first B s of the pool; its last 20 % is held out for early stopping
    (engine.reference_data.split_held_out).
-2. Sweep (at --sweep-budget seconds): parameter group x learning rate from the nearest style,
-   then the mean start for the best of them. Chosen on the selection part: the lowest style
-   distance among the runs whose lip DTW is no worse than the authors' group (style_out) at its
-   best learning rate. The test part plays no role in the choice.
+2. Sweep: parameter group x learning rate from the nearest style, then the mean start for the
+   best of them, each at every budget, scored on the selection part and averaged over the
+   budgets. Chosen: the lowest style distance among the settings whose lip DTW is no worse than
+   the authors' group (style_out) at its best learning rate. The test part plays no role in it.
 3. Table on the test part: before (the base model's default style, and the existing style
-   nearest to the speaker), after (the authors' style_out group and the chosen one) for every
-   budget, with the seconds fine-tuning took on this machine (one thread). "Floor" compares the
-   speaker's own reference pool with the test part: what a perfect model of the speaker scores.
+   nearest to the speaker), after (the authors' style_out group from the nearest style at its
+   best learning rate, and the chosen setting) for every budget, with the seconds fine-tuning
+   took on this machine (one thread). "Floor" compares the speaker's own reference pool with
+   the test part: what a perfect model of the speaker scores.
 Lip aperture in mm on the demo head (tools.quality.DemoHeadAperture); style distance as defined
 in engine.personalise.style_distance. Two takes per test clip (seeds 0 and 1000) with the
 sampler's defaults (engine.sampling.SampleSettings).
@@ -95,28 +96,34 @@ def fine_tune(base, pool, seconds: float, evaluation: list, aperture, **config) 
     return row
 
 
-def sweep(base, pool, selection, aperture, seconds: float, steps: int) -> tuple[list[dict], dict]:
+def sweep(base, pool, selection, aperture, budgets: list[float], steps: int) -> tuple[list[dict], dict, float]:
+    """Every (group, lr) from the nearest style, then the mean start for the best of them, each at
+    every budget and scored on the selection part; returns (rows, choice, the authors' best lr)."""
     from engine.personalise import PARAM_GROUPS
 
-    rows = [fine_tune(base, pool, seconds, selection, aperture, params=group, lr=lr, steps=steps)
-            for group in PARAM_GROUPS for lr in SWEEP_LRS]
+    def setting(**config) -> dict:
+        runs = [fine_tune(base, pool, seconds, selection, aperture, steps=steps, **config) for seconds in budgets]
+        return {**config, "runs": runs, "seconds": float(np.mean([r["seconds"] for r in runs])),
+                **{k: float(np.mean([r["metrics"][k] for r in runs])) for k in ("lip_dtw_mm", "style_distance")}}
 
-    def choose(candidates):
-        authors = min((r for r in rows if r["params"] == "style_out"), key=lambda r: r["metrics"]["style_distance"])
-        fair = [r for r in candidates if r["metrics"]["lip_dtw_mm"] <= authors["metrics"]["lip_dtw_mm"]]
-        return min(fair, key=lambda r: r["metrics"]["style_distance"])
+    rows = [setting(params=group, lr=lr, init="nearest") for group in PARAM_GROUPS for lr in SWEEP_LRS]
+    authors = min((r for r in rows if r["params"] == "style_out"), key=lambda r: r["style_distance"])
 
-    best = choose(rows)
-    rows.append(fine_tune(base, pool, seconds, selection, aperture, params=best["params"], lr=best["lr"],
-                          steps=steps, init="mean"))
-    best = choose(rows)
-    return rows, {"params": best["params"], "lr": best["lr"], "init": best["init"]}
+    def choose() -> dict:
+        fair = [r for r in rows if r["lip_dtw_mm"] <= authors["lip_dtw_mm"]]
+        return min(fair, key=lambda r: r["style_distance"])
+
+    best = choose()
+    rows.append(setting(params=best["params"], lr=best["lr"], init="mean"))
+    best = choose()
+    return rows, {"params": best["params"], "lr": best["lr"], "init": best["init"]}, authors["lr"]
 
 
 def budget_table(base, pool, test, aperture, budgets, choice: dict, authors_lr: float, steps: int) -> list[dict]:
     rows = []
     for seconds in budgets:
-        authors = fine_tune(base, pool, seconds, test, aperture, params="style_out", lr=authors_lr, steps=steps)
+        authors = fine_tune(base, pool, seconds, test, aperture, params="style_out", lr=authors_lr, steps=steps,
+                            init="nearest")
         chosen = fine_tune(base, pool, seconds, test, aperture, steps=steps, **choice)
         rows.append({"reference_s": seconds, "before_nearest": measure(base, test, authors["nearest_style"], aperture),
                      "nearest_style": authors["nearest_style"], "after_style_out": authors, "after_chosen": chosen})
@@ -139,12 +146,14 @@ def print_report(report: dict) -> None:
     print(f"\nbase {report['base']}; test {report['test_s']:.0f} s of the held-out speaker; "
           f"GT aperture mean / std {gt['gt_aperture_mean_mm']:.2f} / {gt['gt_aperture_std_mm']:.2f} mm")
     if report.get("sweep"):
-        print(f"\nsweep at {report['sweep_budget']:.0f} s, metrics on the selection part (chosen: {report['choice']})")
-        print("| params    | lr     | init    | steps (best) | val loss  | lip DTW mm | style dist | s    |")
+        budgets = "/".join(f"{r['reference_s']:.0f}" for r in report["sweep"][0]["runs"])
+        print(f"\nsweep on the selection part, means over {budgets} s of reference (chosen: {report['choice']})")
+        print(f"| params    | lr     | init    | lip DTW mm | style dist | style dist at {budgets} s | steps (best) | s  |")
         for r in report["sweep"]:
-            print(f"| {r['params']:<9} | {r['lr']:<6g} | {r['init']:<7} | {r['steps_done']:>4} ({r['best_step']:>4}) "
-                  f"| {r['val_loss']['best']:.4f}    | {r['metrics']['lip_dtw_mm']:>10.3f} | {r['metrics']['style_distance']:>10.4f} "
-                  f"| {r['seconds']:>4.0f} |")
+            per_budget = " / ".join(f"{x['metrics']['style_distance']:.4f}" for x in r["runs"])
+            steps = " / ".join(f"{x['steps_done']} ({x['best_step']})" for x in r["runs"])
+            print(f"| {r['params']:<9} | {r['lr']:<6g} | {r['init']:<7} | {r['lip_dtw_mm']:>10.3f} | "
+                  f"{r['style_distance']:>10.4f} | {per_budget} | {steps} | {r['seconds']:>3.0f} |")
     print("\n| reference / model                        | lip DTW mm  | style dist | aperture mm   | tune s |")
     label = "floor: the speaker's own reference"
     print(f"| {label:<40} | {'':>11} | {report['floor']['style_distance']:>10.4f} | {'':13} | {'':>6} |")
@@ -168,7 +177,6 @@ def main(argv=None) -> int:
     p.add_argument("--base", type=Path, default=ROOT / "assets" / "models" / "default")
     p.add_argument("--speaker", type=Path, default=ROOT / "out" / "personalise" / "speaker")
     p.add_argument("--budgets", default="30,60,100")
-    p.add_argument("--sweep-budget", type=float, default=60.0)
     p.add_argument("--no-sweep", action="store_true", help="skip the sweep; use --params/--lr/--init")
     p.add_argument("--params", default="decoder")
     p.add_argument("--lr", type=float, default=3e-3)
@@ -179,6 +187,7 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     started = time.perf_counter()
     base = load_model(args.base)
+    budgets = [float(b) for b in args.budgets.split(",")]
     pool, selection, test = speaker_parts(args.speaker)
     aperture = DemoHeadAperture(base.layout.face)
     report = {"base": str(args.base), "test_s": sum(c.n_frames for c in test) / 30.0,
@@ -186,12 +195,8 @@ def main(argv=None) -> int:
     if args.no_sweep:
         choice, authors_lr = {"params": args.params, "lr": args.lr, "init": args.init}, args.lr
     else:
-        report["sweep"], choice = sweep(base, pool, selection, aperture, args.sweep_budget, args.steps)
-        report["sweep_budget"] = args.sweep_budget
-        authors_lr = min((r for r in report["sweep"] if r["params"] == "style_out"),
-                         key=lambda r: r["metrics"]["style_distance"])["lr"]
+        report["sweep"], choice, authors_lr = sweep(base, pool, selection, aperture, budgets, args.steps)
     report["choice"] = choice
-    budgets = [float(b) for b in args.budgets.split(",")]
     report["budgets"] = budget_table(base, pool, test, aperture, budgets, choice, authors_lr, args.steps)
     report["total_seconds"] = round(time.perf_counter() - started, 1)
     args.json.parent.mkdir(parents=True, exist_ok=True)
