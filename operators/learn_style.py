@@ -36,8 +36,9 @@ VAL_FRACTION = 0.2
 _TIMER_SECONDS = 0.05
 _STEP_BUDGET_SECONDS = 0.1
 PARAM_ITEMS = (
-    ('decoder', "Style + Decoder", "The new style, the output layer and the face network's decoder (measured best)"),
+    ('DEFAULT', "Measured Default", "The setting that measured best (engine/personalise.py PersonaliseConfig)"),
     ('style_out', "Style + Output", "Only the new style and the output layer, as the paper's authors do"),
+    ('decoder', "Style + Decoder", "The new style, the output layer and the face network's decoder"),
     ('all', "Whole Face Network", "Every parameter of the face network (the audio encoder always stays as it is)"),
 )
 
@@ -51,7 +52,7 @@ class LearnPlan:
     seconds: float
     samples: np.ndarray  # mono 16 kHz from the time of the first frame
     face: np.ndarray  # (T, F) on the model's 30 fps grid
-    params: str
+    params: str  # a PARAM_ITEMS identifier
     steps: int
     missing: list[str]  # model face channels the character has no shape key for (learnt as still)
 
@@ -68,7 +69,7 @@ def _check_channels(binding, frames: tuple[int, int]) -> list[str]:
                     f"keys over frames {frames[0]}-{frames[1]} first.")
 
 
-def make_plan(context: bpy.types.Context, style_name: str = "", params: str = "decoder", steps: int = 600,
+def make_plan(context: bpy.types.Context, style_name: str = "", params: str = "DEFAULT", steps: int = 600,
               frame_range: tuple[int, int] | None = None) -> LearnPlan:
     """Everything a run needs, read from the scene now; UserError for too little data, channels
     that do not match, or no audio."""
@@ -187,8 +188,9 @@ class LearnSession:
         plan = self.plan
         self._base = models_registry.load(plan.model)
         train, val = split_held_out([clip_from_arrays(plan.samples, plan.face, plan.character)], VAL_FRACTION)
+        chosen = {} if plan.params == 'DEFAULT' else {"params": plan.params}
         job = PersonaliseJob(self._base, train, val,
-                             PersonaliseConfig(style_name=plan.style_name, params=plan.params, steps=plan.steps))
+                             PersonaliseConfig(style_name=plan.style_name, steps=plan.steps, **chosen))
         self.status = "Listening to the audio"
         yield
         for progress in job:
@@ -248,7 +250,7 @@ class THREEDIFACE_OT_learn_style(bpy.types.Operator):
     style_name: bpy.props.StringProperty(name="Style Name", description="Name of the new model and its style; "
                                          "empty: the character's name + ' style'", options={'SKIP_SAVE'})
     params: bpy.props.EnumProperty(name="Adapt", description="Which part of the model learns", items=PARAM_ITEMS,
-                                   default='decoder')
+                                   default='DEFAULT')
     steps: bpy.props.IntProperty(name="Steps", description="Most fine-tuning steps (it stops sooner when the held-out "
                                  "part stops improving)", default=600, min=1, max=20000)
     range_start: bpy.props.IntProperty(name="Range Start", description="First frame (only when set, e.g. from a script)",

@@ -96,21 +96,22 @@ scene.threediface.character = head
 
 # Cancel: a session stepped a little and closed leaves nothing behind.
 before = sorted(p.name for p in addon.models_registry.user_models_folder().iterdir())
-session = learn.start_session(learn.make_plan(bpy.context, "Cancelled", "decoder", 50))
+session = learn.start_session(learn.make_plan(bpy.context, "Cancelled", "DEFAULT", 50))
 session.advance(0.0); session.advance(0.0); session.advance(0.0)
 out["cancel_running"] = learn._running is session and not session.done
 session.close()
 out["cancel_left"] = [sorted(p.name for p in addon.models_registry.user_models_folder().iterdir()) == before,
                       learn._running is None]
 
-out["learn"] = call(bpy.ops.threediface.learn_style, style_name="Bob's Style", params="decoder", steps=4)
+out["learn"] = call(bpy.ops.threediface.learn_style, style_name="Bob's Style", params="style_out", steps=4)
 out["chosen"] = scene.threediface.model_id
 out["listed"] = [m.name for m in addon.models_registry.installed_models()]
 folder = addon.models_registry.user_models_folder() / out["chosen"]
 card = json.loads((folder / "card.json").read_text())
 out["card"] = {"name": card["name"], "styles": card["styles"], "default_style": card["default_style"],
                "base": card["base_model"]["styles"], "frames": card["personalisation"]["frames"],
-               "reference_s": card["personalisation"]["reference_s"], "steps": card["personalisation"]["steps_done"]}
+               "reference_s": card["personalisation"]["reference_s"], "steps": card["personalisation"]["steps_done"],
+               "params": card["personalisation"]["config"]["params"]}
 shutil.copytree(folder, OUT_DIR)
 
 from types import SimpleNamespace
@@ -163,7 +164,7 @@ def test_learn_style_saves_a_listed_model_that_reloads_in_a_new_blender(tiny_mod
     card = out["card"]
     assert card["name"] == "Bob's Style" and card["styles"] == ["voiceA", "voiceB", "Bob's Style"]
     assert card["default_style"] == "Bob's Style" and card["base"] == ["voiceA", "voiceB"]
-    assert card["frames"] == [1, 816] and card["steps"] <= 4
+    assert card["frames"] == [1, 816] and card["steps"] <= 4 and card["params"] == "style_out"
     assert card["reference_s"]["train"] + card["reference_s"]["val"] == pytest.approx(34.0, abs=0.05)
 
     assert out["panel"]["operators"] == ["threediface.learn_style", "threediface.rename_model",
