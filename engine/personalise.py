@@ -56,14 +56,15 @@ _MAX_SELECTION_WINDOWS = 64
 
 @dataclass
 class PersonaliseConfig:
-    """Defaults measured by tools/personalise_report.py (the decoder group at 3e-3 from the mean
-    row gave the smallest style distance at no loss of lip sync on a held-out synthetic speaker;
-    the authors' style_out group reached about half the lip-sync gain)."""
+    """Defaults measured by tools/personalise_report.py on a synthetic speaker outside the training
+    styles: the whole face U-Net at 3e-4 from the mean row had the smallest style distance over
+    30, 60 and 100 s of reference with the best lip sync; the authors' style_out group reached
+    about 70 % of its lip-sync gain. The nearest start scored the same as the mean one."""
 
     style_name: str = "personal"
-    params: str = "decoder"
+    params: str = "all"
     steps: int = 600
-    lr: float = 3e-3
+    lr: float = 3e-4
     batch: int = 32
     window: int = 30  # frames, as the face model was trained
     eval_every: int = 25
