@@ -27,7 +27,43 @@ def _redraw_sidebars(context: bpy.types.Context) -> None:
                 area.tag_redraw()
 
 
-class _GenerationOperator:
+class ModalSessionMixin:
+    """Timer ticks, finishing and clean-up shared by the modal operators that step a session
+    (`advance(seconds) -> done`, `fraction`, `status`, `close()`) and define `_finish`."""
+
+    def _tick(self, context) -> set[str]:
+        try:
+            done = self._session.advance(_STEP_BUDGET_SECONDS)
+        except UserError as error:
+            self._end(context)
+            self.report({'ERROR'}, str(error))
+            return {'CANCELLED'}
+        state = run_state(context)
+        state.progress, state.status = self._session.fraction, self._session.status
+        _redraw_sidebars(context)
+        if not done:
+            return {'RUNNING_MODAL'}
+        result = self._finish(context, self._session)
+        self._end(context)
+        return result
+
+    def cancel(self, context):
+        """Blender calls this when it drops the modal handler (a file is loaded, the window closes)."""
+        self._end(context)
+
+    def _end(self, context) -> None:
+        if getattr(self, "_timer", None) is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+        if getattr(self, "_session", None) is not None:
+            self._session.close()
+            self._session = None
+        state = run_state(context)
+        state.running, state.cancel_requested, state.progress, state.status = False, False, 0.0, ""
+        _redraw_sidebars(context)
+
+
+class _GenerationOperator(ModalSessionMixin):
     """The shared code path; subclasses set `mode`."""
 
     bl_options = {'REGISTER', 'UNDO'}
@@ -113,37 +149,6 @@ class _GenerationOperator:
         except Exception:
             self._end(context)
             raise
-
-    def _tick(self, context) -> set[str]:
-        try:
-            done = self._session.advance(_STEP_BUDGET_SECONDS)
-        except UserError as error:
-            self._end(context)
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
-        state = run_state(context)
-        state.progress, state.status = self._session.fraction, self._session.status
-        _redraw_sidebars(context)
-        if not done:
-            return {'RUNNING_MODAL'}
-        result = self._finish(context, self._session)
-        self._end(context)
-        return result
-
-    def cancel(self, context):
-        """Blender calls this when it drops the modal handler (a file is loaded, the window closes)."""
-        self._end(context)
-
-    def _end(self, context) -> None:
-        if getattr(self, "_timer", None) is not None:
-            context.window_manager.event_timer_remove(self._timer)
-            self._timer = None
-        if getattr(self, "_session", None) is not None:
-            self._session.close()
-            self._session = None
-        state = run_state(context)
-        state.running, state.cancel_requested, state.progress, state.status = False, False, 0.0, ""
-        _redraw_sidebars(context)
 
 
 class THREEDIFACE_OT_generate(_GenerationOperator, bpy.types.Operator):

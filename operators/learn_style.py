@@ -29,12 +29,11 @@ import numpy as np
 from .. import models_registry, workflow
 from ..bridge.read import face_curves, read_motion, scene_fps
 from ..engine.errors import UserError
-from .generate import _redraw_sidebars, run_state
+from .generate import ModalSessionMixin, _redraw_sidebars, run_state
 
 MIN_SECONDS = 30.0  # issue 8 / paper Table 3: about 30 s is the least that gives a good style
 VAL_FRACTION = 0.2
 _TIMER_SECONDS = 0.05
-_STEP_BUDGET_SECONDS = 0.1
 PARAM_ITEMS = (
     ('DEFAULT', "Measured Default", "The setting that measured best (engine/personalise.py PersonaliseConfig)"),
     ('style_out', "Style + Output", "Only the new style and the output layer, as the paper's authors do"),
@@ -239,7 +238,7 @@ class LearnSession:
 
 # --- operators -----------------------------------------------------------------------------------
 
-class THREEDIFACE_OT_learn_style(bpy.types.Operator):
+class THREEDIFACE_OT_learn_style(ModalSessionMixin, bpy.types.Operator):
     bl_idname = "threediface.learn_style"
     bl_label = "Learn Style"
     bl_description = ("Teach the chosen model the character's own speaking style from its face animation and the "
@@ -322,36 +321,6 @@ class THREEDIFACE_OT_learn_style(bpy.types.Operator):
         except Exception:
             self._end(context)
             raise
-
-    def _tick(self, context) -> set[str]:
-        try:
-            done = self._session.advance(_STEP_BUDGET_SECONDS)
-        except UserError as error:
-            self._end(context)
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
-        state = run_state(context)
-        state.progress, state.status = self._session.fraction, self._session.status
-        _redraw_sidebars(context)
-        if not done:
-            return {'RUNNING_MODAL'}
-        result = self._finish(context, self._session)
-        self._end(context)
-        return result
-
-    def cancel(self, context):
-        self._end(context)
-
-    def _end(self, context) -> None:
-        if getattr(self, "_timer", None) is not None:
-            context.window_manager.event_timer_remove(self._timer)
-            self._timer = None
-        if getattr(self, "_session", None) is not None:
-            self._session.close()
-            self._session = None
-        state = run_state(context)
-        state.running, state.cancel_requested, state.progress, state.status = False, False, 0.0, ""
-        _redraw_sidebars(context)
 
 
 _MODEL_ID_DESCRIPTION = "Installed model id (its folder name); empty: the scene's chosen model"
