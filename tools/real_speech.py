@@ -30,7 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = ROOT / "data" / "real_speech"
 RAW_SAMPLE_RATE = 16000  # the pocketsphinx test recordings: 16 kHz, 16-bit, mono, little-endian
-PYPI_JSON = "https://pypi.org/pypi/{name}/{version}/json"
+PYPI_JSON = "https://pypi.org/pypi/{name}/json"
 
 
 class RealSpeechError(Exception):
@@ -120,10 +120,10 @@ def check_sha256(path: Path, sdist: Sdist) -> None:
 
 def _download(sdist: Sdist, target: Path, urlopen) -> None:
     """The sdist from PyPI's JSON API; the file URL may be relative to the JSON's URL (a proxy)."""
-    api = PYPI_JSON.format(name=sdist.name, version=sdist.version)
+    api = PYPI_JSON.format(name=sdist.name)
     with urlopen(api, timeout=60) as response:
-        release = json.load(response)
-    files = [u for u in release.get("urls", []) if u.get("filename") == sdist.filename]
+        project = json.load(response)
+    files = [u for u in project.get("releases", {}).get(sdist.version, []) if u.get("filename") == sdist.filename]
     if not files:
         raise RealSpeechError(f"PyPI lists no file {sdist.filename} for {sdist.name} {sdist.version}.")
     url = urllib.parse.urljoin(api, files[0]["url"])
