@@ -1,94 +1,22 @@
 """Generate and Regenerate Range: one modal operator code path over a GenerationSession.
 
-execute() (background mode, scripts, the batch command) drains the session at once; invoke()
-starts the same session and modal() advances it on a window timer, drawing progress in the
-sidebar, until it finishes or ESC / the Cancel button stops it. Both end in the same
-_finish(). Blender pushes the undo step when the operator finishes, so Ctrl+Z removes the
-takes; a cancelled run has written nothing.
+The stepping (execute drains, invoke/modal run on a timer) is operators/modal_session.py.
+Blender pushes the undo step when the operator finishes, so Ctrl+Z removes the takes; a
+cancelled run has written nothing.
 """
 import bpy
 
 from .. import generation, transcript_workflow
 from ..engine.errors import UserError
-
-_TIMER_SECONDS = 0.05
-_STEP_BUDGET_SECONDS = 0.1  # engine work per timer tick: the UI stays responsive between ticks
-_UNDO_KEYS = {'Z', 'Y'}
+from .modal_session import FrameRangeMixin, ModalSessionMixin, run_state
 
 
-def run_state(context: bpy.types.Context):
-    return context.window_manager.threediface_run
-
-
-def _redraw_sidebars(context: bpy.types.Context) -> None:
-    for window in context.window_manager.windows:
-        for area in window.screen.areas:
-            if area.type == 'VIEW_3D':
-                area.tag_redraw()
-
-
-class ModalSessionMixin:
-    """Timer ticks, finishing and clean-up shared by the modal operators that step a session
-    (`advance(seconds) -> done`, `fraction`, `status`, `close()`) and define `_finish`."""
-
-    def _tick(self, context) -> set[str]:
-        try:
-            done = self._session.advance(_STEP_BUDGET_SECONDS)
-        except UserError as error:
-            self._end(context)
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
-        state = run_state(context)
-        state.progress, state.status = self._session.fraction, self._session.status
-        _redraw_sidebars(context)
-        if not done:
-            return {'RUNNING_MODAL'}
-        result = self._finish(context, self._session)
-        self._end(context)
-        return result
-
-    def cancel(self, context):
-        """Blender calls this when it drops the modal handler (a file is loaded, the window closes)."""
-        self._end(context)
-
-    def _end(self, context) -> None:
-        if getattr(self, "_timer", None) is not None:
-            context.window_manager.event_timer_remove(self._timer)
-            self._timer = None
-        if getattr(self, "_session", None) is not None:
-            self._session.close()
-            self._session = None
-        state = run_state(context)
-        state.running, state.cancel_requested, state.progress, state.status = False, False, 0.0, ""
-        _redraw_sidebars(context)
-
-
-class _GenerationOperator(ModalSessionMixin):
+class _GenerationOperator(FrameRangeMixin, ModalSessionMixin):
     """The shared code path; subclasses set `mode`."""
 
     bl_options = {'REGISTER', 'UNDO'}
     mode = generation.GENERATE
-
-    range_start: bpy.props.IntProperty(
-        name="Range Start",
-        description="First frame of the range (only when set, e.g. from a script; otherwise the scene's ranges apply)",
-        options={'SKIP_SAVE'},
-    )
-    range_end: bpy.props.IntProperty(
-        name="Range End",
-        description="Last frame of the range (only when set, e.g. from a script; otherwise the scene's ranges apply)",
-        options={'SKIP_SAVE'},
-    )
-
-    def _explicit_range(self) -> tuple[int, int] | None:
-        given = [self.properties.is_property_set(name) for name in ("range_start", "range_end")]
-        if any(given) and not all(given):
-            raise UserError("Give both range_start and range_end, or neither.")
-        if not any(given):
-            return None
-        if self.range_end < self.range_start:
-            raise UserError(f"The range {self.range_start}-{self.range_end} ends before it starts.")
-        return self.range_start, self.range_end
+    _cancelled_message = "Generation cancelled: nothing was changed."
 
     def _start(self, context):
         try:
@@ -109,46 +37,6 @@ class _GenerationOperator(ModalSessionMixin):
             for level, text in transcript_workflow.report_lines(session.transcript.metadata()):
                 self.report({level}, text)
         return {'FINISHED'}
-
-    def execute(self, context):
-        session = self._start(context)
-        if session is None:
-            return {'CANCELLED'}
-        try:
-            session.advance()
-            return self._finish(context, session)
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
-        finally:
-            session.close()
-
-    def invoke(self, context, event):
-        self._session = self._start(context)
-        if self._session is None:
-            return {'CANCELLED'}
-        state = run_state(context)
-        state.running, state.cancel_requested, state.progress = True, False, 0.0
-        state.status = self._session.status
-        self._timer = context.window_manager.event_timer_add(_TIMER_SECONDS, window=context.window)
-        context.window_manager.modal_handler_add(self)
-        _redraw_sidebars(context)
-        return {'RUNNING_MODAL'}
-
-    def modal(self, context, event):
-        try:
-            if event.type == 'ESC' or run_state(context).cancel_requested:
-                self._end(context)
-                self.report({'WARNING'}, "Generation cancelled: nothing was changed.")
-                return {'CANCELLED'}
-            if event.type == 'TIMER' and event.timer == self._timer:
-                return self._tick(context)
-            if event.type in _UNDO_KEYS and (event.ctrl or event.oskey):
-                return {'RUNNING_MODAL'}  # undo now would pull the scene out from under the run
-            return {'PASS_THROUGH'}
-        except Exception:
-            self._end(context)
-            raise
 
 
 class THREEDIFACE_OT_generate(_GenerationOperator, bpy.types.Operator):

@@ -29,11 +29,10 @@ import numpy as np
 from .. import models_registry, workflow
 from ..bridge.read import face_curves, read_motion, scene_fps
 from ..engine.errors import UserError
-from .generate import ModalSessionMixin, _redraw_sidebars, run_state
+from .modal_session import FrameRangeMixin, ModalSessionMixin
 
 MIN_SECONDS = 30.0  # issue 8 / paper Table 3: about 30 s is the least that gives a good style
 VAL_FRACTION = 0.2
-_TIMER_SECONDS = 0.05
 PARAM_ITEMS = (
     ('DEFAULT', "Measured Default", "The setting that measured best (engine/personalise.py PersonaliseConfig)"),
     ('style_out', "Style + Output", "Only the new style and the output layer, as the paper's authors do"),
@@ -238,7 +237,7 @@ class LearnSession:
 
 # --- operators -----------------------------------------------------------------------------------
 
-class THREEDIFACE_OT_learn_style(ModalSessionMixin, bpy.types.Operator):
+class THREEDIFACE_OT_learn_style(FrameRangeMixin, ModalSessionMixin, bpy.types.Operator):
     bl_idname = "threediface.learn_style"
     bl_label = "Learn Style"
     bl_description = ("Teach the chosen model the character's own speaking style from its face animation and the "
@@ -252,18 +251,12 @@ class THREEDIFACE_OT_learn_style(ModalSessionMixin, bpy.types.Operator):
                                    default='DEFAULT')
     steps: bpy.props.IntProperty(name="Steps", description="Most fine-tuning steps (it stops sooner when the held-out "
                                  "part stops improving)", default=600, min=1, max=20000)
-    range_start: bpy.props.IntProperty(name="Range Start", description="First frame (only when set, e.g. from a script)",
-                                       options={'SKIP_SAVE'})
-    range_end: bpy.props.IntProperty(name="Range End", description="Last frame (only when set, e.g. from a script)",
-                                     options={'SKIP_SAVE'})
+    _cancelled_message = "Learn Style cancelled: no model was saved."
 
     def _start(self, context) -> LearnSession | None:
         try:
-            given = [self.properties.is_property_set(n) for n in ("range_start", "range_end")]
-            if any(given) and not all(given):
-                raise UserError("Give both range_start and range_end, or neither.")
-            frame_range = (self.range_start, self.range_end) if all(given) else None
-            return start_session(make_plan(context, self.style_name, self.params, self.steps, frame_range))
+            return start_session(make_plan(context, self.style_name, self.params, self.steps,
+                                           self._explicit_range()))
         except UserError as error:
             self.report({'ERROR'}, str(error))
             return None
@@ -280,47 +273,6 @@ class THREEDIFACE_OT_learn_style(ModalSessionMixin, bpy.types.Operator):
                               f"{report['seconds']:.0f} s (held-out loss {loss['before']:.3f} -> {loss['best']:.3f}); "
                               f"model '{model_id}' is now chosen")
         return {'FINISHED'}
-
-    def execute(self, context):
-        session = self._start(context)
-        if session is None:
-            return {'CANCELLED'}
-        try:
-            session.advance()
-            return self._finish(context, session)
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
-        finally:
-            session.close()
-
-    def invoke(self, context, event):
-        if run_state(context).running:
-            self.report({'ERROR'}, "3DiFACE is busy: wait for the running job to finish or cancel it first.")
-            return {'CANCELLED'}
-        self._session = self._start(context)
-        if self._session is None:
-            return {'CANCELLED'}
-        state = run_state(context)
-        state.running, state.cancel_requested, state.progress = True, False, 0.0
-        state.status = self._session.status
-        self._timer = context.window_manager.event_timer_add(_TIMER_SECONDS, window=context.window)
-        context.window_manager.modal_handler_add(self)
-        _redraw_sidebars(context)
-        return {'RUNNING_MODAL'}
-
-    def modal(self, context, event):
-        try:
-            if event.type == 'ESC' or run_state(context).cancel_requested:
-                self._end(context)
-                self.report({'WARNING'}, "Learn Style cancelled: no model was saved.")
-                return {'CANCELLED'}
-            if event.type == 'TIMER' and event.timer == self._timer:
-                return self._tick(context)
-            return {'PASS_THROUGH'}
-        except Exception:
-            self._end(context)
-            raise
 
 
 _MODEL_ID_DESCRIPTION = "Installed model id (its folder name); empty: the scene's chosen model"

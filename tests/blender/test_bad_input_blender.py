@@ -259,9 +259,10 @@ out["clamped"] = clamped
 # Changes made while a run is going: the real modal(), _tick(), _end() and _finish() on a
 # stand-in for the operator instance (background Blender runs no window timers).
 generate_ops = addon.operators.generate
-generate_ops._STEP_BUDGET_SECONDS = 0.0  # one engine step per tick
+addon.operators.modal_session._STEP_BUDGET_SECONDS = 0.0  # one engine step per tick
 
 class Modal:
+    _cancelled_message = generate_ops.THREEDIFACE_OT_generate._cancelled_message
     modal, _tick, _end, _finish = (generate_ops.THREEDIFACE_OT_generate.modal, generate_ops.THREEDIFACE_OT_generate._tick,
                                    generate_ops.THREEDIFACE_OT_generate._end, generate_ops.THREEDIFACE_OT_generate._finish)
     def __init__(self, mode):

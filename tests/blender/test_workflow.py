@@ -664,11 +664,12 @@ head, rig = add_head()
 bpy.ops.threediface.add_sound_strip(filepath=CLIP)
 scene.threediface.steps = 6
 generate = addon.operators.generate
-generate._STEP_BUDGET_SECONDS = 0.0  # one engine step per tick, so the tiny model takes several ticks
+addon.operators.modal_session._STEP_BUDGET_SECONDS = 0.0  # one engine step per tick, so the tiny model takes several ticks
 wm = bpy.context.window_manager
 state = wm.threediface_run
 
 class Operator:
+    _cancelled_message = generate.THREEDIFACE_OT_generate._cancelled_message
     modal, _tick, _end, _finish = (generate.THREEDIFACE_OT_generate.modal, generate.THREEDIFACE_OT_generate._tick,
                                    generate.THREEDIFACE_OT_generate._end, generate.THREEDIFACE_OT_generate._finish)
     def __init__(self):
