@@ -2,7 +2,7 @@
 
     .venv/bin/python -m tools.transcript_quality [--model DIR] [--corpus data/corpus] [--clips 60]
         [--takes 3] [--span S] [--strength X] [--rounding] [--timing-per-voice 8]
-        [--real-speech LIST.tsv] [--json out/transcript_quality.json]
+        [--real-speech LIST.tsv] [--real-takes 5] [--json out/transcript_quality.json]
 
 1. Held-out synthetic split (the quality table's clips; their transcripts are the corpus 'text'):
    bilabial-closure share, open-vowel share and lip DTW (mm; on the demo head and with the
@@ -11,8 +11,13 @@
    the aligner's phone-onset error against the corpus's exact phone timings.
 2. Alignment timing per voice on the other splits (every synthetic voice of the corpus), cheap.
 3. Real speech, when a list of recordings with known text is given (lines: audio path, a tab,
-   the transcript): whether the aligner accepts each recording's own transcript and rejects the
-   others' (no reference timings exist for these, so no timing error is reported).
+   the transcript; `make real-speech` writes data/real_speech/manifest.tsv): whether the aligner
+   accepts each recording's own transcript and rejects the others' with the user's message, and
+   the lip-sync table (loudness baseline, model at s = 0.5 and 1.0, at s = 1.0 with the
+   transcript; K takes each). Nobody labelled these recordings: the reference phones are the
+   aligner's own, and the target is the corpus's procedural target built from them, so the
+   with-transcript row pins closures exactly where the reference puts them, and no timing
+   error can be reported.
 """
 from __future__ import annotations
 
@@ -158,27 +163,212 @@ def timing_per_voice(corpus: Path, per_voice: int) -> dict:
     return out
 
 
-def real_speech(list_file: Path) -> dict:
-    """Own transcript accepted? Every other recording's transcript rejected?"""
-    from engine.alignment import AlignmentError, shared_aligner
-    from engine.audio import load_audio
+REAL_REFERENCE = ("reference phone timings: pocketsphinx forced alignment of the true transcript "
+                  "(engine/alignment.py), not a human labelling")
 
-    rows = [line.split("\t", 1) for line in list_file.read_text().splitlines() if "\t" in line]
-    recordings = [(Path(path), text.strip(), load_audio(path)) for path, text in rows]
+
+# A sentence none of the recordings says: the "wrong transcript" check.
+UNRELATED_SENTENCE = "The birch canoe slid on the smooth planks."
+
+
+def real_speech(list_file: Path) -> dict:
+    """Own transcript accepted? An unrelated sentence and every other recording's transcript
+    rejected, with the message the user sees? (Another recording may share most of the words,
+    as the card names do: its acceptance is listed.)"""
+    from engine.alignment import align_transcript, shared_aligner
+    from engine.audio import load_audio
+    from tools.real_speech import read_manifest
+
+    recordings = [(path, text, load_audio(path)) for path, text in read_manifest(list_file)]
     aligner = shared_aligner()
-    own, wrong, details = [], [], []
+    own, wrong, details, messages, accepted_wrong = [], [], [], defaultdict(int), []
+    unrelated = [align_transcript(samples, UNRELATED_SENTENCE, aligner) for _, _, samples in recordings]
     for path, text, samples in recordings:
         for other_path, other_text, _ in recordings:
-            try:
-                score = aligner.align(samples, other_text).score_per_frame
-            except AlignmentError:
-                score = None
-            (own if other_path == path else wrong).append(score is not None)
+            outcome = align_transcript(samples, other_text, aligner)
             if other_path == path:
-                details.append({"audio": str(path), "text": text, "score_per_frame": score})
+                own.append(outcome.alignment is not None)
+                details.append({"audio": str(path), "text": text, "message": outcome.message,
+                                "score_per_frame": outcome.alignment and outcome.alignment.score_per_frame})
+                continue
+            wrong.append(outcome.alignment is not None)
+            if outcome.alignment is None:
+                messages[outcome.message] += 1
+            else:
+                accepted_wrong.append({"audio": path.name, "text": other_text,
+                                       "score_per_frame": round(outcome.alignment.score_per_frame, 1)})
     return {"recordings": len(recordings), "own_transcript_accepted": float(np.mean(own)) if own else float("nan"),
             "other_transcript_rejected": float(1 - np.mean(wrong)) if wrong else float("nan"),
+            "accepted_other_transcripts": accepted_wrong, "rejection_messages": dict(messages),
+            "unrelated_sentence": UNRELATED_SENTENCE,
+            "unrelated_rejected": float(np.mean([o.alignment is None for o in unrelated])) if unrelated else float("nan"),
+            "unrelated_messages": sorted({o.message for o in unrelated if o.alignment is None}),
             "details": details}
+
+
+def procedural_target(samples: np.ndarray, phones, text: str, style, channels) -> tuple[np.ndarray, np.ndarray]:
+    """(face in `channels` order, head) the synthetic corpus would pair with this audio and these
+    phones: tools.corpus.utterance.animate, the corpus's own target builder."""
+    from engine.audio import SAMPLE_RATE
+    from engine.channels import ARKIT_SPEECH_CHANNELS
+    from tools.corpus.synthesis import Phone, Synthesis
+    from tools.corpus.utterance import animate
+
+    duration = samples.shape[0] / SAMPLE_RATE
+    covered = [Phone(label, start, end) for label, start, end in phones]
+    # The target builder needs phones that cover the whole clip.
+    if covered[0].start > 0:
+        covered.insert(0, Phone(SILENCE, 0.0, covered[0].start))
+    if covered[-1].end < duration:
+        covered.append(Phone(SILENCE, covered[-1].end, duration))
+    face, head = animate(Synthesis(samples, SAMPLE_RATE, covered), text, style, np.random.default_rng(0))
+    arkit = {name: i for i, name in enumerate(ARKIT_SPEECH_CHANNELS)}
+    ordered = np.stack([face[:, arkit[c]] if c in arkit else np.zeros(face.shape[0], np.float32) for c in channels],
+                       axis=1)
+    return ordered.astype(np.float32), head
+
+
+def target_style(model):
+    """The corpus speaking style of the model's default style (its most neutral training voice)."""
+    from tools.corpus.build import parse_args
+    from tools.corpus.voices import speaker_style
+
+    return speaker_style(model.default_style, parse_args([]).seed)
+
+
+def aligned_real_clips(list_file: Path, model, aligner) -> tuple[list, list[dict]]:
+    """Utterances (engine.datasets.Utterance) of the listed recordings whose own transcript aligns,
+    phones and target from that alignment; and the recordings that did not align, with why."""
+    from engine.alignment import align_transcript
+    from engine.audio import load_audio
+    from engine.datasets import Utterance
+    from tools.real_speech import read_manifest
+
+    style = target_style(model)
+    clips, rejected = [], []
+    for path, text in read_manifest(list_file):
+        samples = load_audio(path)  # as `python -m engine generate` reads it
+        outcome = align_transcript(samples, text, aligner)
+        if outcome.alignment is None:
+            rejected.append({"audio": str(path), "message": outcome.message})
+            continue
+        phones = outcome.alignment.phone_tuples()
+        face, head = procedural_target(samples, phones, text, style, model.layout.face)
+        clips.append(Utterance(Path(path), "real", "real", text, samples, face, head, phones))
+    return clips, rejected
+
+
+def _phone_words(alignment) -> dict[tuple[str, float], str]:
+    return {(p.label, p.start): w.word for w in alignment.words for p in w.phones}
+
+
+def missed_bilabials(aperture, clips, faces, takes: int, aligner) -> list[dict]:
+    """Every bilabial that at least one take leaves open: clip, word, time, share of takes closed."""
+    from engine import metrics
+    from engine.phonemes import BILABIALS
+
+    out = []
+    for k, u in enumerate(clips):
+        words = _phone_words(aligner.align(u.samples, u.text))
+        apertures = [aperture(f) for f in faces[k * takes:(k + 1) * takes]]
+        for phone in u.phones:
+            if phone[0] not in BILABIALS:
+                continue
+            closed = float(np.mean([metrics.bilabial_closure_share(a, [phone]) for a in apertures]))
+            if closed < 1.0:
+                out.append({"clip": u.path.stem, "word": words.get(phone[:2], "?"), "phone": phone[0],
+                            "start_s": round(phone[1], 3), "closed_share": round(closed, 2)})
+    return out
+
+
+def real_speech_quality(model_dir: Path, list_file: Path, takes: int = 5, steps: int | None = None,
+                        eta: float | None = None, log=print) -> dict:
+    """Lip sync on real recordings: loudness baseline, the model at s = 0.5 and 1.0, and at s = 1.0
+    with the transcript's lip constraints, scored as tools.quality scores the synthetic split but
+    against the procedural target built from the aligned phones."""
+    import torch
+
+    from engine import metrics
+    from engine.alignment import shared_aligner
+    from engine.checkpoint import load_model
+    from engine.phonemes import BILABIALS, OPEN_VOWELS
+    from engine.pipeline import GenerationJob, GenerationRequest, run
+    from engine.sampling import SampleSettings
+    from engine.transcript_constraints import TranscriptSettings, transcript_constraints
+    from tools.quality import DemoHeadAperture, lip_sync_scores, loudness_baseline
+
+    torch.set_num_threads(1)
+    model = load_model(model_dir)
+    sampler = model.card.get("sampler", {})
+    steps = steps or sampler.get("steps")
+    eta = sampler.get("eta") if eta is None else eta
+    aligner = shared_aligner()
+    started = time.perf_counter()
+    clips, rejected = aligned_real_clips(list_file, model, aligner)
+    if not clips:
+        return {"reference": REAL_REFERENCE, "clips": 0, "rejected": rejected, "results": {}}
+    aperture = DemoHeadAperture(model.layout.face)
+    jaw = model.layout.face.index("jawOpen")
+    rest = model.face_norm.mean.copy()
+    rest[jaw] = 0.0
+    jaw_p95 = float(np.percentile(np.concatenate([u.face[:, jaw] for u in clips]), 95))
+    repeated = [u for u in clips for _ in range(takes)]
+
+    def faces_at(guidance: float, with_transcript: bool) -> list[np.ndarray]:
+        faces = []
+        for i, u in enumerate(clips):
+            n = u.face.shape[0]
+            constraints = None
+            if with_transcript:  # what `python -m engine generate --transcript` does, at its defaults
+                constraints = transcript_constraints(u.samples, u.text, model.layout.face, 30.0, n,
+                                                     settings=TranscriptSettings(), aligner=aligner).constraints
+            settings = SampleSettings(takes=takes, steps=steps, eta=eta, guidance=guidance, seed=i)
+            faces.extend(t.face for t in run(GenerationJob(model, GenerationRequest(u.samples, 30.0, n, settings,
+                                                                                    constraints))))
+        return faces
+
+    predictions = {"loudness_baseline": [loudness_baseline(u.samples, u.face.shape[0], rest, jaw, jaw_p95)
+                                         for u in repeated],
+                   "model_s0.5": faces_at(0.5, False), "model_s1.0": faces_at(1.0, False),
+                   "model_s1.0_transcript": faces_at(1.0, True)}
+    results = {"target": lip_sync_scores(aperture, clips, [u.face for u in clips])}
+    results["target"]["open_vowel_share_without_AH"] = float(np.nanmean(
+        [metrics.open_vowel_share(aperture(u.face), u.phones, OPEN_VOWELS - {"AH"}) for u in clips]))
+    for name, faces in predictions.items():
+        results[name] = lip_sync_scores(aperture, repeated, faces)
+        # The dictionary spells every schwa AH, so real speech's "open vowels" include them.
+        results[name]["open_vowel_share_without_AH"] = float(np.nanmean(
+            [metrics.open_vowel_share(aperture(f), u.phones, OPEN_VOWELS - {"AH"}) for u, f in zip(repeated, faces)]))
+    labels = [p[0] for u in clips for p in u.phones]
+    log(f"  real speech scored in {time.perf_counter() - started:.0f} s")
+    return {"reference": REAL_REFERENCE, "target": "tools.corpus.utterance.animate on the aligned phones, style of "
+            f"'{model.default_style}'", "clips": len(clips), "rejected": rejected, "takes_per_clip": takes,
+            "steps": steps, "eta": eta, "audio_seconds": round(sum(u.samples.shape[0] for u in clips) / 16000, 2),
+            "counts": {"bilabials": sum(label in BILABIALS for label in labels),
+                       "open_vowels": sum(label in OPEN_VOWELS for label in labels),
+                       "open_vowels_without_AH": sum(label in OPEN_VOWELS - {"AH"} for label in labels)},
+            "results": results,
+            "missed_bilabials": {name: missed_bilabials(aperture, clips, predictions[name], takes, aligner)
+                                 for name in ("model_s1.0", "model_s1.0_transcript")}}
+
+
+def print_real_speech_table(r: dict) -> None:
+    print(f"real speech: {r['clips']} recordings ({r.get('audio_seconds', 0)} s), {r.get('takes_per_clip')} takes each; "
+          f"{r['reference']}")
+    for item in r["rejected"]:
+        print(f"  not aligned: {item['audio']}: {item['message']}")
+    if not r["results"]:
+        return
+    c = r["counts"]
+    print(f"  {c['bilabials']} bilabials, {c['open_vowels']} open vowels ({c['open_vowels_without_AH']} without AH, "
+          "which also spells every schwa)")
+    print(f"{'predictor':<24}{'closure share':>15}{'open share':>12}{'open w/o AH':>13}{'lip DTW mm':>12}")
+    for name, s in r["results"].items():
+        print(f"{name:<24}{s['bilabial_closure_share']:>15.3f}{s['open_vowel_share']:>12.3f}"
+              f"{s['open_vowel_share_without_AH']:>13.3f}{s['lip_dtw_mm']:>12.3f}")
+    for name, missed in r["missed_bilabials"].items():
+        words = ", ".join(f"{m['word']}/{m['phone']} {m['closed_share']:.1f}" for m in missed) or "none"
+        print(f"  bilabials left open by {name} (share of takes closed): {words}")
 
 
 def print_report(q: dict) -> None:
@@ -202,10 +392,18 @@ def print_report(q: dict) -> None:
         for voice, a in q["timing_per_voice"].items():
             print(f"{voice:<28}{a['aligned']:>4}/{a['utterances']:<4}{a['phones']:>8}{a['median_abs_onset_error_ms']:>17.1f}"
                   f"{a['median_signed_onset_error_ms']:>+11.1f}{a['share_within_20ms']:>9.2f}")
+    if q.get("real_speech_quality"):
+        print_real_speech_table(q["real_speech_quality"])
     r = q.get("real_speech")
     if r:
         print(f"real speech: {r['recordings']} recordings, own transcript accepted {r['own_transcript_accepted']:.2f}, "
               f"other recordings' transcripts rejected {r['other_transcript_rejected']:.2f}")
+        for message, count in r["rejection_messages"].items():
+            print(f"  {count} x {message}")
+        for item in r["accepted_other_transcripts"]:
+            print(f"  accepted for {item['audio']}: '{item['text']}' (score {item['score_per_frame']}/frame)")
+        print(f"  unrelated sentence '{r['unrelated_sentence']}' rejected for {r['unrelated_rejected']:.2f} of them: "
+              + " / ".join(r["unrelated_messages"]))
     elif "real_speech" in q:
         print("real speech: none measured (no recordings with known text were given)")
 
@@ -222,7 +420,10 @@ def main(argv=None) -> int:
     p.add_argument("--strength", type=float, default=1.0)
     p.add_argument("--rounding", action="store_true")
     p.add_argument("--timing-per-voice", type=int, default=8, help="utterances per voice for the timing table (0: skip)")
-    p.add_argument("--real-speech", type=Path, default=None, help="TSV of real recordings: audio path <TAB> transcript")
+    p.add_argument("--real-speech", type=Path, default=None,
+                   help="TSV of real recordings: audio path <TAB> transcript (make real-speech writes "
+                        "data/real_speech/manifest.tsv)")
+    p.add_argument("--real-takes", type=int, default=5, help="takes (seeds) per real recording and predictor")
     p.add_argument("--json", type=Path, default=ROOT / "out" / "transcript_quality.json")
     args = p.parse_args(argv)
     q: dict = {"model": str(args.model), "corpus": str(args.corpus)}
@@ -239,6 +440,8 @@ def main(argv=None) -> int:
     if args.timing_per_voice:
         q["timing_per_voice"] = timing_per_voice(args.corpus, args.timing_per_voice)
     q["real_speech"] = real_speech(args.real_speech) if args.real_speech else None
+    if args.real_speech:
+        q["real_speech_quality"] = real_speech_quality(args.model, args.real_speech, args.real_takes, args.steps)
     print_report(q)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(q, indent=2))
