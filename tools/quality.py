@@ -1,11 +1,13 @@
 """Lip-sync quality of a model on the held-out synthetic split (the README's quality table).
 
     .venv/bin/python -m tools.quality [--model assets/models/default] [--clips 150] [--json out/quality.json]
+        [--real-speech data/real_speech/manifest.tsv] [--real-takes 5]
 
 Generated with the default sampler at s = 0.5 and s = 1.0, and compared with a loudness baseline
 (jaw opening follows the speech envelope). Lip aperture is measured in mm on the demo head:
 shape keys are linear, so the inner-lip marker distance is computed exactly from the channel
-values without Blender.
+values without Blender. When the real-speech list exists (`make real-speech`), a second table
+scores real recordings (tools.transcript_quality.real_speech_quality; keys real_speech.*).
 """
 from __future__ import annotations
 
@@ -147,6 +149,9 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=None, help="sampler steps (default: the model card's)")
     p.add_argument("--json", type=Path, default=ROOT / "out" / "quality.json")
     p.add_argument("--write-card", action="store_true", help="record the figures in the model card")
+    p.add_argument("--real-speech", type=Path, default=ROOT / "data" / "real_speech" / "manifest.tsv",
+                   help="real recordings with known text (make real-speech); skipped when missing")
+    p.add_argument("--real-takes", type=int, default=5, help="takes per real recording and predictor")
     args = p.parse_args(argv)
     from engine.sampling import DEFAULT_STEPS
 
@@ -154,11 +159,20 @@ def main(argv=None) -> int:
     steps = args.steps or json.loads(card_path.read_text()).get("sampler", {}).get("steps", DEFAULT_STEPS)
     q = evaluate(args.model, args.corpus, args.clips, args.div_clips, steps)
     print_table(q)
+    figures = flat(q)
+    if args.real_speech.is_file():
+        from tools.transcript_quality import print_real_speech_table, real_speech_quality
+
+        real = real_speech_quality(args.model, args.real_speech, args.real_takes, steps)
+        print_real_speech_table(real)
+        figures["real_speech"] = {**real["results"], "details": real}
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(flat(q), indent=2))
+    args.json.write_text(json.dumps(figures, indent=2))
     if args.write_card:
         card = json.loads(card_path.read_text())
         card["metrics"] = {"held_out_synthetic": flat(q)}
+        if "real_speech" in figures:
+            card["metrics"]["real_speech"] = {name: r for name, r in figures["real_speech"].items() if name != "details"}
         card_path.write_text(json.dumps(card, indent=2))
     return 0
 

@@ -27,6 +27,7 @@ import json
 import sys
 import time
 from collections import defaultdict
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -175,16 +176,15 @@ def real_speech(list_file: Path) -> dict:
     """Own transcript accepted? An unrelated sentence and every other recording's transcript
     rejected, with the message the user sees? (Another recording may share most of the words,
     as the card names do: its acceptance is listed.)"""
-    from engine.alignment import align_transcript, shared_aligner
+    from engine.alignment import ForcedAligner, align_transcript
     from engine.audio import load_audio
     from tools.real_speech import read_manifest
 
     recordings = [(path, text, load_audio(path)) for path, text in read_manifest(list_file)]
-    aligner = shared_aligner()
-    own, wrong, details, messages, accepted_wrong = [], [], [], defaultdict(int), []
-    unrelated = [align_transcript(samples, UNRELATED_SENTENCE, aligner) for _, _, samples in recordings]
+    own, wrong, details, messages, accepted_wrong, unrelated = [], [], [], defaultdict(int), [], []
     for path, text, samples in recordings:
-        for other_path, other_text, _ in recordings:
+        aligner = ForcedAligner()  # fresh: pocketsphinx carries its cepstral mean from utterance to utterance
+        for other_path, other_text in [(path, text)] + [(p, t) for p, t, _ in recordings if p != path]:
             outcome = align_transcript(samples, other_text, aligner)
             if other_path == path:
                 own.append(outcome.alignment is not None)
@@ -197,6 +197,7 @@ def real_speech(list_file: Path) -> dict:
             else:
                 accepted_wrong.append({"audio": path.name, "text": other_text,
                                        "score_per_frame": round(outcome.alignment.score_per_frame, 1)})
+        unrelated.append(align_transcript(samples, UNRELATED_SENTENCE, aligner))
     return {"recordings": len(recordings), "own_transcript_accepted": float(np.mean(own)) if own else float("nan"),
             "other_transcript_rejected": float(1 - np.mean(wrong)) if wrong else float("nan"),
             "accepted_other_transcripts": accepted_wrong, "rejection_messages": dict(messages),
@@ -236,40 +237,54 @@ def target_style(model):
     return speaker_style(model.default_style, parse_args([]).seed)
 
 
-def aligned_real_clips(list_file: Path, model, aligner) -> tuple[list, list[dict]]:
-    """Utterances (engine.datasets.Utterance) of the listed recordings whose own transcript aligns,
-    phones and target from that alignment; and the recordings that did not align, with why."""
-    from engine.alignment import align_transcript
-    from engine.audio import load_audio
+@dataclass
+class RealRecording:
+    clip: object  # engine.datasets.Utterance: phones from the alignment, face = the procedural target
+    alignment: object  # engine.alignment.Alignment of its own transcript
+    transcript: object  # engine.transcript_constraints.TranscriptConstraints at the CLI's defaults
+
+
+def aligned_real_clips(list_file: Path, model) -> tuple[list[RealRecording], list[dict]]:
+    """The listed recordings whose own transcript aligns; and those that did not, with the message."""
+    from engine.alignment import ForcedAligner
+    from engine.audio import SAMPLE_RATE, load_audio
     from engine.datasets import Utterance
+    from engine.timing import frames_for_duration
+    from engine.transcript_constraints import TranscriptSettings, transcript_constraints
     from tools.real_speech import read_manifest
 
     style = target_style(model)
-    clips, rejected = [], []
+    recordings, rejected = [], []
     for path, text in read_manifest(list_file):
-        samples = load_audio(path)  # as `python -m engine generate` reads it
-        outcome = align_transcript(samples, text, aligner)
-        if outcome.alignment is None:
-            rejected.append({"audio": str(path), "message": outcome.message})
+        # As `python -m engine generate --transcript` does it in a fresh process, with a fresh
+        # aligner: pocketsphinx carries its cepstral mean from one utterance to the next.
+        samples = load_audio(path)
+        n = frames_for_duration(samples.shape[0] / SAMPLE_RATE, 30.0)
+        aligner = ForcedAligner()
+        tc = transcript_constraints(samples, text, model.layout.face, 30.0, n, settings=TranscriptSettings(),
+                                    aligner=aligner)
+        if tc.alignment is None:
+            rejected.append({"audio": str(path), "message": tc.message})
             continue
-        phones = outcome.alignment.phone_tuples()
+        phones = tc.alignment.phone_tuples()
         face, head = procedural_target(samples, phones, text, style, model.layout.face)
-        clips.append(Utterance(Path(path), "real", "real", text, samples, face, head, phones))
-    return clips, rejected
+        recordings.append(RealRecording(Utterance(Path(path), "real", "real", text, samples, face, head, phones),
+                                        tc.alignment, tc))
+    return recordings, rejected
 
 
 def _phone_words(alignment) -> dict[tuple[str, float], str]:
     return {(p.label, p.start): w.word for w in alignment.words for p in w.phones}
 
 
-def missed_bilabials(aperture, clips, faces, takes: int, aligner) -> list[dict]:
+def missed_bilabials(aperture, recordings, faces, takes: int) -> list[dict]:
     """Every bilabial that at least one take leaves open: clip, word, time, share of takes closed."""
     from engine import metrics
     from engine.phonemes import BILABIALS
 
     out = []
-    for k, u in enumerate(clips):
-        words = _phone_words(aligner.align(u.samples, u.text))
+    for k, r in enumerate(recordings):
+        u, words = r.clip, _phone_words(r.alignment)
         apertures = [aperture(f) for f in faces[k * takes:(k + 1) * takes]]
         for phone in u.phones:
             if phone[0] not in BILABIALS:
@@ -289,12 +304,10 @@ def real_speech_quality(model_dir: Path, list_file: Path, takes: int = 5, steps:
     import torch
 
     from engine import metrics
-    from engine.alignment import shared_aligner
     from engine.checkpoint import load_model
     from engine.phonemes import BILABIALS, OPEN_VOWELS
     from engine.pipeline import GenerationJob, GenerationRequest, run
     from engine.sampling import SampleSettings
-    from engine.transcript_constraints import TranscriptSettings, transcript_constraints
     from tools.quality import DemoHeadAperture, lip_sync_scores, loudness_baseline
 
     torch.set_num_threads(1)
@@ -302,9 +315,9 @@ def real_speech_quality(model_dir: Path, list_file: Path, takes: int = 5, steps:
     sampler = model.card.get("sampler", {})
     steps = steps or sampler.get("steps")
     eta = sampler.get("eta") if eta is None else eta
-    aligner = shared_aligner()
     started = time.perf_counter()
-    clips, rejected = aligned_real_clips(list_file, model, aligner)
+    recordings, rejected = aligned_real_clips(list_file, model)
+    clips = [r.clip for r in recordings]
     if not clips:
         return {"reference": REAL_REFERENCE, "clips": 0, "rejected": rejected, "results": {}}
     aperture = DemoHeadAperture(model.layout.face)
@@ -316,12 +329,9 @@ def real_speech_quality(model_dir: Path, list_file: Path, takes: int = 5, steps:
 
     def faces_at(guidance: float, with_transcript: bool) -> list[np.ndarray]:
         faces = []
-        for i, u in enumerate(clips):
-            n = u.face.shape[0]
-            constraints = None
-            if with_transcript:  # what `python -m engine generate --transcript` does, at its defaults
-                constraints = transcript_constraints(u.samples, u.text, model.layout.face, 30.0, n,
-                                                     settings=TranscriptSettings(), aligner=aligner).constraints
+        for i, r in enumerate(recordings):
+            u, n = r.clip, r.clip.face.shape[0]
+            constraints = r.transcript.constraints if with_transcript else None
             settings = SampleSettings(takes=takes, steps=steps, eta=eta, guidance=guidance, seed=i)
             faces.extend(t.face for t in run(GenerationJob(model, GenerationRequest(u.samples, 30.0, n, settings,
                                                                                     constraints))))
@@ -348,7 +358,7 @@ def real_speech_quality(model_dir: Path, list_file: Path, takes: int = 5, steps:
                        "open_vowels": sum(label in OPEN_VOWELS for label in labels),
                        "open_vowels_without_AH": sum(label in OPEN_VOWELS - {"AH"} for label in labels)},
             "results": results,
-            "missed_bilabials": {name: missed_bilabials(aperture, clips, predictions[name], takes, aligner)
+            "missed_bilabials": {name: missed_bilabials(aperture, recordings, predictions[name], takes)
                                  for name in ("model_s1.0", "model_s1.0_transcript")}}
 
 
