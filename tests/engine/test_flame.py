@@ -13,9 +13,11 @@ import pytest
 import scipy.sparse
 from scipy.spatial.transform import Rotation
 
+from engine.channels import ChannelLayout
 from engine.errors import UserError
 from engine.flame import decode, load_flame, rest_vertices, rodrigues, save_npz
-from engine.flame_fit import fit_expression_jaw, flame_to_vertex_constraints, vertex_motion_to_flame
+from engine.flame_drive import FlameDrive
+from engine.flame_fit import JawExpressionBasis, fit_basis, fit_expression_jaw, fit_frames
 from engine.flame_layout import JAW_CHANNELS, flame_layout, jaw_columns, join_face, split_face
 from engine.motion import Constraints, Motion
 from engine.safe_pickle import ChumpyArray, load_pickle
@@ -209,36 +211,101 @@ def test_fit_error_is_the_true_residual_for_motion_outside_the_model(model):
     assert np.abs(fit.jaw - jaw).max() < 0.02 and "RMS vertex error" in fit.summary()
 
 
+def drained(generator):
+    """Run a progress generator to its end; its return value."""
+    while True:
+        try:
+            next(generator)
+        except StopIteration as finished:
+            return finished.value
+
+
+def test_basis_reproduces_flame_and_a_rig_with_its_own_jaw_frame(model):
+    expression, jaw = known_parameters(3, 12, seed=4)
+    for follow in (True, False):
+        basis = JawExpressionBasis.from_flame(model, 12, joints_follow_expression=follow)
+        expected = decode(model, expression, jaw=jaw, joints_follow_expression=follow)
+        assert np.abs(basis.vertices(expression, jaw) - expected).max() < 1e-12
+    # A bone whose rest frame F is not FLAME's: skinning turns by F R F^T (R the bone's own
+    # rotation), the correctives still see R - I as the drivers read it.
+    frame = Rotation.from_rotvec([np.pi / 2, 0.0, 0.0]).as_matrix()
+    basis = dataclasses.replace(JawExpressionBasis.from_flame(model, 12, joints_follow_expression=False),
+                                jaw_frame=frame)
+    bare = dataclasses.replace(basis, jaw_pose_dirs=np.zeros_like(basis.jaw_pose_dirs))
+    no_correctives = dataclasses.replace(model, pose_dirs=np.zeros_like(model.pose_dirs))
+    turned = decode(no_correctives, expression, jaw=jaw @ frame.T, joints_follow_expression=False)
+    assert np.abs(bare.vertices(expression, jaw) - turned).max() < 1e-12
+    e = rodrigues(jaw) - np.eye(3)
+    correctives = np.einsum("vcp,tp->tvc", basis.jaw_pose_dirs, e.reshape(3, 9))
+    skinned = correctives + basis.jaw_weights[:, None] * np.einsum("tab,tvb->tva", frame @ e @ frame.T, correctives)
+    assert np.abs(basis.vertices(expression, jaw) - bare.vertices(expression, jaw) - skinned).max() < 1e-12
+    # The fit inverts such a rig too.
+    fit = fit_basis(basis, basis.vertices(expression, jaw) - basis.neutral, ridge=0.0)
+    assert np.abs(fit.expression - expression).max() < 1e-4 and np.abs(fit.jaw - jaw).max() < 1e-6
+
+
+def test_fit_frames_yields_every_frame_and_returns_the_fit(model):
+    basis = JawExpressionBasis.from_flame(model, 6)
+    expression, jaw = known_parameters(3, 6, seed=8)
+    frames = fit_frames(basis, basis.vertices(expression, jaw) - basis.neutral)
+    assert [next(frames) for _ in range(3)] == [0, 1, 2]
+    fit = drained(frames)
+    assert fit.rms_error.shape == (3,) and np.abs(fit.jaw - jaw).max() < 1e-5
+    empty = fit_basis(basis, np.zeros((0, 3 * model.n_vertices)))
+    assert empty.expression.shape == (0, 6) and "none needed fitting" in empty.summary()
+
+
 def test_vertex_motion_drives_a_flame_layout_through_the_fit(model):
     layout = flame_layout(30)
+    drive = FlameDrive(JawExpressionBasis.from_flame(model, 30), layout)
     expression, jaw = known_parameters(3, 30, seed=7)
     face = (decode(model, expression, jaw=jaw) - model.v_template).reshape(3, -1).astype(np.float32)
     head = np.full((3, 3), 0.05, np.float32)
-    converted, fit = vertex_motion_to_flame(Motion(30.0, face, head), model, layout)
+    converted, fit = drained(drive.flame_motion(Motion(30.0, face, head)))
     assert converted.face.shape == (3, 33) and np.array_equal(converted.head, head)
     got_expression, got_jaw = split_face(layout, converted.face)
     # float32 displacements limit the recovery to about 1e-7 m on vertices.
     assert np.abs(got_expression - expression).max() < 5e-3 and np.abs(got_jaw - jaw).max() < 1e-4
-    assert fit.rms_error.max() < 1e-6
+    assert fit.rms_error.shape == (3,) and fit.rms_error.max() < 1e-6
 
 
-def test_fully_known_flame_frames_become_known_vertex_frames(model):
+def test_flame_keys_pin_whole_vertex_frames_and_come_back_as_keyed(model):
     layout = flame_layout(5)
-    expression, jaw = known_parameters(4, 5, seed=9)
-    c = Constraints.empty(4, 8)
-    c.face_values[:] = join_face(layout, expression, jaw)
-    c.face_mask[0] = True  # a fully known frame
-    c.face_mask[2, 0] = True  # a single keyed channel: not expressible per vertex
+    drive = FlameDrive(JawExpressionBasis.from_flame(model, 5, joints_follow_expression=False), layout)
+    expression, jaw = known_parameters(5, 5, seed=9)
+    current = join_face(layout, expression, jaw)  # the animation as read, on every frame
+    c = Constraints.empty(5, 8)
+    c.face_values[:] = current
+    c.face_mask[0] = True  # a fully known frame (outside the range)
+    c.face_mask[2, 0] = True  # one keyed Exp channel: the frame is completed by the current animation
+    c.face_values[2, 0] = -2.5
+    c.face_mask[3, 5:] = True  # a keyed jaw
     c.head_mask[1], c.head_values[1] = True, 0.2
-    out = flame_to_vertex_constraints(c, model, layout)
-    assert out.face_mask.shape == (4, 3 * model.n_vertices)
-    assert out.face_mask[0].all() and not out.face_mask[1:].any()
-    expected = decode(model, expression[:1], jaw=jaw[:1]) - model.v_template
-    assert np.abs(out.face_values[0] - expected.ravel()).max() < 1e-6
-    assert out.head_mask.tolist() == [False, True, False, False] and np.all(out.head_values[1] == 0.2)
-    # Fitting the known vertex frame gives back the FLAME values the animator set.
-    fit = fit_expression_jaw(model, out.face_values[:1], 5)
-    assert np.abs(fit.expression - expression[:1]).max() < 1e-3 and np.abs(fit.jaw - jaw[:1]).max() < 1e-5
+    out = drive.vertex_constraints(c)
+    assert out.face_mask.shape == (5, 3 * model.n_vertices)
+    assert out.face_mask[[0, 2, 3]].all() and not out.face_mask[[1, 4]].any()
+    expected = drive.basis.vertices(*split_face(layout, c.face_values[[0, 2, 3]])) - drive.basis.neutral
+    assert np.abs(out.face_values[[0, 2, 3]] - expected.reshape(3, -1)).max() < 1e-6
+    assert out.head_mask.tolist() == [False, True, False, False, False] and np.all(out.head_values[1] == 0.2)
+
+    # The vertex model's take (known frames exact, as the engine guarantees) back in FLAME: pinned
+    # frames carry the FLAME values themselves, the others are fitted.
+    generated = drive.displacements(current)
+    generated[out.face_mask] = out.face_values[out.face_mask]
+    motion, fit = drained(drive.flame_motion(Motion(30.0, generated, np.zeros((5, 3), np.float32)), c))
+    assert np.array_equal(motion.face[[0, 2, 3]], c.face_values[[0, 2, 3]])
+    assert motion.face[2, 0] == np.float32(-2.5)
+    assert fit.rms_error.shape == (2,)  # frames 1 and 4 only
+    assert np.abs(motion.face[[1, 4]] - current[[1, 4]]).max() < 5e-3
+
+
+def test_a_model_of_other_vertices_is_one_sentence(model):
+    drive = FlameDrive(JawExpressionBasis.from_flame(model, 5), flame_layout(5))
+    drive.check_model(ChannelLayout("vertex", tuple(f"v{i}" for i in range(3 * model.n_vertices))), "Head")
+    with pytest.raises(UserError, match="moves 10 vertices but 'Head' has 5023"):
+        drive.check_model(ChannelLayout("vertex", tuple(f"v{i}" for i in range(30))), "Head")
+    with pytest.raises(ValueError):
+        FlameDrive(JawExpressionBasis.from_flame(model, 5), flame_layout(6))
 
 
 def test_flame_layout_names_and_columns():
