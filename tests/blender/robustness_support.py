@@ -1,5 +1,5 @@
-"""Shared by the reliability tests (bad input, properties, files): a tiny model, test audio files
-and the in-Blender prelude with a fingerprint of everything a tool could change in a file.
+"""Shared by the reliability tests (bad input, properties, files): the in-Blender prelude with a
+fingerprint of everything a tool could change in a file, and test audio files.
 
 The fingerprint covers every datablock collection's names, every action's f-curves (keys,
 handles, key types) and ID properties, objects (type, parent, transforms, pose-bone rotations
@@ -8,81 +8,11 @@ scene's frame, rate and 3DiFACE settings and sound strips.
 """
 from pathlib import Path
 
-import numpy as np
+from snippets import SCENE_PRELUDE, run_snippet
 
-from extension_sandbox import REPO_ROOT, run_blender_snippet
-
-DEMO_CLIP = REPO_ROOT / "assets" / "audio" / "demo_speech.wav"
-# Two CPU cores shared by everything: torch's default thread pool only thrashes here.
-SINGLE_THREAD = {"OMP_NUM_THREADS": "1"}
-
-
-def save_tiny_model(folder: Path, layout=None, seed: int = 0) -> Path:
-    """A small random model (ARKit layout by default) whose output layers are not zero."""
-    import torch
-
-    from engine.channels import ARKIT_LAYOUT
-    from engine.checkpoint import save_model
-    from engine.model import TalkingHeadModel
-
-    torch.manual_seed(seed)
-    model = TalkingHeadModel.create(layout or ARKIT_LAYOUT, ["voiceA"], face_config={"ch": 16, "mults": [1, 2]},
-                                    head_config={"ch": 8, "mults": [1, 2, 2]})
-    torch.nn.init.normal_(model.face.out.weight, std=0.05)
-    torch.nn.init.normal_(model.head.out.weight, std=0.05)
-    return save_model(model, folder)
-
-
-def speech_like(seconds: float, rate: int, channels: int = 1, seed: int = 0) -> np.ndarray:
-    """Bursts of a voiced tone with noise: audio the encoder reacts to, (samples, channels)."""
-    rng = np.random.default_rng(seed)
-    n = max(1, int(round(seconds * rate)))
-    t = np.arange(n) / rate
-    envelope = (np.sin(2 * np.pi * 3.0 * t) > 0).astype(np.float32)
-    tone = 0.3 * np.sin(2 * np.pi * 180.0 * t) + 0.05 * rng.standard_normal(n)
-    mono = (envelope * tone).astype(np.float32)
-    return np.stack([mono * (1.0 - 0.1 * c) for c in range(channels)], axis=1)
-
-
-# Defined inside every Blender snippet (after `TINY_MODEL = ...` and the snippet's own names).
-PRELUDE = r"""
-import hashlib, math, os, shutil
-import numpy as np
-from types import SimpleNamespace
-
-if TINY_MODEL:
-    shutil.copytree(TINY_MODEL, addon.models_registry.user_models_folder() / "tiny", dirs_exist_ok=True)
-fcurve_io, compat, bridge_takes = addon.bridge.fcurve_io, addon.bridge.action_compat, addon.bridge.takes
-
-def set_fps(fps):
-    render = bpy.context.scene.render
-    if float(fps).is_integer():
-        render.fps, render.fps_base = int(fps), 1.0
-    else:  # 29.97 is 30 / 1.001, as Blender's presets store it
-        render.fps, render.fps_base = round(fps), round(fps) / fps
-
-def fresh_scene(fps=24, frame_start=1, frame_end=250):
-    bpy.ops.wm.read_homefile(use_empty=True)
-    scene = bpy.context.scene
-    set_fps(fps)
-    scene.frame_start, scene.frame_end = frame_start, frame_end
-    settings = scene.threediface
-    settings.model_id, settings.steps, settings.takes, settings.seed = "tiny", 2, 1, 5
-    return scene
-
-def add_head():
-    bpy.ops.threediface.add_demo_head()
-    return bpy.data.objects["3DiFACE_DemoHead"], bpy.data.objects["3DiFACE_DemoHead_Rig"]
-
-def curves(action):
-    # (slot type, data path, index) -> (frames, values, key types) of every curve of every slot
-    out = {}
-    for slot in action.slots:
-        bag = compat.channelbag_for_slot(action, slot)
-        for fc in (bag.fcurves if bag is not None else []):
-            co = fcurve_io.key_field(fc, "co", np.float32, 2)
-            out[(slot.target_id_type, fc.data_path, fc.array_index)] = (co[:, 0], co[:, 1], fcurve_io.key_field(fc, "type", np.int32))
-    return out
+# Defined inside every Blender snippet, after the scene prelude (snippets.py).
+PRELUDE = SCENE_PRELUDE + r"""
+import hashlib
 
 def _digest(*arrays):
     h = hashlib.sha1()
@@ -154,15 +84,6 @@ def file_state(path):
     with open(path, "rb") as handle:
         return [hashlib.sha1(handle.read()).hexdigest(), os.stat(path).st_mtime_ns]
 
-def call(operator, *args, **kwargs):
-    try:
-        return sorted(operator(*args, **kwargs)), ""
-    except RuntimeError as error:
-        return ["ERROR"], str(error).removeprefix("Error: ").strip()
-
-def takes_of(mesh):
-    return [a.name for a in addon.workflow.takes_of_key(mesh.data.shape_keys)]
-
 def write_wav(path, seconds, rate=16000, channels=1, subtype="PCM_16", fmt=None, seed=0, silent=False):
     import soundfile
     n = max(1, int(round(seconds * rate)))
@@ -180,5 +101,4 @@ NECK = fcurve_io.pose_bone_data_path("neck", "rotation_quaternion")
 
 def blender(code: str, tiny_model: Path | None, *, timeout: float = 300, env: dict | None = None, **names):
     """Run `code` after the prelude in a fresh sandboxed Blender; `names` become variables (repr'd)."""
-    header = f"TINY_MODEL = {str(tiny_model) if tiny_model else ''!r}\n" + "".join(f"{k} = {v!r}\n" for k, v in names.items())
-    return run_blender_snippet(header + PRELUDE + code, timeout=timeout, env={**SINGLE_THREAD, **(env or {})}).result
+    return run_snippet(PRELUDE, code, tiny_model, timeout=timeout, env=env, **names).result

@@ -19,7 +19,8 @@ import pytest
 import soundfile
 from safetensors.torch import load_file, save_file
 
-from robustness_support import DEMO_CLIP, blender, save_tiny_model, speech_like
+from robustness_support import blender
+from snippets import DEMO_CLIP, save_tiny_model, speech_like
 
 pytestmark = pytest.mark.blender
 

@@ -6,8 +6,6 @@ relative imports to reach the engine, so the repository root is imported as the 
 """
 import sys
 import time
-import types
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,11 +15,7 @@ import mathutils  # noqa: E402  (comes with bpy)
 
 pytestmark = pytest.mark.blender
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-if "threediface" not in sys.modules:
-    package = types.ModuleType("threediface")
-    package.__path__ = [str(REPO_ROOT)]
-    sys.modules["threediface"] = package
+from in_process import REPO_ROOT  # noqa: E402  (the repository root as the package `threediface`)
 
 from threediface.bridge import audio_strip, fcurve_io, rotations  # noqa: E402
 from threediface.bridge.binding import bind_character, normalized_channel_name  # noqa: E402
@@ -143,8 +137,7 @@ def test_importing_the_bridge_does_not_import_torch():
     import subprocess
 
     script = (
-        "import sys, types; package = types.ModuleType('threediface'); "
-        f"package.__path__ = [{str(REPO_ROOT)!r}]; sys.modules['threediface'] = package; "
+        f"import sys; sys.path.insert(0, {str(REPO_ROOT / 'tests' / 'blender')!r}); import in_process; "
         "import threediface.bridge.takes, threediface.bridge.read, threediface.bridge.audio_strip; "
         "print('torch' in sys.modules)"
     )

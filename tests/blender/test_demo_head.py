@@ -4,10 +4,7 @@ Runs in-process with the bpy module (Blender 5.0 in .venv, 4.5 in .venv45). The 
 root is imported as the package `threediface` (the extension id), as in test_bridge.py.
 """
 import math
-import sys
 import time
-import types
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,11 +14,7 @@ from mathutils import Euler, Vector  # noqa: E402  (comes with bpy)
 
 pytestmark = pytest.mark.blender
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-if "threediface" not in sys.modules:
-    package = types.ModuleType("threediface")
-    package.__path__ = [str(REPO_ROOT)]
-    sys.modules["threediface"] = package
+import in_process  # noqa: E402,F401  (the repository root as the package `threediface`)
 
 from threediface.character import demo_head_geometry  # noqa: E402
 from threediface.character.demo_head import build_demo_head, lip_aperture_mm  # noqa: E402

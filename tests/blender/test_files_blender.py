@@ -19,7 +19,8 @@ from pathlib import Path
 import pytest
 
 from extension_sandbox import ADDON_ID, ADDON_MODULE, run_blender_snippet
-from robustness_support import DEMO_CLIP, SINGLE_THREAD, blender, save_tiny_model
+from robustness_support import blender
+from snippets import DEMO_CLIP, SINGLE_THREAD, save_tiny_model
 
 pytestmark = pytest.mark.blender
 

@@ -6,26 +6,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from extension_sandbox import run_in_blender
+from snippets import COMMON_PRELUDE, run_snippet, save_tiny_model
 
 pytestmark = pytest.mark.blender
 
-SINGLE_THREAD = {"OMP_NUM_THREADS": "1"}
 SECONDS = 34.0  # audio; the animation covers frames 1-816 at 24 fps (34 s)
 
 
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory) -> Path:
-    torch = pytest.importorskip("torch")
-    from engine.channels import ARKIT_LAYOUT
-    from engine.checkpoint import save_model
-    from engine.model import TalkingHeadModel
-
-    torch.manual_seed(0)
-    model = TalkingHeadModel.create(ARKIT_LAYOUT, ["voiceA", "voiceB"], face_config={"ch": 16, "mults": [1, 2]},
-                                    head_config={"ch": 8, "mults": [1, 2, 2]})
-    torch.nn.init.normal_(model.face.out.weight, std=0.05)
-    return save_model(model, tmp_path_factory.mktemp("tiny-model") / "tiny")
+    pytest.importorskip("torch")
+    return save_tiny_model(tmp_path_factory.mktemp("tiny-model") / "tiny", styles=("voiceA", "voiceB"))
 
 
 @pytest.fixture(scope="module")
@@ -40,17 +31,9 @@ def speech(tmp_path_factory) -> Path:
     return path
 
 
-_PRELUDE = r"""
-import json, shutil
-import numpy as np
-shutil.copytree(TINY_MODEL, addon.models_registry.user_models_folder() / "tiny")
+_PRELUDE = COMMON_PRELUDE + r"""
+import json
 learn = addon.operators.learn_style
-
-def call(operator, **kwargs):
-    try:
-        return sorted(operator(**kwargs)), ""
-    except RuntimeError as error:
-        return ["ERROR"], str(error).removeprefix("Error: ").strip()
 
 def fresh_scene():
     bpy.ops.wm.read_homefile(use_empty=True)
@@ -145,9 +128,7 @@ emit(out)
 
 
 def _blender(code: str, tiny_model: Path, speech: Path, **names):
-    header = f"TINY_MODEL = {str(tiny_model)!r}\nSPEECH = {str(speech)!r}\n" + "".join(
-        f"{k} = {v!r}\n" for k, v in names.items())
-    return run_in_blender(header + _PRELUDE + code, timeout=240, env=SINGLE_THREAD)
+    return run_snippet(_PRELUDE, code, tiny_model, timeout=240, SPEECH=str(speech), **names).result
 
 
 def test_learn_style_saves_a_listed_model_that_reloads_in_a_new_blender(tiny_model, speech, tmp_path):

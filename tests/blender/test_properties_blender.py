@@ -14,7 +14,8 @@ checks:
 """
 import pytest
 
-from robustness_support import blender, save_tiny_model
+from robustness_support import blender
+from snippets import save_tiny_model
 
 pytestmark = pytest.mark.blender
 

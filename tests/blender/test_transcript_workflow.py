@@ -13,13 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from extension_sandbox import REPO_ROOT, run_blender_snippet
+from snippets import COMMON_PRELUDE, DEMO_CLIP, run_snippet, save_tiny_model
 from tools.demo_clip import TEXT
 
 pytestmark = pytest.mark.blender
 
-DEMO_CLIP = REPO_ROOT / "assets" / "audio" / "demo_speech.wav"
-SINGLE_THREAD = {"OMP_NUM_THREADS": "1"}
 CLOSURE_CHANNELS = ("jawOpen", "mouthClose", "mouthPress_L", "mouthPress_R")
 STRIP_START = 37  # a strip starting late
 WRONG_TEXT = "The quick brown fox jumps over the lazy dog near the river bank today."
@@ -27,16 +25,8 @@ WRONG_TEXT = "The quick brown fox jumps over the lazy dog near the river bank to
 
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory) -> Path:
-    torch = pytest.importorskip("torch")
-    from engine.channels import ARKIT_LAYOUT
-    from engine.checkpoint import save_model
-    from engine.model import TalkingHeadModel
-
-    torch.manual_seed(0)
-    model = TalkingHeadModel.create(ARKIT_LAYOUT, ["voiceA"], face_config={"ch": 16, "mults": [1, 2]},
-                                    head_config={"ch": 8, "mults": [1, 2, 2]})
-    torch.nn.init.normal_(model.face.out.weight, std=0.05)  # not zero: takes differ from targets
-    return save_model(model, tmp_path_factory.mktemp("tiny-model") / "tiny")
+    pytest.importorskip("torch")
+    return save_tiny_model(tmp_path_factory.mktemp("tiny-model") / "tiny")
 
 
 @pytest.fixture(scope="module")
@@ -71,14 +61,9 @@ def target(label: str, strength: float = 1.0) -> dict[str, float]:
             for name in CLOSURE_CHANNELS}
 
 
-_PRELUDE = r"""
-import shutil, sys
-import numpy as np
-from types import SimpleNamespace
+_PRELUDE = COMMON_PRELUDE + r"""
+import sys
 from layout_probe import RecordingLayout
-
-shutil.copytree(TINY_MODEL, addon.models_registry.user_models_folder() / "tiny")
-fcurve_io, compat, bridge_takes = addon.bridge.fcurve_io, addon.bridge.action_compat, addon.bridge.takes
 
 def fresh_scene(fps):
     bpy.ops.wm.read_homefile(use_empty=True)
@@ -89,12 +74,6 @@ def fresh_scene(fps):
     settings.model_id, settings.steps, settings.takes, settings.seed = "tiny", 2, 1, 5
     bpy.ops.threediface.add_demo_head()
     return scene, bpy.data.objects["3DiFACE_DemoHead"]
-
-def call(operator, *args, **kwargs):
-    try:
-        return sorted(operator(*args, **kwargs)), ""
-    except RuntimeError as error:
-        return ["ERROR"], str(error).removeprefix("Error: ").strip()
 
 def newest_take(head):
     return addon.workflow.takes_of_key(head.data.shape_keys)[-1]
@@ -115,9 +94,7 @@ def markers(scene):
 
 
 def blender(code: str, tiny_model: Path, **names):
-    header = f"TINY_MODEL = {str(tiny_model)!r}\nCHANNELS = {CLOSURE_CHANNELS!r}\n"
-    header += "".join(f"{k} = {v!r}\n" for k, v in names.items())
-    return run_blender_snippet(header + _PRELUDE + code, timeout=300, env=SINGLE_THREAD)
+    return run_snippet(_PRELUDE, code, tiny_model, CHANNELS=CLOSURE_CHANNELS, **names)
 
 
 # --- Frames and markers at 24 and 30 fps, a late strip; animator keys win; undo ------------------

@@ -12,71 +12,22 @@ from pathlib import Path
 
 import pytest
 
-from extension_sandbox import REPO_ROOT, run_in_blender
+from snippets import DEMO_CLIP, SCENE_PRELUDE, run_snippet, save_tiny_model
 
 pytestmark = pytest.mark.blender
 
-DEMO_CLIP = REPO_ROOT / "assets" / "audio" / "demo_speech.wav"
-# Two CPU cores shared by everything: torch's default thread pool only thrashes here.
-SINGLE_THREAD = {"OMP_NUM_THREADS": "1"}
 CLIP_SECONDS = 4.02  # the demo clip's length
 
 
 @pytest.fixture(scope="session")
 def tiny_model(tmp_path_factory) -> Path:
-    torch = pytest.importorskip("torch")
-    from engine.channels import ARKIT_LAYOUT
-    from engine.checkpoint import save_model
-    from engine.model import TalkingHeadModel
-
-    torch.manual_seed(0)
-    model = TalkingHeadModel.create(ARKIT_LAYOUT, ["voiceA"], face_config={"ch": 16, "mults": [1, 2]},
-                                    head_config={"ch": 8, "mults": [1, 2, 2]})
-    # Zero-initialised output layers would make every take identical: randomise them slightly.
-    torch.nn.init.normal_(model.face.out.weight, std=0.05)
-    torch.nn.init.normal_(model.head.out.weight, std=0.05)
-    return save_model(model, tmp_path_factory.mktemp("tiny-model") / "tiny")
+    pytest.importorskip("torch")
+    return save_tiny_model(tmp_path_factory.mktemp("tiny-model") / "tiny")
 
 
-# Helpers defined inside every Blender snippet.
-_PRELUDE = r"""
-import math, os, shutil
-import numpy as np
-from types import SimpleNamespace
+# Helpers defined inside every Blender snippet, after the scene prelude (snippets.py).
+_PRELUDE = SCENE_PRELUDE + r"""
 from layout_probe import RecordingLayout
-
-shutil.copytree(TINY_MODEL, addon.models_registry.user_models_folder() / "tiny")
-fcurve_io, compat, bridge_takes = addon.bridge.fcurve_io, addon.bridge.action_compat, addon.bridge.takes
-
-def set_fps(fps):
-    render = bpy.context.scene.render
-    if float(fps).is_integer():
-        render.fps, render.fps_base = int(fps), 1.0
-    else:  # 29.97 is 30 / 1.001, as Blender's presets store it
-        render.fps, render.fps_base = round(fps), round(fps) / fps
-
-def fresh_scene(fps=24, frame_start=1, frame_end=250):
-    bpy.ops.wm.read_homefile(use_empty=True)
-    scene = bpy.context.scene
-    set_fps(fps)
-    scene.frame_start, scene.frame_end = frame_start, frame_end
-    settings = scene.threediface
-    settings.model_id, settings.steps, settings.takes, settings.seed = "tiny", 4, 2, 5
-    return scene
-
-def add_head():
-    bpy.ops.threediface.add_demo_head()
-    return bpy.data.objects["3DiFACE_DemoHead"], bpy.data.objects["3DiFACE_DemoHead_Rig"]
-
-def curves(action):
-    # (slot type, data path, index) -> (frames, values, key types) of every curve of every slot
-    out = {}
-    for slot in action.slots:
-        bag = compat.channelbag_for_slot(action, slot)
-        for fc in (bag.fcurves if bag is not None else []):
-            co = fcurve_io.key_field(fc, "co", np.float32, 2)
-            out[(slot.target_id_type, fc.data_path, fc.array_index)] = (co[:, 0], co[:, 1], fcurve_io.key_field(fc, "type", np.int32))
-    return out
 
 def curve_bytes(action):
     return {k: tuple(a.tobytes() for a in v) for k, v in curves(action).items()}
@@ -95,15 +46,6 @@ def snapshot():
         "settings": {p: getattr(bpy.context.scene.threediface, p) for p in ("seed", "takes", "steps", "guidance", "model_id")},
     }
 
-def call(operator, *args, **kwargs):
-    try:
-        return sorted(operator(*args, **kwargs)), ""
-    except RuntimeError as error:
-        return ["ERROR"], str(error).removeprefix("Error: ").strip()
-
-def takes_of(mesh):
-    return [a.name for a in addon.workflow.takes_of_key(mesh.data.shape_keys)]
-
 def curve_at(action, id_type, path, index, frame):
     frames, values, types = curves(action)[(id_type, path, index)]
     hit = np.flatnonzero(frames == frame)
@@ -117,8 +59,7 @@ NECK = fcurve_io.pose_bone_data_path("neck", "rotation_quaternion")
 
 def blender(code: str, tiny_model: Path, *, timeout: float = 300, **names):
     """Run `code` after the prelude; `names` become variables of the snippet (repr'd)."""
-    header = f"TINY_MODEL = {str(tiny_model)!r}\n" + "".join(f"{k} = {v!r}\n" for k, v in names.items())
-    return run_in_blender(header + _PRELUDE + code, timeout=timeout, env=SINGLE_THREAD)
+    return run_snippet(_PRELUDE, code, tiny_model, timeout=timeout, SCENE_STEPS=4, SCENE_TAKES=2, **names).result
 
 
 # --- The main flow: generate, key, regenerate, undo (24 fps, late strip, scene starting at 101) ---
