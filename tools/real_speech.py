@@ -215,11 +215,16 @@ def extract(clips, sdists: dict[str, Path], out: Path) -> list[tuple[str, str, s
     return rows
 
 
+def _write_if_changed(path: Path, text: str) -> None:
+    if not path.is_file() or path.read_text(encoding="utf-8") != text:
+        path.write_text(text, encoding="utf-8")
+
+
 def write_lists(rows, out: Path) -> Path:
     """manifest.tsv (path, transcript) and sources.tsv (path, origin and licence)."""
     manifest = out / "manifest.tsv"
-    manifest.write_text("".join(f"{path}\t{text}\n" for path, text, _ in rows))
-    (out / "sources.tsv").write_text("".join(f"{path}\t{source}\n" for path, _, source in rows))
+    _write_if_changed(manifest, "".join(f"{path}\t{text}\n" for path, text, _ in rows))
+    _write_if_changed(out / "sources.tsv", "".join(f"{path}\t{source}\n" for path, _, source in rows))
     return manifest
 
 
