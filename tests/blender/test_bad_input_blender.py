@@ -9,7 +9,6 @@ mp3/flac, one frame, odd shape-key names, other rotation modes, a missing neck b
 finite takes and leave the animator's actions alone. test_workflow.py has the first twelve bad
 cases (no character, no strip, missing or text audio, unknown model, ...); these are the rest.
 """
-import json
 import pickle
 import re
 import shutil
@@ -17,8 +16,8 @@ import shutil
 import numpy as np
 import pytest
 import soundfile
-from safetensors.torch import load_file, save_file
 
+from model_tampering import RunsCode, edit_card, rewrite_weights
 from robustness_support import blender
 from snippets import DEMO_CLIP, save_tiny_model, speech_like
 
@@ -32,29 +31,6 @@ def assert_one_sentence(label: str, message: str) -> None:
 
 
 # --- Files the cases use ---------------------------------------------------------------------
-
-def _edit_card(folder, change):
-    card = json.loads((folder / "card.json").read_text())
-    change(card)
-    (folder / "card.json").write_text(json.dumps(card))
-
-
-def _rewrite_weights(folder, change):
-    _edit_card(folder, lambda card: card.pop("weights_sha256"))
-    tensors = load_file(str(folder / "weights.safetensors"))
-    change(tensors)
-    save_file(tensors, str(folder / "weights.safetensors"))
-
-
-class _RunsCode:
-    def __init__(self, marker):
-        self.marker = marker
-
-    def __reduce__(self):
-        import os
-
-        return (os.system, (f"touch {self.marker}",))
-
 
 @pytest.fixture(scope="module")
 def models(tmp_path_factory):
@@ -75,12 +51,12 @@ def models(tmp_path_factory):
     found = {
         "tiny": tiny,
         "truncated": copy("truncated", lambda f: (f / weights).write_bytes((f / weights).read_bytes()[:3000])),
-        "nan_weights": copy("nan_weights", lambda f: _rewrite_weights(f, lambda t: t["face.out.bias"].fill_(float("nan")))),
-        "newer_format": copy("newer_format", lambda f: _edit_card(f, lambda c: c.update(format_version=7))),
-        "zero_spread": copy("zero_spread", lambda f: _edit_card(f, lambda c: c["face"]["norm"]["std"].__setitem__(0, 0.0))),
+        "nan_weights": copy("nan_weights", lambda f: rewrite_weights(f, lambda t: t["face.out.bias"].fill_(float("nan")))),
+        "newer_format": copy("newer_format", lambda f: edit_card(f, lambda c: c.update(format_version=7))),
+        "zero_spread": copy("zero_spread", lambda f: edit_card(f, lambda c: c["face"]["norm"]["std"].__setitem__(0, 0.0))),
         "damaged_card": copy("damaged_card", lambda f: (f / "card.json").write_text("{\"format\": ")),
-        "pickle_weights": copy("pickle_weights", lambda f: (_edit_card(f, lambda c: c.pop("weights_sha256")),
-                                                            (f / weights).write_bytes(pickle.dumps(_RunsCode(marker))))),
+        "pickle_weights": copy("pickle_weights", lambda f: (edit_card(f, lambda c: c.pop("weights_sha256")),
+                                                            (f / weights).write_bytes(pickle.dumps(RunsCode(marker))))),
         "other_layout": save_tiny_model(root / "other_layout",
                                         ChannelLayout("arkit", ("tongueOut", "cheekSquint_L", "noseSneer_R"))),
     }

@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 import soundfile
 import torch
-from safetensors.torch import load_file, save_file
 
 from engine import cli
 from engine.audio import SAMPLE_RATE, load_audio
@@ -28,6 +27,7 @@ from engine.errors import UserError
 from engine.pipeline import GenerationJob, GenerationRequest, run
 from engine.sampling import SampleSettings
 from engine.timing import frames_for_duration
+from model_tampering import RunsCode, edit_card, rewrite_weights
 
 from engine.channels import ChannelLayout
 from engine.model import TalkingHeadModel
@@ -201,30 +201,6 @@ def test_twenty_minutes_generate_in_one_run(capsys, tmp_path, model_folder):
 
 # --- Model files -------------------------------------------------------------------------------
 
-def _edit_card(folder, change):
-    path = folder / "card.json"
-    card = json.loads(path.read_text())
-    change(card)
-    path.write_text(json.dumps(card))
-
-
-def _rewrite_weights(folder, change):
-    _edit_card(folder, lambda card: card.pop("weights_sha256"))
-    tensors = load_file(str(folder / "weights.safetensors"))
-    change(tensors)
-    save_file(tensors, str(folder / "weights.safetensors"))
-
-
-class _RunsCode:
-    """Unpickling this runs a shell command that creates `marker`."""
-
-    def __init__(self, marker):
-        self.marker = marker
-
-    def __reduce__(self):
-        return (os.system, (f"touch {self.marker}",))
-
-
 def _wav2vec2_folder_with_a_crafted_pickle(folder, marker):
     """A folder that looks like a local wav2vec2 model whose weights are a code-running pickle."""
     folder.mkdir()
@@ -233,7 +209,7 @@ def _wav2vec2_folder_with_a_crafted_pickle(folder, marker):
               "conv_dim": [8, 8], "conv_stride": [5, 2], "conv_kernel": [10, 3],
               "num_conv_pos_embeddings": 16, "num_conv_pos_embedding_groups": 2}
     (folder / "config.json").write_text(json.dumps(config))
-    (folder / "pytorch_model.bin").write_bytes(pickle.dumps({"weight": _RunsCode(marker)}, protocol=2))
+    (folder / "pytorch_model.bin").write_bytes(pickle.dumps({"weight": RunsCode(marker)}, protocol=2))
     return folder
 
 
@@ -248,28 +224,28 @@ def _damage(folder, kind, marker):
     elif kind == "damaged_card":
         (folder / "card.json").write_text('{"format": "3diface-model", "format_version": 1, "lay')
     elif kind == "newer_format":
-        _edit_card(folder, lambda card: card.update(format_version=2))
+        edit_card(folder, lambda card: card.update(format_version=2))
     elif kind == "nan_weights":
-        _rewrite_weights(folder, lambda t: t["face.out.weight"].view(-1)[3:5].fill_(float("nan")))
+        rewrite_weights(folder, lambda t: t["face.out.weight"].view(-1)[3:5].fill_(float("nan")))
     elif kind == "inf_weights":
-        _rewrite_weights(folder, lambda t: t["head.out.bias"].fill_(float("inf")))
+        rewrite_weights(folder, lambda t: t["head.out.bias"].fill_(float("inf")))
     elif kind == "nan_normalisation":
-        _edit_card(folder, lambda card: card["face"]["norm"]["mean"].__setitem__(0, float("nan")))
+        edit_card(folder, lambda card: card["face"]["norm"]["mean"].__setitem__(0, float("nan")))
     elif kind == "zero_spread_normalisation":
-        _edit_card(folder, lambda card: card["face"]["norm"]["std"].__setitem__(1, 0.0))
+        edit_card(folder, lambda card: card["face"]["norm"]["std"].__setitem__(1, 0.0))
     elif kind == "no_styles":
-        _edit_card(folder, lambda card: card.update(styles=[], default_style=None))
+        edit_card(folder, lambda card: card.update(styles=[], default_style=None))
     elif kind == "unknown_default_style":
-        _edit_card(folder, lambda card: card.update(default_style="nobody"))
+        edit_card(folder, lambda card: card.update(default_style="nobody"))
     elif kind == "pickle_as_weights":
-        _edit_card(folder, lambda card: card.pop("weights_sha256"))
-        weights.write_bytes(pickle.dumps(_RunsCode(marker)))
+        edit_card(folder, lambda card: card.pop("weights_sha256"))
+        weights.write_bytes(pickle.dumps(RunsCode(marker)))
     elif kind == "pickle_named_by_card":
-        (folder / "weights.pt").write_bytes(pickle.dumps(_RunsCode(marker)))
-        _edit_card(folder, lambda card: (card.pop("weights_sha256"), card.update(weights="weights.pt")))
+        (folder / "weights.pt").write_bytes(pickle.dumps(RunsCode(marker)))
+        edit_card(folder, lambda card: (card.pop("weights_sha256"), card.update(weights="weights.pt")))
     elif kind == "pickle_in_wav2vec2_folder":
         w2v = _wav2vec2_folder_with_a_crafted_pickle(folder.parent / "w2v", marker)
-        _edit_card(folder, lambda card: card.update(encoder={"kind": "wav2vec2", "path": str(w2v), "out_dim": 64}))
+        edit_card(folder, lambda card: card.update(encoder={"kind": "wav2vec2", "path": str(w2v), "out_dim": 64}))
     return folder
 
 
