@@ -12,6 +12,11 @@ The operators drive a session: execute() drains it at once (background mode, scr
 batch command) and modal() advances it on a window timer; both go through the same methods.
 Nothing in the file changes before finish(), so a cancelled or failed run leaves the scene
 exactly as it was.
+A vertex-space model on a FLAME head (plan.drive, engine/flame_drive.py): the animator's FLAME
+keys become vertex constraints before the engine runs, every take is fitted back to the head's
+Exp keys and jaw afterwards (a step per frame, so it can be cancelled too), and the fit error
+goes into each take's metadata and report_lines(). finish() also gives the Pose corrective keys
+of a FLAME head (an official add-on head) drivers where they have none.
 """
 from __future__ import annotations
 
@@ -26,9 +31,13 @@ import numpy as np
 from . import models_registry, transcript_workflow, workflow
 from .bridge import action_compat
 from .bridge.binding import Binding, bind_character
+from .bridge.flame_rig import add_pose_drivers, read_basis
 from .bridge.read import read_constraints, scene_fps
 from .bridge.takes import TAKE_PROPERTY, activate_take, is_take, write_take
+from .engine.channels import ChannelLayout
 from .engine.errors import UserError
+from .engine.flame_drive import FlameDrive, drive_all
+from .engine.flame_fit import FlameFit
 from .engine.motion import Constraints
 
 GENERATE = "generate"
@@ -56,10 +65,16 @@ class Plan:
     edit_range: tuple[int, int] | None = None  # REGENERATE: the frames remade
     targets: tuple = ()  # what the binding drove when planned (binding_targets); checked before writing
     transcript: transcript_workflow.TranscriptPlan | None = None  # None: none given
+    drive: FlameDrive | None = None  # a vertex-space model on a FLAME head: constraints are FLAME's
 
     @property
     def n_frames(self) -> int:
         return self.clip_last - self.clip_first + 1
+
+    @property
+    def layout(self) -> ChannelLayout:
+        """The layout the character is bound with and the takes are written in."""
+        return self.drive.layout if self.drive is not None else self.model.layout
 
 
 @contextmanager
@@ -81,6 +96,10 @@ def make_plan(context: bpy.types.Context, mode: str, frame_range: tuple[int, int
     settings = workflow.settings_of(scene)
     model = workflow.chosen_model(scene)
     binding = workflow.character_binding(scene, model.layout, context.view_layer)
+    drive = None
+    if model.layout.kind == "vertex":
+        drive = FlameDrive(read_basis(binding), binding.layout)
+        drive.check_model(model.layout, binding.mesh_obj.name)
     fps = scene_fps(scene)
     placement = workflow.audio_placement(scene)
     samples = load_audio(placement.path)
@@ -102,7 +121,8 @@ def make_plan(context: bpy.types.Context, mode: str, frame_range: tuple[int, int
         model=model, fps=fps, clip_first=clip[0], clip_last=clip[1], targets=binding_targets(binding),
         samples=workflow.clip_samples(samples, SAMPLE_RATE, placement, clip[0], fps), audio=placement,
         takes=settings.takes, seed=settings.seed, guidance=settings.guidance, steps=settings.steps,
-        transcript=transcript_workflow.plan_transcript(scene, placement, samples, audio_span), **extra)
+        transcript=transcript_workflow.plan_transcript(scene, placement, samples, audio_span), drive=drive,
+        **extra)
 
 
 _running: GenerationSession | None = None
@@ -127,16 +147,20 @@ class GenerationSession:
         self.fraction = 0.0
         self.status = "Aligning the transcript" if plan.transcript is not None else "Loading the model"
         self.transcript: transcript_workflow.TranscriptOutcome | None = None
+        self.fits: list[FlameFit] | None = None  # plan.drive: the FLAME fit of each take
+        self._written: tuple[list[str], list[str]] = ([], [])  # take names, pose keys given drivers
         self._motions = None
         self._steps = self._run()
 
     def _run(self):
         plan = self.plan
         constraints = plan.constraints
+        if plan.drive is not None and constraints is not None:
+            constraints = plan.drive.vertex_constraints(constraints)
         if plan.transcript is not None:
             self.transcript = transcript_workflow.transcript_outcome(
                 plan.transcript, plan.model.layout.face, plan.fps, plan.clip_first, plan.n_frames,
-                plan.constraints, plan.edit_range)
+                constraints, plan.edit_range)
             constraints = self.transcript.constraints
             self.status = "Loading the model"
             yield
@@ -153,7 +177,19 @@ class GenerationSession:
             self.fraction = progress.fraction
             self.status = f"Step {progress.step} of {progress.total}"
             yield
-        self._motions = job.result
+        motions = job.result
+        if plan.drive is not None:
+            fitting = drive_all(plan.drive, motions, plan.constraints)
+            while True:
+                try:
+                    take, frame, frames = next(fitting)
+                except StopIteration as finished:
+                    motions, self.fits = finished.value
+                    break
+                self.fraction = (take * frames + frame + 1) / (len(motions) * frames)
+                self.status = f"Fitting FLAME: take {take + 1}, frame {frame + 1} of {frames}"
+                yield
+        self._motions = motions
 
     @property
     def done(self) -> bool:
@@ -175,7 +211,18 @@ class GenerationSession:
         """Write the finished takes; the first one becomes active. All or nothing."""
         if not self.done:
             raise RuntimeError("finish() before the engine is done")
-        return _write_takes(self.plan, self._motions, self.transcript)
+        written, driven = _write_takes(self.plan, self._motions, self.transcript, self.fits)
+        self._written = [action.name for action in written], driven
+        return written
+
+    def report_lines(self) -> list[tuple[str, str]]:
+        """(report level, sentence) after finish(): the FLAME fit of each take, drivers added."""
+        names, driven = self._written
+        lines = [('INFO', f"{name}: {fit.summary()}") for name, fit in zip(names, self.fits or ())]
+        if driven:
+            lines.append(('INFO', f"Added drivers to {len(driven)} pose-corrective keys of '{self.plan.mesh_name}' "
+                                  f"({driven[0]}..{driven[-1]}): jaw, neck and eye rotations now move them."))
+        return lines
 
     def close(self) -> None:
         """Stop the engine (if still running) and free the slot for the next run."""
@@ -199,17 +246,23 @@ def _resolve_binding(plan: Plan) -> tuple[bpy.types.Scene, Binding]:
     if abs(scene_fps(scene) - plan.fps) > 1e-9 * plan.fps:
         raise UserError("The scene's frame rate changed while generating; nothing was written, please run it again.")
     armature = bpy.data.objects.get(plan.armature_name) if plan.armature_name else None
-    binding = bind_character(mesh, plan.model.layout, armature)
+    binding = bind_character(mesh, plan.layout, armature)
     if binding_targets(binding) != plan.targets:
         raise UserError(f"The shape keys or bones of '{plan.mesh_name}' changed while generating; "
                         "nothing was written, please run it again.")
     return scene, binding
 
 
-def _metadata(plan: Plan, k: int, transcript: transcript_workflow.TranscriptOutcome | None) -> dict:
+def _metadata(plan: Plan, k: int, transcript: transcript_workflow.TranscriptOutcome | None,
+              fit: FlameFit | None) -> dict:
     info = {"mode": plan.mode, "seed": plan.seed + k, "guidance": plan.guidance, "steps": plan.steps,
-            "model": plan.model.id, "layout_kind": plan.model.layout.kind,
+            "model": plan.model.id, "layout_kind": plan.layout.kind,
             "audio": plan.audio.path, "audio_start_frame": float(plan.audio.start_frame)}
+    if fit is not None:  # a vertex-space model's take: how well the head reproduces its vertices
+        info.update(model_space=plan.model.layout.kind, flame_fit_frames=len(fit.rms_error))
+        if len(fit.rms_error):
+            info.update(flame_fit_rms_mm=float(1000 * fit.rms_error.mean()),
+                        flame_fit_worst_mm=float(1000 * fit.max_error.max()))
     if plan.edit_range is not None:
         info["range_start"], info["range_end"] = plan.edit_range
     if transcript is not None:
@@ -236,8 +289,9 @@ def _restore(assignments: list[tuple], *, fake_users: bool) -> None:
             action.use_fake_user = fake_user
 
 
-def _write_takes(plan: Plan, motions, transcript: transcript_workflow.TranscriptOutcome | None
-                 ) -> list[bpy.types.Action]:
+def _write_takes(plan: Plan, motions, transcript: transcript_workflow.TranscriptOutcome | None,
+                 fits: list[FlameFit] | None) -> tuple[list[bpy.types.Action], list[str]]:
+    """The takes written, and the pose-corrective keys given drivers (FLAME heads)."""
     scene, binding = _resolve_binding(plan)
     parent = None
     if plan.source_take is not None:
@@ -252,8 +306,8 @@ def _write_takes(plan: Plan, motions, transcript: transcript_workflow.Transcript
     try:
         for k, motion in enumerate(motions):
             name = f"{binding.mesh_obj.name} Take {first_serial + k}"
-            written.append(write_take(binding, motion, plan.clip_first, name, _metadata(plan, k, transcript),
-                                      parent=parent, scene=scene))
+            info = _metadata(plan, k, transcript, fits[k] if fits is not None else None)
+            written.append(write_take(binding, motion, plan.clip_first, name, info, parent=parent, scene=scene))
             # Every take replaces what was there before the run, not the take written just now.
             _restore(before, fake_users=False)
     except Exception:
@@ -266,4 +320,5 @@ def _write_takes(plan: Plan, motions, transcript: transcript_workflow.Transcript
     activate_take(binding, written[0])
     if transcript is not None:  # a run with a transcript replaces our markers, also by none
         transcript_workflow.replace_word_markers(scene, transcript.markers)
-    return written
+    driven = add_pose_drivers(binding.key, binding.armature_obj) if binding.has_jaw else []
+    return written, driven

@@ -4,7 +4,8 @@ Shared by the operators, the panels and the batch command, so all of them resolv
 character, the audio and the frame ranges by the same rules:
 
 - Character: Scene.threediface.character, else the active object when it is a mesh with shape
-  keys (or an active armature's first such child mesh).
+  keys (or an active armature's first such child mesh). A vertex-space model binds to a FLAME
+  head through the head's FLAME layout (bridge.binding.binding_layout).
 - Audio: a sound strip plays sample 0 of its file at scene frame
   `strip.frame_start + strip.sound_offset * fps` (bridge/audio_strip.py) and only on the frames
   the strip plays; a plain file starts at the scene's start frame (frame_start).
@@ -24,7 +25,7 @@ import numpy as np
 
 from . import models_registry
 from .bridge import audio_strip
-from .bridge.binding import Binding, bind_character
+from .bridge.binding import Binding, bind_character, binding_layout
 from .bridge.takes import TAKE_PROPERTY, activate_take, active_take, is_take, take_metadata
 from .engine.channels import ChannelLayout
 from .engine.errors import UserError
@@ -65,8 +66,10 @@ def chosen_model(scene: bpy.types.Scene) -> models_registry.InstalledModel:
 
 def character_binding(scene: bpy.types.Scene, layout: ChannelLayout,
                       view_layer: bpy.types.ViewLayer | None = None) -> Binding:
-    """A fresh binding of `layout` to the character (bindings go stale on undo and file loads)."""
-    return bind_character(character_object(scene, view_layer), layout, settings_of(scene).armature)
+    """A fresh binding of `layout` to the character (bindings go stale on undo and file loads); a
+    vertex-space model's binds the FLAME head it drives through the fit (binding_layout)."""
+    mesh = character_object(scene, view_layer)
+    return bind_character(mesh, binding_layout(mesh, layout), settings_of(scene).armature)
 
 
 # --- Audio --------------------------------------------------------------------------------------

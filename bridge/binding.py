@@ -26,6 +26,11 @@ to shape keys, and are written as that bone's rotation in its own rotation mode.
 built by character/flame_head.py and by the official FLAME add-on (mesh FLAME-<gender>,
 Exp1..ExpK keys, parented to an armature with bones root, neck, jaw, left_eye, right_eye) bind
 this way with no settings; flame_head_mesh() finds the mesh when its armature is selected.
+A vertex-space model (layout kind "vertex") binds to a FLAME head through the head's own FLAME
+layout (binding_layout: Exp1..ExpK as far as the head has them, plus the jaw); generation fits
+its vertex motion to that layout (engine/flame_drive.py). The report of a FLAME binding says
+when Pose corrective keys follow no bone yet (an official add-on head): writing takes adds the
+drivers (bridge/flame_rig.py).
 
 A Binding holds live bpy references: make a new one per operation (undo and file loads
 invalidate them).
@@ -39,7 +44,8 @@ import bpy
 
 from ..engine.channels import ChannelLayout
 from ..engine.errors import UserError
-from ..engine.flame_layout import JAW_CHANNELS, expression_name, jaw_columns
+from ..engine.flame_layout import JAW_CHANNELS, MAX_EXPRESSIONS, expression_name, flame_layout, jaw_columns
+from .flame_rig import undriven_pose_keys
 
 NECK_BONE_NAMES: tuple[str, ...] = (
     "neck",  # FLAME add-on, 3DiFACE demo head, Rigify control rig
@@ -155,6 +161,21 @@ def flame_head_mesh(obj: bpy.types.Object | None) -> bpy.types.Object | None:
         if armature is not None and expression_name(0) in key.key_blocks and find_jaw_bone(armature) is not None:
             return mesh_obj
     return None
+
+
+def binding_layout(mesh_obj: bpy.types.Object | None, layout: ChannelLayout) -> ChannelLayout:
+    """The layout to bind a model's `layout` with on `mesh_obj` (module docstring)."""
+    if layout.kind != "vertex":
+        return layout
+    if mesh_obj is None or flame_head_mesh(mesh_obj) is not mesh_obj:
+        name = f"'{mesh_obj.name}'" if mesh_obj is not None else "The character"
+        raise UserError(f"{name} is not a FLAME head: a vertex-space model animates FLAME heads only "
+                        "(Exp shape keys and a jaw bone), e.g. one made with Add FLAME Head.")
+    names = mesh_obj.data.shape_keys.key_blocks
+    count = 0
+    while count < MAX_EXPRESSIONS and expression_name(count) in names:
+        count += 1
+    return flame_layout(count)
 
 
 @dataclass
@@ -284,6 +305,12 @@ def bind_character(
             if jaw_bone is not None:
                 jaw_mode = armature_obj.pose.bones[jaw_bone].rotation_mode
 
+    if jaw_bone is not None:
+        undriven = undriven_pose_keys(key, armature_obj)
+        if undriven:
+            notes.append(f"{len(undriven)} pose-corrective keys ({undriven[0]}, ...) follow no bone: writing a take "
+                         "adds drivers so that jaw, neck and eye rotations move them as in FLAME "
+                         "(keys you drive or animate yourself are left alone).")
     binding = Binding(mesh_obj, key, layout, face_targets, armature_obj, bone_name, rotation_mode, notes,
                       jaw_bone, jaw_mode)
     if not binding.mapped_face and not binding.drives_armature:

@@ -12,9 +12,8 @@ Names follow the official FLAME Blender add-on, so one binding serves its heads 
   one vertex group per bone holding FLAME's skinning weights, and an Armature modifier: Blender's
   linear blend skinning is FLAME's.
 - pose correctives: Pose{9(j-1) + 3a + b + 1} = (R_j - I)[a, b] for j = neck, jaw, left_eye,
-  right_eye (FLAME's pose feature), each a driver on the bone's local rotation read as a
-  quaternion. The expressions are polynomials Blender's simple-expression evaluator runs without
-  Python, so they update in the viewport, in background renders and with auto-run scripts off.
+  right_eye (FLAME's pose feature), each driven by its bone's local rotation
+  (bridge/flame_rig.py; they update in the viewport and in background renders without Python).
 Known difference to FLAME: bones stay where they were built, while FLAME regresses its joints
 again from the mesh with expression (and identity) applied; engine.flame.decode with
 joints_follow_expression=False reproduces this head exactly. Uses API present in 4.5 and 5.x.
@@ -28,6 +27,7 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
+from ..bridge.flame_rig import add_pose_drivers, pose_key_name
 from ..engine.flame import JOINT_NAMES, FlameModel, regressed_joints
 from ..engine.flame_layout import expression_name, shape_name
 
@@ -35,18 +35,6 @@ RIG_SUFFIX = "_Rig"
 SLIDER_RANGE = 10.0  # Blender's largest shape-key slider range
 FLAME_PROPERTY = "threediface_flame"  # on the mesh: where the head came from
 ROTATION_MODE = "AXIS_ANGLE"
-
-# (R - I)[a, b] of a unit quaternion (w, x, y, z), row-major: the pose-corrective drivers.
-_ROTATION_MINUS_IDENTITY = (
-    "-2*(y*y+z*z)", "2*(x*y-w*z)", "2*(x*z+w*y)",
-    "2*(x*y+w*z)", "-2*(x*x+z*z)", "2*(y*z-w*x)",
-    "2*(x*z-w*y)", "2*(y*z+w*x)", "-2*(x*x+y*y)",
-)
-
-
-def pose_key_name(index: int) -> str:
-    """The shape-key name of 0-based pose-corrective component `index`."""
-    return f"Pose{index + 1}"
 
 
 def head_name_for(path: str | Path) -> str:
@@ -117,22 +105,6 @@ def _add_shape_keys(obj, neutral: np.ndarray, named_dirs) -> None:
         block.value = 0.0
 
 
-def _add_pose_drivers(key: bpy.types.Key, rig: bpy.types.Object) -> None:
-    for j, bone_name in enumerate(JOINT_NAMES[1:]):
-        for entry, expression in enumerate(_ROTATION_MINUS_IDENTITY):
-            fcurve = key.key_blocks[pose_key_name(9 * j + entry)].driver_add("value")
-            driver = fcurve.driver
-            driver.type = "SCRIPTED"
-            for component in "wxyz":
-                variable = driver.variables.new()
-                variable.name, variable.type = component, "TRANSFORMS"
-                target = variable.targets[0]
-                target.id, target.bone_target = rig, bone_name
-                target.transform_type, target.rotation_mode = "ROT_" + component.upper(), "QUATERNION"
-                target.transform_space = "LOCAL_SPACE"  # the bone's own rotation (with constraints)
-            driver.expression = expression
-
-
 def build_flame_head(context_or_scene, model: FlameModel, *, n_expression: int = 100, n_shape: int = 300,
                      name: str = "FLAME-generic", location=(0.0, 0.0, 0.0), source: str = ""):
     """Build a FLAME head into the context's active collection (or a scene's master collection).
@@ -156,7 +128,7 @@ def build_flame_head(context_or_scene, model: FlameModel, *, n_expression: int =
                     + [(expression_name(i), model.expression_dirs[:, :, i]) for i in range(n_expression)]
                     + [(pose_key_name(i), model.pose_dirs[:, :, i]) for i in range(n_pose)])
     obj.data.shape_keys.name = name + "_Keys"
-    _add_pose_drivers(obj.data.shape_keys, rig)
+    add_pose_drivers(obj.data.shape_keys, rig)
     modifier = obj.modifiers.new("Armature", "ARMATURE")
     modifier.object = rig
     modifier.use_deform_preserve_volume = False  # plain LBS, as FLAME

@@ -32,7 +32,8 @@ from threediface.bridge import fcurve_io  # noqa: E402
 from threediface.bridge.binding import bind_character, flame_head_mesh  # noqa: E402
 from threediface.bridge.read import read_constraints, read_motion  # noqa: E402
 from threediface.bridge.takes import write_take  # noqa: E402
-from threediface.character.flame_head import build_flame_head, pose_key_name  # noqa: E402
+from threediface.bridge.flame_rig import add_pose_drivers, pose_key_name, undriven_pose_keys  # noqa: E402
+from threediface.character.flame_head import build_flame_head  # noqa: E402
 from threediface.engine.flame import JOINT_NAMES, decode, load_flame, regressed_joints  # noqa: E402
 from threediface.engine.flame_layout import flame_layout, split_face  # noqa: E402
 from threediface.engine.motion import Motion  # noqa: E402
@@ -186,29 +187,40 @@ def test_pose_correctives_are_driven_without_python_and_follow_keyed_animation(m
 # --- Binding -----------------------------------------------------------------------------------
 
 
-def official_style_head(n_expression=20):
-    """A head laid out as the official FLAME add-on makes it: FLAME-<gender> parented (no
-    modifier) to an armature with root/neck/jaw/eye bones in AXIS_ANGLE, Shape/Exp/Pose keys."""
+def official_style_head(model, n_expression=20):
+    """A head laid out as the official FLAME add-on makes it: mesh FLAME-male deformed by its
+    armature parent (no modifier) through one vertex group per bone, bones root/neck/jaw/eyes at
+    the joints pointing along the armature's +Z (as its Update Joint Locations places them), in
+    AXIS_ANGLE; keys Basis, Shape1..3, Exp1..K, Pose1..36; the correctives are not driven."""
     armature = bpy.data.objects.new("FLAME-male-armature", bpy.data.armatures.new("FLAME-male"))
     bpy.context.scene.collection.objects.link(armature)
     bpy.context.view_layer.objects.active = armature
+    joints = regressed_joints(model, model.v_template)
     bpy.ops.object.mode_set(mode="EDIT")
-    for name, parent, y in (("root", None, 0), ("neck", "root", 0.05), ("jaw", "neck", 0.1),
-                            ("left_eye", "neck", 0.15), ("right_eye", "neck", 0.15)):
+    for j, name in enumerate(JOINT_NAMES):
         bone = armature.data.edit_bones.new(name)
-        bone.head, bone.tail = (0, 0, y), (0, 0, y + 0.02)
-        bone.parent = armature.data.edit_bones[parent] if parent else None
+        bone.head, bone.tail = joints[j], joints[j] + [0.0, 0.0, 0.01]
+        bone.parent = armature.data.edit_bones[JOINT_NAMES[model.parents[j]]] if j else None
     bpy.ops.object.mode_set(mode="OBJECT")
     for bone in armature.pose.bones:
         bone.rotation_mode = "AXIS_ANGLE"
     mesh = bpy.data.meshes.new("FLAME-male")
-    mesh.from_pydata([(0, 0, 0), (0.1, 0, 0), (0, 0.1, 0)], [], [(0, 1, 2)])
+    mesh.from_pydata(model.v_template.tolist(), [], model.faces.tolist())
     obj = bpy.data.objects.new("FLAME-male", mesh)
     bpy.context.scene.collection.objects.link(obj)
-    obj.parent = armature
+    obj.parent, obj.parent_type = armature, "ARMATURE"
+    for j, name in enumerate(JOINT_NAMES):
+        group = obj.vertex_groups.new(name=name)
+        for index in np.flatnonzero(model.weights[:, j] > 0):
+            group.add([int(index)], float(model.weights[index, j]), "REPLACE")
     obj.shape_key_add(name="Basis")
-    for name in [f"Shape{i}" for i in range(1, 4)] + [f"Exp{i}" for i in range(1, n_expression + 1)] + [f"Pose{i}" for i in range(1, 37)]:
-        obj.shape_key_add(name=name)
+    dirs = ([(f"Shape{i + 1}", model.shape_dirs[:, :, i]) for i in range(3)]
+            + [(f"Exp{i + 1}", model.expression_dirs[:, :, i]) for i in range(n_expression)]
+            + [(f"Pose{i + 1}", model.pose_dirs[:, :, i]) for i in range(36)])
+    for name, direction in dirs:
+        block = obj.shape_key_add(name=name, from_mix=False)
+        block.data.foreach_set("co", (model.v_template + direction).astype(np.float32).ravel())
+        block.slider_min, block.slider_max, block.value = -10.0, 10.0, 0.0
     return obj, armature
 
 
@@ -225,7 +237,7 @@ def test_flame_heads_are_recognised_and_take_flame_motion(model, made_by):
     if made_by == "3diface":
         head, rig = build_flame_head(bpy.context, model, n_expression=10, n_shape=0)
     else:
-        head, rig = official_style_head()
+        head, rig = official_style_head(model)
     assert flame_head_mesh(rig) == head and flame_head_mesh(head) == head
     binding = bind_character(flame_head_mesh(rig), layout)
     assert binding.missing == [] and binding.jaw_bone == "jaw" and binding.neck_bone == "neck"
@@ -243,8 +255,8 @@ def test_flame_heads_are_recognised_and_take_flame_motion(model, made_by):
     assert abs(head.data.shape_keys.key_blocks["Exp1"].value - motion.face[4, 0]) < 1e-5  # negative values too
 
 
-def test_non_flame_characters_are_not_taken_for_flame_heads():
-    obj, armature = official_style_head()
+def test_non_flame_characters_are_not_taken_for_flame_heads(model):
+    obj, armature = official_style_head(model)
     obj.data.shape_keys.key_blocks["Exp1"].name = "jawOpen"
     assert flame_head_mesh(armature) is None and flame_head_mesh(None) is None
 
@@ -321,3 +333,185 @@ def test_a_flame_model_generates_and_regenerates_on_a_flame_head(model, tmp_path
         'pose.bones["jaw"].rotation_axis_angle', index=0)
     types_ = fcurve_io.key_field(jaw_curve, "type", np.int32)
     assert types_[49] == fcurve_io.KEY_TYPE_KEYFRAME and types_[48] == fcurve_io.KEY_TYPE_GENERATED
+
+
+# --- A vertex-space model on FLAME heads (through the fit) ---------------------------------------
+
+
+@pytest.fixture(scope="module")
+def vertex_model(model, tmp_path_factory):
+    """A tiny vertex-space model (the paper's representation) trained on FLAME-decoded clips of
+    the synthetic model's mesh, saved as an installable model folder."""
+    import torch
+    from threediface.engine.checkpoint import save_model
+    from threediface.engine.channels import ChannelLayout
+    from threediface.engine.flame_fit import JawExpressionBasis
+    from threediface.engine.model import TalkingHeadModel
+    from threediface.engine.training import Clip, TrainConfig, Trainer
+    from threediface.engine.vocaset import vertex_channel_names
+
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    layout = ChannelLayout("vertex", vertex_channel_names(model.n_vertices))
+    flame = flame_layout(4)
+    basis = JawExpressionBasis.from_flame(model, 4)
+    clips = []
+    for seed in range(2):
+        clip = flame_clip(flame, 3.0, seed)
+        displacements = basis.vertices(*split_face(flame, clip.face)) - basis.neutral
+        clips.append(Clip(clip.samples, displacements.reshape(len(clip.face), -1).astype(np.float32), clip.head, 0))
+    net = TalkingHeadModel.create(layout, ["a"], face_config={"ch": 16, "mults": [1, 2], "res_blocks": 1},
+                                  head_config={"ch": 8, "mults": [1, 2, 2], "res_blocks": 1})
+    folder = tmp_path_factory.mktemp("vertex_model")
+    for part, window in (("face", 30), ("head", 48)):
+        config = TrainConfig(part=part, steps=15, batch=8, window=window, lr=3e-3, augment=0.0, save_every=10_000)
+        Trainer(net, clips, clips, config, folder / "run", log=lambda line: None).run()
+    net.eval()
+    save_model(net, folder / "model")
+    return folder / "model", clips[0].samples
+
+
+@pytest.fixture
+def settings(vertex_model, tmp_path):
+    """The extension's scene settings registered in this Blender, pointing at the vertex model and
+    a 3 s clip at 24 fps (frames 1..72)."""
+    import soundfile
+    from threediface import properties
+
+    for cls in properties.classes:
+        bpy.utils.register_class(cls)
+    properties.attach()
+    folder, samples = vertex_model
+    audio = tmp_path / "line.wav"
+    soundfile.write(audio, samples, 16000, subtype="FLOAT")
+    scene = bpy.context.scene
+    scene.render.fps, scene.frame_start, scene.frame_end = 24, 1, 72
+    s = scene.threediface
+    s.audio_source, s.audio_file, s.model_id = "FILE", str(audio), str(folder)
+    s.takes, s.steps, s.seed, s.guidance = 1, 4, 1, 1.0
+    yield s
+    properties.detach()
+    for cls in reversed(properties.classes):
+        bpy.utils.unregister_class(cls)
+
+
+def run_session(mode, frame_range=None):
+    from threediface import generation
+
+    session = generation.start_session(generation.make_plan(bpy.context, mode, frame_range))
+    try:
+        session.advance()
+        takes = session.finish()
+        return session, takes
+    finally:
+        session.close()
+
+
+def head_only_vertices(head, rig, frame):
+    """The mesh at `frame` with the neck at rest: what the face model's displacements describe."""
+    bpy.context.scene.frame_set(frame)
+    neck = rig.pose.bones["neck"]
+    neck.rotation_axis_angle = (0.0, 0.0, 1.0, 0.0)  # the take's neck curve sets it again on the next frame_set
+    return evaluated_vertices(head)
+
+
+@pytest.mark.parametrize("made_by", ["3diface", "official"])
+def test_a_vertex_model_generates_on_a_flame_head_through_the_fit(model, settings, made_by):
+    from threediface import generation, models_registry
+    from threediface.bridge.takes import take_metadata
+    from threediface.engine.pipeline import GenerationJob, GenerationRequest, run
+    from threediface.engine.sampling import SampleSettings
+
+    head, rig = build_flame_head(bpy.context, model, n_expression=4, n_shape=0) if made_by == "3diface" \
+        else official_style_head(model, n_expression=4)
+    settings.character = head
+    binding = bind_character(head, flame_layout(4))
+    undriven = "follow no bone" in binding.report()
+    assert undriven == (made_by == "official")
+    plan = generation.make_plan(bpy.context, generation.GENERATE)
+    assert plan.layout == flame_layout(4) and plan.model.layout.kind == "vertex"
+    session, (take,) = run_session(generation.GENERATE)
+    info = take_metadata(take)
+    assert info["layout_kind"] == "flame" and info["model_space"] == "vertex" and info["flame_fit_frames"] == 72
+    lines = [text for _, text in session.report_lines()]
+    assert any("FLAME fit of 72 frames" in text for text in lines)
+    assert any("Added drivers to 36 pose-corrective keys" in text for text in lines) == (made_by == "official")
+
+    # The same job in the engine: the head, as Blender deforms it, reproduces the model's
+    # vertices up to exactly the fit error the take reports.
+    job = GenerationJob(models_registry.load(plan.model),
+                        GenerationRequest(plan.samples, plan.fps, plan.n_frames, SampleSettings(takes=1, seed=1, steps=4)))
+    vertices = run(job)[0].face.reshape(72, -1, 3)
+    rest = bpy.data.objects[head.name].data.vertices
+    neutral = np.array([v.co for v in rest], np.float64)
+    rms = [np.sqrt((np.linalg.norm(head_only_vertices(head, rig, f + 1) - neutral - vertices[f], axis=1) ** 2).mean())
+           for f in range(72)]
+    assert abs(1000 * np.mean(rms) - info["flame_fit_rms_mm"]) < 1e-3
+    assert info["flame_fit_rms_mm"] < 0.5 * 1000 * np.sqrt((vertices ** 2).sum(axis=2).mean())  # a real fit
+
+
+def test_regenerate_with_a_vertex_model_meets_exp_and_jaw_keys_exactly(model, settings):
+    from threediface import generation
+    from threediface.bridge.takes import take_metadata
+
+    head, rig = build_flame_head(bpy.context, model, n_expression=4, n_shape=0)
+    settings.character = head
+    _, (first_take,) = run_session(generation.GENERATE)
+    binding = bind_character(head, flame_layout(4))
+    first = read_motion(binding, 1, 72)
+
+    blocks = head.data.shape_keys.key_blocks
+    blocks["Exp1"].value = -3.0
+    blocks["Exp1"].keyframe_insert("value", frame=40)
+    set_rotation(rig, "jaw", [0.3, 0.0, 0.0])
+    rig.pose.bones["jaw"].keyframe_insert("rotation_axis_angle", frame=50)
+    settings.seed = 2
+    session, (second_take,) = run_session(generation.REGENERATE, (30, 60))
+    back = read_motion(binding, 1, 72)
+    jaw_cols = list(binding.jaw_columns)
+    outside = np.r_[0:29, 60:72]
+    assert np.array_equal(back.face[outside], first.face[outside]) and np.array_equal(back.head[outside], first.head[outside])
+    assert back.face[39, 0] == np.float32(-3.0) and np.abs(back.face[49, jaw_cols] - [0.3, 0, 0]).max() < 1e-6
+    # The keyed frames keep the face the animator saw when keying: the other channels as they were.
+    assert np.array_equal(back.face[39, 1:], first.face[39, 1:]) and np.array_equal(back.face[49, :4], first.face[49, :4])
+    assert np.abs(back.face[30:60] - first.face[30:60]).max() > 1e-3  # the range really was regenerated
+    info = take_metadata(second_take)
+    assert info["flame_fit_frames"] == 31 - 2 and info["parent"] == first_take.name
+    assert any("FLAME fit of 29 frames" in text for _, text in session.report_lines())
+
+
+def test_official_heads_get_pose_drivers_only_where_none_exist(model):
+    head, rig = official_style_head(model, n_expression=4)
+    key = head.data.shape_keys
+    own = key.key_blocks["Pose5"].driver_add("value").driver  # the user's own driver
+    own.expression = "0.25"
+    key.key_blocks["Pose7"].value = 0.1
+    key.key_blocks["Pose7"].keyframe_insert("value", frame=1)  # and an animated key
+    assert undriven_pose_keys(key, rig) == [f"Pose{i}" for i in range(1, 37) if i not in (5, 7)]
+    added = add_pose_drivers(key, rig)
+    assert len(added) == 34 and "Pose5" not in added and "Pose7" not in added
+    assert key.animation_data.drivers.find('key_blocks["Pose5"].value').driver.expression == "0.25"
+    assert key.animation_data.drivers.find('key_blocks["Pose7"].value') is None
+    assert undriven_pose_keys(key, rig) == [] and add_pose_drivers(key, rig) == []  # a second run adds none
+
+    set_rotation(rig, "jaw", [0.35, 0.0, 0.0])
+    set_rotation(rig, "neck", [0.0, 0.2, 0.0])
+    bpy.context.view_layer.update()
+    blocks = key.key_blocks
+    assert abs(blocks[pose_key_name(9 + 4)].value - (np.cos(0.35) - 1)) < 1e-6  # jaw (R - I)[1, 1]
+    assert abs(blocks[pose_key_name(2)].value - np.sin(0.2)) < 1e-6  # neck (R - I)[0, 2]
+    # The whole head: skinning about the jaw bone's own frame (+Z-pointing bones), the
+    # correctives on its local rotation, exactly as the fit's basis of this head says.
+    from threediface.bridge.flame_rig import read_basis
+
+    key.animation_data.action = None  # the neck out of it (the basis is the face's): Pose7's keys,
+    for name in [pose_key_name(i) for i in range(9)]:  # the user's Pose5 driver, the neck's drivers
+        blocks[name].driver_remove("value")
+        blocks[name].value = 0.0
+    set_rotation(rig, "neck", [0.0, 0.0, 0.0])
+    bpy.context.view_layer.update()
+    basis = read_basis(bind_character(head, flame_layout(4)))
+    assert np.allclose(basis.jaw_frame @ [0, 1, 0], [0, 0, 1], atol=1e-6)  # the bone points along +Z
+    expected = basis.vertices(np.zeros((1, 4)), [[0.35, 0.0, 0.0]])[0]
+    assert np.abs(evaluated_vertices(head) - expected).max() < 2e-6
+    assert np.abs(expected - model.v_template).max() > 5e-3  # the jaw really moved the mesh
