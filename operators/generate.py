@@ -33,6 +33,8 @@ class _GenerationOperator(FrameRangeMixin, ModalSessionMixin):
             return {'CANCELLED'}
         self.report({'INFO'}, f"Made {len(takes)} take{'s' if len(takes) > 1 else ''}: "
                               + ", ".join(take.name for take in takes))
+        for level, text in session.report_lines():  # a vertex-space model's FLAME fit error, drivers added
+            self.report({level}, text)
         if session.transcript is not None:  # last, so the status bar shows whether it was used
             for level, text in transcript_workflow.report_lines(session.transcript.metadata()):
                 self.report({level}, text)

@@ -450,13 +450,25 @@ def test_a_vertex_model_generates_on_a_flame_head_through_the_fit(model, setting
     assert info["flame_fit_rms_mm"] < 0.5 * 1000 * np.sqrt((vertices ** 2).sum(axis=2).mean())  # a real fit
 
 
-def test_regenerate_with_a_vertex_model_meets_exp_and_jaw_keys_exactly(model, settings):
-    from threediface import generation
+@pytest.fixture
+def generate_operators(settings):
+    from threediface.operators.generate import THREEDIFACE_OT_generate, THREEDIFACE_OT_regenerate_range
+
+    classes = (THREEDIFACE_OT_generate, THREEDIFACE_OT_regenerate_range)
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    yield bpy.ops.threediface
+    for cls in classes:
+        bpy.utils.unregister_class(cls)
+
+
+def test_regenerate_with_a_vertex_model_meets_exp_and_jaw_keys_exactly(model, settings, generate_operators, capfd):
     from threediface.bridge.takes import take_metadata
 
     head, rig = build_flame_head(bpy.context, model, n_expression=4, n_shape=0)
     settings.character = head
-    _, (first_take,) = run_session(generation.GENERATE)
+    assert generate_operators.generate() == {"FINISHED"}
+    first_take = head.data.shape_keys.animation_data.action
     binding = bind_character(head, flame_layout(4))
     first = read_motion(binding, 1, 72)
 
@@ -466,7 +478,10 @@ def test_regenerate_with_a_vertex_model_meets_exp_and_jaw_keys_exactly(model, se
     set_rotation(rig, "jaw", [0.3, 0.0, 0.0])
     rig.pose.bones["jaw"].keyframe_insert("rotation_axis_angle", frame=50)
     settings.seed = 2
-    session, (second_take,) = run_session(generation.REGENERATE, (30, 60))
+    capfd.readouterr()
+    assert generate_operators.regenerate_range(range_start=30, range_end=60) == {"FINISHED"}
+    reported = capfd.readouterr().out
+    second_take = head.data.shape_keys.animation_data.action
     back = read_motion(binding, 1, 72)
     jaw_cols = list(binding.jaw_columns)
     outside = np.r_[0:29, 60:72]
@@ -477,7 +492,7 @@ def test_regenerate_with_a_vertex_model_meets_exp_and_jaw_keys_exactly(model, se
     assert np.abs(back.face[30:60] - first.face[30:60]).max() > 1e-3  # the range really was regenerated
     info = take_metadata(second_take)
     assert info["flame_fit_frames"] == 31 - 2 and info["parent"] == first_take.name
-    assert any("FLAME fit of 29 frames" in text for _, text in session.report_lines())
+    assert "FLAME fit of 29 frames: RMS vertex error" in reported  # the operator's report
 
 
 def test_official_heads_get_pose_drivers_only_where_none_exist(model):
