@@ -349,6 +349,8 @@ def real_speech_quality(model_dir: Path, list_file: Path, takes: int = 5, steps:
         # The dictionary spells every schwa AH, so real speech's "open vowels" include them.
         results[name]["open_vowel_share_without_AH"] = float(np.nanmean(
             [metrics.open_vowel_share(aperture(f), u.phones, OPEN_VOWELS - {"AH"}) for u, f in zip(repeated, faces)]))
+    per_clip = {u.path.stem: {name: lip_sync_scores(aperture, [u] * takes, faces[k * takes:(k + 1) * takes])
+                              for name, faces in predictions.items()} for k, u in enumerate(clips)}
     labels = [p[0] for u in clips for p in u.phones]
     log(f"  real speech scored in {time.perf_counter() - started:.0f} s")
     return {"reference": REAL_REFERENCE, "target": "tools.corpus.utterance.animate on the aligned phones, style of "
@@ -357,7 +359,7 @@ def real_speech_quality(model_dir: Path, list_file: Path, takes: int = 5, steps:
             "counts": {"bilabials": sum(label in BILABIALS for label in labels),
                        "open_vowels": sum(label in OPEN_VOWELS for label in labels),
                        "open_vowels_without_AH": sum(label in OPEN_VOWELS - {"AH"} for label in labels)},
-            "results": results,
+            "results": results, "per_clip": per_clip,
             "missed_bilabials": {name: missed_bilabials(aperture, recordings, predictions[name], takes)
                                  for name in ("model_s1.0", "model_s1.0_transcript")}}
 
