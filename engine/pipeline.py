@@ -4,9 +4,10 @@ This is the engine's one entry point for generation and regeneration:
   prepared audio + scene fps + frame count + constraints (scene grid) + settings
   -> K Motions on the scene grid, with every known value reproduced bit-exactly.
 
-Work is local: only the frames that are not fully known, plus the receptive field of the
-networks on each side, are encoded and denoised, so regenerating two seconds costs about the
-same in a ten-second clip as in a ten-minute one.
+Work is local: only the frames that are not fully known, plus each network's context on each
+side (the face network's receptive field, the head network's HEAD_CONTEXT_FRAMES), are encoded
+and denoised, so regenerating two seconds costs about the same in a ten-second clip as in a
+ten-minute one.
 """
 from __future__ import annotations
 
@@ -20,11 +21,19 @@ from .errors import UserError
 from .model import TalkingHeadModel
 from .motion import Constraints, Motion
 from .seams import blend_seams
-from .sampling import Inpainting, Progress, SampleSettings, sample_motion
+from .sampling import Inpainting, Noise, Progress, SampleSettings, sample_motion
 from .timing import MODEL_FPS, constraints_to_grid, impose, resample_frames
 
 MAX_STEPS = 1000
 MAX_TAKES = 16
+# Known head frames the head network sees on each side of a regenerated range (model frames, 3 s).
+# Its receptive field is wider (202 frames for the default model), which made the work grow with
+# the clip up to 14 s; context beyond 90 frames moved the range by at most 4.9e-4 rad (0.03 deg)
+# against the whole field with the same noise (12 ranges x seeds; 60 frames: 1.2e-3, 120: 8e-5).
+# tools/bench measures it for any model (regeneration.head_context_error);
+# tests/engine/test_head_context.py holds the shipped model to the tolerance.
+HEAD_CONTEXT_FRAMES = 90
+HEAD_CONTEXT_TOLERANCE_RAD = 1e-3
 
 
 @dataclass
@@ -70,12 +79,20 @@ def validate(model: TalkingHeadModel, request: GenerationRequest) -> None:
 
 
 class GenerationJob:
-    """Iterate it for Progress; afterwards `result` holds K Motions on the scene grid."""
+    """Iterate it for Progress; afterwards `result` holds K Motions on the scene grid.
 
-    def __init__(self, model: TalkingHeadModel, request: GenerationRequest):
+    `head_context`: the known frames the head network sees on each side of what it generates;
+    by default HEAD_CONTEXT_FRAMES, or its receptive field when that is smaller. `noise` replaces
+    the settings' seeded noise. Both serve measurements that compare windows with the same noise.
+    """
+
+    def __init__(self, model: TalkingHeadModel, request: GenerationRequest,
+                 head_context: int | None = None, noise: Noise | None = None):
         validate(model, request)
         self.model = model
         self.request = request
+        self.head_context = head_context
+        self.noise = noise
         self.result: list[Motion] | None = None
 
     def __iter__(self):
@@ -104,15 +121,17 @@ class GenerationJob:
         face = np.zeros((k, n_model, n_face), np.float32)
         head = np.zeros((k, n_model, 3), np.float32)
         rf_face, rf_head = model.receptive_fields()
-        face_win = _window(~c.face_mask.all(axis=1), rf_face)
-        head_win = _window(~c.head_mask, rf_head) if model.head is not None else None
+        head_context = min(rf_head, HEAD_CONTEXT_FRAMES) if self.head_context is None else self.head_context
+        face_win = context_window(~c.face_mask.all(axis=1), rf_face, model.face.factor)
+        head_win = context_window(~c.head_mask, head_context, model.head.factor) if model.head is not None else None
         wins = [w for w in (face_win, head_win) if w is not None]
         if wins:
             lo, hi = min(w[0] for w in wins), max(w[1] for w in wins)
             feats = encode_window(model, req.samples, n_model, lo, hi)
             x, y = yield from sample_motion(
                 model, _part(feats, lo, face_win, c.face_values, c.face_mask, model.face_norm),
-                _part(feats, lo, head_win, c.head_values, c.head_mask[:, None], model.head_norm), req.settings)
+                _part(feats, lo, head_win, c.head_values, c.head_mask[:, None], model.head_norm), req.settings,
+                noise=self.noise)
             if x is not None:
                 face[:, face_win[0]:face_win[1]] = model.face_norm.decode(x).numpy()
             if y is not None:
@@ -134,12 +153,18 @@ class GenerationJob:
         return takes
 
 
-def _window(unknown: np.ndarray, context: int) -> tuple[int, int] | None:
-    """The frames to denoise: every unknown frame plus the receptive field around them."""
+def context_window(unknown: np.ndarray, context: int, grid: int) -> tuple[int, int] | None:
+    """The frames to denoise: every unknown frame plus `context` frames around them.
+
+    The start is rounded down to a multiple of the network's down-sampling factor `grid`, so the
+    window's frames fall on the same down-sampled positions as in a pass over the whole clip:
+    the result then does not depend on where the window happens to start.
+    """
     idx = np.nonzero(unknown)[0]
     if idx.size == 0:
         return None
-    return max(0, int(idx[0]) - context), min(unknown.shape[0], int(idx[-1]) + 1 + context)
+    lo = max(0, int(idx[0]) - context)
+    return lo - lo % grid, min(unknown.shape[0], int(idx[-1]) + 1 + context)
 
 
 def _part(feats: torch.Tensor, feats_lo: int, win, values: np.ndarray, mask: np.ndarray, norm) -> Inpainting | None:

@@ -74,54 +74,57 @@ def _guided(net, x, t, audio, style, scale: float, batched: bool = True) -> torc
     return uncond + scale * (cond - uncond)
 
 
-def _generators(seed: int, takes: int) -> list[torch.Generator]:
-    # One generator per take: take k with seed s is the same whatever the number of takes.
-    return [torch.Generator().manual_seed(int(seed) + k) for k in range(takes)]
+class Noise:
+    """The sampler's Gaussian noise, one generator per take: take k with seed s is the same
+    whatever the number of takes. `part` ("face" or "head") says which window a draw is for, so
+    a measurement can hand both runs of a comparison the same noise frame by frame."""
 
+    def __init__(self, seed: int, takes: int):
+        self.generators = [torch.Generator().manual_seed(int(seed) + k) for k in range(takes)]
 
-def _randn(gens: list[torch.Generator], shape: tuple[int, ...]) -> torch.Tensor:
-    return torch.stack([torch.randn(shape, generator=g) for g in gens])
+    def __call__(self, part: str, shape: tuple[int, ...]) -> torch.Tensor:
+        return torch.stack([torch.randn(shape, generator=g) for g in self.generators])
 
 
 def sample_motion(model: TalkingHeadModel, face: Inpainting | None, head: Inpainting | None,
-                  settings: SampleSettings, schedule: Schedule | None = None):
+                  settings: SampleSettings, schedule: Schedule | None = None, noise: Noise | None = None):
     """Yield Progress per step; return (face (K, T, F) or None, head (K, T', 3) or None), normalised.
 
     Face and head may cover different windows: each network only denoises the frames it must
-    generate plus its own receptive field.
+    generate plus its context. `noise` defaults to Noise(settings.seed, settings.takes).
     """
     schedule = schedule or Schedule.cosine()
     steps = schedule.timesteps(settings.steps)
     eta = settings.eta if settings.eta is not None else (1.0 if settings.steps is None else 0.5)
     k = settings.takes
-    gens = _generators(settings.seed, k)
+    noise = noise if noise is not None else Noise(settings.seed, k)
     style = model.style_vector(settings.style, k)
-    x = _randn(gens, tuple(face.known.shape)) if face is not None else None
-    y = _randn(gens, tuple(head.known.shape)) if head is not None else None
+    x = noise("face", tuple(face.known.shape)) if face is not None else None
+    y = noise("head", tuple(head.known.shape)) if head is not None else None
     total = len(steps)
     for i, t in enumerate(steps):
         t_prev = steps[i + 1] if i + 1 < total else -1
         tt = torch.full((k,), t, dtype=torch.long)
         if x is not None:
-            x = _face_step(model, face, x, tt, t, t_prev, eta, style, settings, schedule, gens)
+            x = _face_step(model, face, x, tt, t, t_prev, eta, style, settings, schedule, noise)
         if y is not None:
-            y = _head_step(model, head, y, tt, t, t_prev, eta, settings, schedule, gens)
+            y = _head_step(model, head, y, tt, t, t_prev, eta, settings, schedule, noise)
         yield Progress(i + 1, total)
     return x, y
 
 
-def _face_step(model, p: Inpainting, x, tt, t, t_prev, eta, style, settings, schedule, gens):
+def _face_step(model, p: Inpainting, x, tt, t, t_prev, eta, style, settings, schedule, noise):
     """Known entries enter x_t through the forward process and replace the x0 prediction."""
     known, mask = p.known.unsqueeze(0), p.mask.unsqueeze(0)
     audio = p.features.unsqueeze(0).expand(x.shape[0], -1, -1)
     if bool(p.mask.any()):
-        x = torch.where(mask, schedule.q_sample(known.expand_as(x), tt, _randn(gens, tuple(x.shape[1:]))), x)
+        x = torch.where(mask, schedule.q_sample(known.expand_as(x), tt, noise("face", tuple(x.shape[1:]))), x)
     x0 = torch.where(mask, known, _guided(model.face, x, tt, audio, style, settings.guidance,
                                           settings.batched_guidance))
-    return schedule.step(x, x0, t, t_prev, eta, lambda: _randn(gens, tuple(x.shape[1:])))
+    return schedule.step(x, x0, t, t_prev, eta, lambda: noise("face", tuple(x.shape[1:])))
 
 
-def _head_step(model, p: Inpainting, y, tt, t, t_prev, eta, settings, schedule, gens):
+def _head_step(model, p: Inpainting, y, tt, t, t_prev, eta, settings, schedule, noise):
     """SGDiff (Algorithm 2): known frames enter clean with flag 1 and replace the x0 prediction."""
     known, mask = p.known.unsqueeze(0), p.mask.unsqueeze(0)
     audio = p.features.unsqueeze(0).expand(y.shape[0], -1, -1)
@@ -129,4 +132,4 @@ def _head_step(model, p: Inpainting, y, tt, t, t_prev, eta, settings, schedule, 
     y = torch.where(mask, known, y)
     y0 = torch.where(mask, known, _guided(model.head, torch.cat([y, flag], dim=2), tt, audio, None,
                                           settings.head_guidance, settings.batched_guidance))
-    return schedule.step(y, y0, t, t_prev, eta, lambda: _randn(gens, tuple(y.shape[1:])))
+    return schedule.step(y, y0, t, t_prev, eta, lambda: noise("head", tuple(y.shape[1:])))

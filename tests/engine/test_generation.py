@@ -4,9 +4,11 @@ import pytest
 import torch
 
 from engine.errors import UserError
+from engine.model import TalkingHeadModel
 from engine.motion import Constraints
-from engine.pipeline import GenerationJob, GenerationRequest, run
+from engine.pipeline import HEAD_CONTEXT_FRAMES, GenerationJob, GenerationRequest, run
 from engine.sampling import SampleSettings
+from tools.bench.regeneration import RecordedNoise, ReplayedNoise, range_constraints
 
 
 def _request(n_frames, fps=30.0, seconds=None, constraints=None, **settings):
@@ -106,9 +108,15 @@ def test_constraints_of_the_wrong_shape_are_refused(make_model):
         GenerationJob(make_model(), _request(30, constraints=Constraints.empty(29, 3)))
 
 
-def test_regenerating_a_range_denoises_only_the_range_plus_receptive_field(make_model):
+def _expected_window(start, end, context, grid):
+    lo = start - context
+    return lo - lo % grid, end + context
+
+
+def test_regenerating_a_range_denoises_only_the_range_plus_context(make_model):
     model = _randomised(make_model())
     rf_face, rf_head = model.receptive_fields()
+    assert rf_head > HEAD_CONTEXT_FRAMES  # so the cap is exercised
     lengths = {}
 
     def record(name):
@@ -125,11 +133,37 @@ def test_regenerating_a_range_denoises_only_the_range_plus_receptive_field(make_
     c.face_mask[900:960] = False  # regenerate two seconds in the middle of a minute
     c.head_mask[900:960] = False
     takes = run(GenerationJob(model, _request(n, constraints=c, steps=3)))
-    assert lengths["face"] == 60 + 2 * rf_face
-    assert lengths["head"] == 60 + 2 * rf_head
+    lo, hi = _expected_window(900, 960, rf_face, model.face.factor)
+    assert lengths["face"] == hi - lo
+    lo, hi = _expected_window(900, 960, HEAD_CONTEXT_FRAMES, model.head.factor)
+    assert lengths["head"] == hi - lo
     outside = np.ones(n, bool)
     outside[900:960] = False
     assert np.array_equal(takes[0].face[outside], c.face_values[outside])
+    small = TalkingHeadModel.create(model.layout, ["a"], face_config={"ch": 16}, head_config={"ch": 8, "mults": [1, 2]})
+    small.head.register_forward_hook(record("head"))
+    rf_small = small.receptive_fields()[1]
+    assert rf_small < HEAD_CONTEXT_FRAMES
+    run(GenerationJob(small.eval(), _request(n, constraints=c, steps=2)))
+    lo, hi = _expected_window(900, 960, rf_small, small.head.factor)
+    assert lengths["head"] == hi - lo  # never more than the receptive field
+
+
+def test_a_window_on_the_networks_grid_gives_what_a_whole_clip_pass_gives(make_model):
+    """With its whole receptive field as context, the head window reproduces the range of a pass
+    over the whole clip with the same noise: the window starts on the down-sampling grid."""
+    model = _randomised(make_model())
+    rf_head = model.receptive_fields()[1]
+    n = 400
+    source = run(GenerationJob(model, _request(n, steps=3, seed=4)))[0]
+    for start in range(200, 200 + model.head.factor):  # every phase of the grid
+        c = range_constraints(source, start, start + 30)
+        whole_noise = RecordedNoise(7, 1)
+        whole = run(GenerationJob(model, _request(n, constraints=c, steps=3), head_context=n, noise=whole_noise))[0]
+        offset = _expected_window(start, start + 30, rf_head, model.head.factor)[0]
+        window = run(GenerationJob(model, _request(n, constraints=c, steps=3), head_context=rf_head,
+                                   noise=ReplayedNoise(whole_noise, {"head": offset})))[0]
+        assert np.allclose(window.head, whole.head, atol=1e-5), start
 
 
 def test_unbatched_guidance_gives_the_same_samples(make_model):

@@ -12,30 +12,20 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import torch
 
-from . import blender_io, engine_speed
+from . import blender_io, engine_speed, lip_sync, regeneration
+from .settings import card_sampler, default_settings
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def lip_sync_side_by_side(model, clips) -> dict:
-    from tools.quality import DemoHeadAperture, generate_faces, lip_sync_scores
-
-    aperture = DemoHeadAperture(model.layout.face)
-    out = {}
-    for name, settings_for in (("paper", lambda i: engine_speed.paper_settings(seed=i)),
-                               ("ours", lambda i: engine_speed.default_settings(model, seed=i))):
-        faces, _ = generate_faces(model, clips, settings_for)
-        out[name] = lip_sync_scores(aperture, clips, faces)
-    return out
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--model", type=Path, default=ROOT / "assets" / "models" / "default")
     p.add_argument("--corpus", type=Path, default=ROOT / "data" / "corpus")
-    p.add_argument("--quality-clips", type=int, default=12)
+    p.add_argument("--quality-clips", type=int, default=40, help="held-out clips for the lip-sync comparison")
     p.add_argument("--quick", action="store_true", help="short lengths only (a smoke run)")
     p.add_argument("--json", type=Path, default=ROOT / "out" / "bench.json")
     args = p.parse_args(argv)
@@ -51,21 +41,34 @@ def main(argv=None) -> int:
     torch.set_num_threads(threads)
     r: dict = {"threads": threads, "params": model.parameter_counts(), "thread_scaling_10s": scaling}
     r["full_generation"] = engine_speed.full_generation(model, clips, lengths)
-    r["lip_sync"] = lip_sync_side_by_side(model, clips[: 3 if args.quick else args.quality_clips])
-    r["regenerate_2s"] = {"in_10s_clip_s": engine_speed.regenerate_range(model, clips, 10),
-                          "in_60s_clip_s": engine_speed.regenerate_range(model, clips, 20 if args.quick else 60)}
-    r["regenerate_2s"]["ratio"] = r["regenerate_2s"]["in_60s_clip_s"] / r["regenerate_2s"]["in_10s_clip_s"]
-    flops = engine_speed.flops_per_second_of_motion(model, engine_speed.default_settings(model))
+    r["sampler"] = card_sampler(model)
+    r["lip_sync"] = lip_sync.side_by_side(model, clips[: 3 if args.quick else args.quality_clips])
+    r["regenerate_2s"] = regenerate_2s(model, clips, 20 if args.quick else 60)
+    flops = engine_speed.flops_per_second_of_motion(model, default_settings(model))
     peak = engine_speed.cpu_peak_flops(threads)
     ten = next(row["ours_s"] for row in r["full_generation"] if row["seconds_audio"] == 10)
     r["flops"] = {"per_generated_second": flops, "cpu_peak_flops_per_s": peak,
                   "achieved_flops_per_s": flops * 10 / ten, "fraction_of_peak": flops * 10 / ten / peak}
-    r["memory_10min"] = engine_speed.peak_memory_long_audio(args.model, 2.0 if args.quick else 10.0)
+    r["memory_10min"] = engine_speed.peak_memory_long_audio(model, args.model, 2.0 if args.quick else 10.0)
     r["blender"] = blender_io.measure(args.model)
     print_table(r)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(r, indent=2, default=float))
     return 0
+
+
+def regenerate_2s(model, clips, long_seconds: float) -> dict:
+    """2 s regenerated inside a 10 s and a long clip, and the error of the capped head context."""
+    takes = {}
+    for seconds in (10, long_seconds, 30):
+        audio = engine_speed.speech_of_length(clips, seconds)
+        takes[seconds] = (audio, engine_speed.generate(model, audio, default_settings(model, seed=5))[0])
+    out = regeneration.regenerate_side_by_side(model, takes[10], takes[long_seconds])
+    out["long_clip_seconds"] = long_seconds
+    if model.head is not None:
+        audio, source = takes[30]
+        out["head_context"] = regeneration.head_context_error(model, audio, source, [(250, 310), (421, 481), (607, 667)])
+    return out
 
 
 def print_table(r: dict) -> None:
@@ -76,11 +79,23 @@ def print_table(r: dict) -> None:
         paper = f"{row['paper_s']:.2f}" if "paper_s" in row else "-"
         ratio = f"{row['speedup']:.0f}x" if "speedup" in row else "-"
         print(f"{row['seconds_audio']:>5}s {paper:>20} {row['ours_s']:>8.3f} {ratio:>9}")
-    print(f"{'lip-sync (held-out)':<22}{'closure':>9}{'open':>7}{'DTW mm':>8}")
-    for name, q in r["lip_sync"].items():
-        print(f"{name:<22}{q['bilabial_closure_share']:>9.3f}{q['open_vowel_share']:>7.3f}{q['lip_dtw_mm']:>8.3f}")
+    q = r["lip_sync"]
+    print(f"sampler (model card): {r['sampler']}; lip-sync on {q['clips']} held-out clips, same seeds, "
+          f"paper {q['paper_s']:.0f} s, ours {q['ours_s']:.1f} s ({q['speedup']:.0f}x)")
+    print(f"{'':<26}{'closure':>9}{'open':>9}{'DTW mm':>9}")
+    for name in ("paper", "ours"):
+        print(f"{name:<26}" + "".join(f"{q[name][m]:>9.3f}" for m in lip_sync.METRICS))
+    print(f"{'ours / paper':<26}" + "".join(f"{q['ratio'][m]:>9.3f}" for m in lip_sync.METRICS))
+    print(f"{'paired s.e. (ours-paper)':<26}" + "".join(f"{q['paired_se'][m]:>9.3f}" for m in lip_sync.METRICS))
+    print(f"{'within 5 %':<26}" + "".join(f"{'yes' if q['within_5_percent'][m] else 'NO':>9}" for m in lip_sync.METRICS))
     g = r["regenerate_2s"]
-    print(f"regenerate 2 s: in 10 s clip {g['in_10s_clip_s']:.3f} s, in 60 s clip {g['in_60s_clip_s']:.3f} s, ratio {g['ratio']:.2f}")
+    print(f"regenerate 2 s: in 10 s clip {g['short_clip_s']:.3f} s, in {g['long_clip_seconds']} s clip "
+          f"{g['long_clip_s']:.3f} s, ratio {g['ratio']:.2f} (medians of {g['repeats']}, timed in turn)")
+    h = g.get("head_context")
+    if h:
+        print(f"head context {h['context_frames']} of {h['receptive_field_frames']} frames: largest change inside the "
+              f"range {h['head_max_rad']:.1e} rad ({np.degrees(h['head_max_rad']):.3f} deg; median {h['head_median_rad']:.1e}), "
+              f"face {h['face_max']:.1e}, over {h['cases']} ranges x seeds")
     f = r["flops"]
     print(f"FLOPs per generated second {f['per_generated_second'] / 1e9:.2f} G; achieved {f['achieved_flops_per_s'] / 1e9:.1f} "
           f"GFLOP/s of a measured {f['cpu_peak_flops_per_s'] / 1e9:.1f} GFLOP/s peak ({100 * f['fraction_of_peak']:.1f} %)")

@@ -1,4 +1,4 @@
-"""Engine timings: the paper's sampling procedure beside ours, local regeneration, memory, FLOPs.
+"""Engine timings: the paper's sampling procedure beside ours, threads, memory, FLOPs.
 
 Run through tools/bench/__main__.py; each function returns plain figures for the table.
 """
@@ -14,21 +14,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from engine.motion import Constraints
 from engine.pipeline import GenerationJob, GenerationRequest, run
 from engine.sampling import SampleSettings
 
+from .settings import card_sampler, default_settings, paper_settings
+
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def paper_settings(seed: int = 0) -> SampleSettings:
-    """The authors' procedure: 1000-step ancestral DDPM, guidance passes run separately."""
-    return SampleSettings(steps=None, eta=1.0, guidance=0.5, batched_guidance=False, seed=seed)
-
-
-def default_settings(model, seed: int = 0) -> SampleSettings:
-    sampler = model.card.get("sampler", {})
-    return SampleSettings(steps=sampler.get("steps", 20), guidance=0.5, seed=seed)
 
 
 def speech_of_length(clips, seconds: float) -> np.ndarray:
@@ -66,22 +57,10 @@ def full_generation(model, clips, lengths=(5, 10, 30, 60), paper_lengths=None) -
         ours = timed(lambda: generate(model, audio, default_settings(model)), 3)
         row = {"seconds_audio": seconds, "ours_s": ours}
         if paper_lengths is None or seconds in paper_lengths:
-            row["paper_s"] = timed(lambda: generate(model, audio, paper_settings()), 1)
+            row["paper_s"] = timed(lambda: generate(model, audio, paper_settings(model)), 1)
             row["speedup"] = row["paper_s"] / ours
         rows.append(row)
     return rows
-
-
-def regenerate_range(model, clips, clip_seconds: float, range_seconds: float = 2.0) -> float:
-    audio = speech_of_length(clips, clip_seconds)
-    source = generate(model, audio, default_settings(model))[0]
-    n = source.n_frames
-    a = n // 2
-    b = a + int(range_seconds * 30)
-    c = Constraints(source.face.copy(), np.ones_like(source.face, bool), source.head.copy(), np.ones(n, bool))
-    c.face_mask[a:b] = False
-    c.head_mask[a:b] = False
-    return timed(lambda: generate(model, audio, default_settings(model, seed=1), c), 3)
 
 
 def thread_scaling(model, clips) -> dict:
@@ -117,7 +96,7 @@ def cpu_peak_flops(threads: int) -> float:
     return 2 * 1024 ** 3 / t
 
 
-def peak_memory_long_audio(model_dir: Path, minutes: float = 10.0) -> dict:
+def peak_memory_long_audio(model, model_dir: Path, minutes: float = 10.0) -> dict:
     """Peak resident memory of a fresh process generating `minutes` of audio (face + head)."""
     code = f"""
 import json, resource, time, numpy as np, torch
@@ -131,7 +110,7 @@ rng = np.random.default_rng(0)
 n_s = int({minutes} * 60 * 16000)
 audio = (np.sin(np.arange(n_s) * 0.05) * (rng.random(n_s) > 0.5) * 0.2).astype(np.float32)
 t = time.perf_counter()
-takes = run(GenerationJob(m, GenerationRequest(audio, 30.0, int({minutes} * 60 * 30), SampleSettings(steps={model_steps(model_dir)}))))
+takes = run(GenerationJob(m, GenerationRequest(audio, 30.0, int({minutes} * 60 * 30), SampleSettings(**{card_sampler(model)!r}))))
 print(json.dumps({{"seconds": time.perf_counter() - t, "rss_before_mb": before / 1024,
                   "rss_peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                   "frames": takes[0].n_frames}}))
@@ -140,7 +119,3 @@ print(json.dumps({{"seconds": time.perf_counter() - t, "rss_before_mb": before /
                          env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
     return json.loads(out.stdout.strip().splitlines()[-1])
 
-
-def model_steps(model_dir: Path) -> int:
-    card = json.loads((Path(model_dir) / "card.json").read_text())
-    return card.get("sampler", {}).get("steps", 20)

@@ -1,0 +1,23 @@
+"""The two sampling procedures the bench compares, both at the model card's guidance scale."""
+from __future__ import annotations
+
+from engine.sampling import SampleSettings
+
+
+def card_sampler(model) -> dict:
+    """The model card's default sampler (steps, eta, guidance), the engine's defaults where it is silent."""
+    engine = SampleSettings()
+    card = model.card.get("sampler", {})
+    return {"steps": card.get("steps", engine.steps), "eta": card.get("eta", engine.eta),
+            "guidance": card.get("guidance", engine.guidance)}
+
+
+def default_settings(model, seed: int = 0) -> SampleSettings:
+    """Ours: what Generate uses with this model."""
+    return SampleSettings(seed=seed, **card_sampler(model))
+
+
+def paper_settings(model, seed: int = 0) -> SampleSettings:
+    """The authors' procedure: 1000-step ancestral DDPM, guidance passes run separately."""
+    return SampleSettings(steps=None, eta=1.0, guidance=card_sampler(model)["guidance"], batched_guidance=False,
+                          seed=seed)
