@@ -296,6 +296,18 @@ def missed_bilabials(aperture, recordings, faces, takes: int) -> list[dict]:
     return out
 
 
+def pooled_share(share, aperture, clips, faces, labels) -> float:
+    """A share over all phones of `labels` together (clips of many such phones weigh more), where
+    tools.quality averages per clip: share(aperture, phones, labels) is a shares function of engine.metrics."""
+    weighted, total = 0.0, 0
+    for u, face in zip(clips, faces):
+        n = sum(p[0] in labels for p in u.phones)
+        if n:
+            weighted += n * share(aperture(face), u.phones, labels)
+            total += n
+    return weighted / total if total else float("nan")
+
+
 def real_speech_quality(model_dir: Path, list_file: Path, takes: int = 5, steps: int | None = None,
                         eta: float | None = None, log=print) -> dict:
     """Lip sync on real recordings: loudness baseline, the model at s = 0.5 and 1.0, and at s = 1.0
@@ -341,14 +353,17 @@ def real_speech_quality(model_dir: Path, list_file: Path, takes: int = 5, steps:
                                          for u in repeated],
                    "model_s0.5": faces_at(0.5, False), "model_s1.0": faces_at(1.0, False),
                    "model_s1.0_transcript": faces_at(1.0, True)}
-    results = {"target": lip_sync_scores(aperture, clips, [u.face for u in clips])}
-    results["target"]["open_vowel_share_without_AH"] = float(np.nanmean(
-        [metrics.open_vowel_share(aperture(u.face), u.phones, OPEN_VOWELS - {"AH"}) for u in clips]))
-    for name, faces in predictions.items():
-        results[name] = lip_sync_scores(aperture, repeated, faces)
-        # The dictionary spells every schwa AH, so real speech's "open vowels" include them.
-        results[name]["open_vowel_share_without_AH"] = float(np.nanmean(
-            [metrics.open_vowel_share(aperture(f), u.phones, OPEN_VOWELS - {"AH"}) for u, f in zip(repeated, faces)]))
+    results = {}
+    for name, (rows, faces) in {"target": (clips, [u.face for u in clips]),
+                                **{n: (repeated, f) for n, f in predictions.items()}}.items():
+        results[name] = {
+            **lip_sync_scores(aperture, rows, faces),
+            # Real clips hold one to eight bilabials: pooled over all of them as well.
+            "bilabial_closure_share_pooled": pooled_share(metrics.bilabial_closure_share, aperture, rows, faces,
+                                                          BILABIALS),
+            # The dictionary spells every schwa AH, so real speech's "open vowels" include them.
+            "open_vowel_share_without_AH": float(np.nanmean(
+                [metrics.open_vowel_share(aperture(f), u.phones, OPEN_VOWELS - {"AH"}) for u, f in zip(rows, faces)]))}
     per_clip = {u.path.stem: {name: lip_sync_scores(aperture, [u] * takes, faces[k * takes:(k + 1) * takes])
                               for name, faces in predictions.items()} for k, u in enumerate(clips)}
     labels = [p[0] for u in clips for p in u.phones]
@@ -374,10 +389,11 @@ def print_real_speech_table(r: dict) -> None:
     c = r["counts"]
     print(f"  {c['bilabials']} bilabials, {c['open_vowels']} open vowels ({c['open_vowels_without_AH']} without AH, "
           "which also spells every schwa)")
-    print(f"{'predictor':<24}{'closure share':>15}{'open share':>12}{'open w/o AH':>13}{'lip DTW mm':>12}")
+    print(f"{'predictor':<24}{'closure share':>15}{'pooled':>8}{'open share':>12}{'open w/o AH':>13}{'lip DTW mm':>12}")
     for name, s in r["results"].items():
-        print(f"{name:<24}{s['bilabial_closure_share']:>15.3f}{s['open_vowel_share']:>12.3f}"
-              f"{s['open_vowel_share_without_AH']:>13.3f}{s['lip_dtw_mm']:>12.3f}")
+        print(f"{name:<24}{s['bilabial_closure_share']:>15.3f}{s['bilabial_closure_share_pooled']:>8.3f}"
+              f"{s['open_vowel_share']:>12.3f}{s['open_vowel_share_without_AH']:>13.3f}{s['lip_dtw_mm']:>12.3f}")
+    print("  (shares are means over clips, as tools.quality computes them; 'pooled' counts every bilabial once)")
     for name, missed in r["missed_bilabials"].items():
         words = ", ".join(f"{m['word']}/{m['phone']} {m['closed_share']:.1f}" for m in missed) or "none"
         print(f"  bilabials left open by {name} (share of takes closed): {words}")

@@ -192,3 +192,19 @@ def test_real_speech_scoring_on_one_clip(spoken_clip):
     for row in r["results"].values():
         assert 0.0 <= row["open_vowel_share"] <= 1.0 and np.isfinite(row["lip_dtw_mm"])
     print_real_speech_table(r)
+
+
+def test_pooled_share_counts_every_bilabial_once():
+    from types import SimpleNamespace
+
+    from engine.metrics import bilabial_closure_share
+    from engine.phonemes import BILABIALS
+    from tools.transcript_quality import pooled_share
+
+    open_mouth = np.full(30, 10.0)
+    one = SimpleNamespace(phones=[("M", 0.1, 0.2)])
+    three = SimpleNamespace(phones=[("B", 0.1, 0.2), ("AA", 0.3, 0.4), ("P", 0.5, 0.6), ("M", 0.7, 0.8)])
+    closed_at_m = open_mouth.copy()
+    closed_at_m[3:6] = 0.0
+    # One clip closes its only bilabial, the other none of its three: 0.5 per clip, 1 / 4 pooled.
+    assert pooled_share(bilabial_closure_share, lambda a: a, [one, three], [closed_at_m, open_mouth], BILABIALS) == 0.25
