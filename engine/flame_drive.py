@@ -29,6 +29,8 @@ from .flame_fit import FlameFit, JawExpressionBasis, fit_frames
 from .flame_layout import expression_columns, join_face, split_face
 from .motion import Constraints, Motion
 
+_CHUNK = 256  # frames decoded at once: bounds the float64 vertices of a long clip
+
 
 @dataclass(frozen=True)
 class FlameDrive:
@@ -52,8 +54,11 @@ class FlameDrive:
     def displacements(self, face: np.ndarray) -> np.ndarray:
         """(T, F) FLAME face values -> (T, 3V) float32 displacements from the head's neutral."""
         expression, jaw = split_face(self.layout, face)
-        moved = self.basis.vertices(expression, jaw) - self.basis.neutral
-        return moved.reshape(len(face), -1).astype(np.float32)
+        out = np.empty((len(face), 3 * self.basis.n_vertices), np.float32)
+        for start in range(0, len(face), _CHUNK):  # float64 vertices of a few frames at a time
+            part = slice(start, start + _CHUNK)
+            out[part] = (self.basis.vertices(expression[part], jaw[part]) - self.basis.neutral).reshape(len(out[part]), -1)
+        return out
 
     def vertex_constraints(self, constraints: Constraints) -> Constraints:
         """FLAME-layout constraints of the head as the vertex model's (see the module docstring)."""

@@ -73,12 +73,16 @@ class JawExpressionBasis:
         expression = np.asarray(expression, np.float64).reshape(-1, self.n_expression)
         jaw = np.asarray(jaw, np.float64).reshape(-1, 3)
         n = len(expression)
-        expressed = self.neutral + (expression @ self.expression_dirs.reshape(-1, self.n_expression).T).reshape(n, -1, 3)
-        joints = self.jaw_joint + expression @ self.jaw_joint_dirs.T
         e = rodrigues(jaw) - np.eye(3)
-        posed = expressed + (e.reshape(n, 9) @ self.jaw_pose_dirs.reshape(-1, 9).T).reshape(n, -1, 3)
+        posed = expression @ self.expression_dirs.reshape(-1, self.n_expression).T
+        posed += e.reshape(n, 9) @ self.jaw_pose_dirs.reshape(-1, 9).T
+        posed = posed.reshape(n, -1, 3)
+        posed += self.neutral
+        idx = np.flatnonzero(self.jaw_weights)  # skinning moves only these
+        joints = self.jaw_joint + expression @ self.jaw_joint_dirs.T
         turn = self.jaw_frame @ e @ np.linalg.inv(self.jaw_frame)
-        return posed + self.jaw_weights[:, None] * np.einsum("tab,tvb->tva", turn, posed - joints[:, None])
+        posed[:, idx] += self.jaw_weights[idx, None] * ((posed[:, idx] - joints[:, None]) @ turn.transpose(0, 2, 1))
+        return posed
 
 
 @dataclass
