@@ -26,6 +26,7 @@ import dataclasses
 import json
 import sys
 import time
+import warnings
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -364,8 +365,10 @@ def real_speech_quality(model_dir: Path, list_file: Path, takes: int = 5, steps:
             # The dictionary spells every schwa AH, so real speech's "open vowels" include them.
             "open_vowel_share_without_AH": float(np.nanmean(
                 [metrics.open_vowel_share(aperture(f), u.phones, OPEN_VOWELS - {"AH"}) for u, f in zip(rows, faces)]))}
-    per_clip = {u.path.stem: {name: lip_sync_scores(aperture, [u] * takes, faces[k * takes:(k + 1) * takes])
-                              for name, faces in predictions.items()} for k, u in enumerate(clips)}
+    with warnings.catch_warnings():  # a clip without bilabials has no closure share (NaN), as it should
+        warnings.simplefilter("ignore", RuntimeWarning)
+        per_clip = {u.path.stem: {name: lip_sync_scores(aperture, [u] * takes, faces[k * takes:(k + 1) * takes])
+                                  for name, faces in predictions.items()} for k, u in enumerate(clips)}
     labels = [p[0] for u in clips for p in u.phones]
     log(f"  real speech scored in {time.perf_counter() - started:.0f} s")
     return {"reference": REAL_REFERENCE, "target": "tools.corpus.utterance.animate on the aligned phones, style of "
