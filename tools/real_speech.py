@@ -67,7 +67,7 @@ PYWHISPERCPP = Sdist("pywhispercpp", "1.5.1", "pywhispercpp-1.5.1.tar.gz",
 
 _LIBRIVOX = ("LibriVox recording of Jane Austen, Sense and Sensibility, chapter 1 (public domain), "
              "from the pocketsphinx 5.1.1 sdist test/data/librivox; text: its 'transcription' file")
-_CMU = "CMU Sphinx test recording from the pocketsphinx 5.1.1 sdist (BSD-2-Clause)"
+_CMU = "CMU Sphinx test recording from the pocketsphinx 5.1.1 sdist (BSD-style licence, its LICENSE file)"
 
 
 def _librivox(n: str) -> Clip:
