@@ -29,8 +29,8 @@ this way with no settings; flame_head_mesh() finds the mesh when its armature is
 A vertex-space model (layout kind "vertex") binds to a FLAME head through the head's own FLAME
 layout (binding_layout: Exp1..ExpK as far as the head has them, plus the jaw); generation fits
 its vertex motion to that layout (engine/flame_drive.py). The report of a FLAME binding says
-when Pose corrective keys follow no bone yet (an official add-on head): writing takes adds the
-drivers (bridge/flame_rig.py).
+when Pose corrective keys follow no bone yet (an official add-on head): Generate and Regenerate
+Range add the drivers when they write their takes (bridge/flame_rig.py).
 
 A Binding holds live bpy references: make a new one per operation (undo and file loads
 invalidate them).
@@ -308,8 +308,8 @@ def bind_character(
     if jaw_bone is not None:
         undriven = undriven_pose_keys(key, armature_obj)
         if undriven:
-            notes.append(f"{len(undriven)} pose-corrective keys ({undriven[0]}, ...) follow no bone: writing a take "
-                         "adds drivers so that jaw, neck and eye rotations move them as in FLAME "
+            notes.append(f"{len(undriven)} pose-corrective keys ({undriven[0]}, ...) follow no bone: Generate and "
+                         "Regenerate Range add drivers so that jaw, neck and eye rotations move them as in FLAME "
                          "(keys you drive or animate yourself are left alone).")
     binding = Binding(mesh_obj, key, layout, face_targets, armature_obj, bone_name, rotation_mode, notes,
                       jaw_bone, jaw_mode)

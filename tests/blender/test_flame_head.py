@@ -29,11 +29,13 @@ if "threediface.operators" not in sys.modules:
     sys.modules["threediface.operators"] = operators
 
 from threediface.bridge import fcurve_io  # noqa: E402
-from threediface.bridge.binding import bind_character, flame_head_mesh  # noqa: E402
+from threediface.bridge.binding import bind_character, binding_layout, flame_head_mesh  # noqa: E402
 from threediface.bridge.read import read_constraints, read_motion  # noqa: E402
 from threediface.bridge.takes import write_take  # noqa: E402
 from threediface.bridge.flame_rig import add_pose_drivers, pose_key_name, undriven_pose_keys  # noqa: E402
 from threediface.character.flame_head import build_flame_head  # noqa: E402
+from threediface.engine.channels import ChannelLayout  # noqa: E402
+from threediface.engine.errors import UserError  # noqa: E402
 from threediface.engine.flame import JOINT_NAMES, decode, load_flame, regressed_joints  # noqa: E402
 from threediface.engine.flame_layout import flame_layout, split_face  # noqa: E402
 from threediface.engine.motion import Motion  # noqa: E402
@@ -259,6 +261,12 @@ def test_non_flame_characters_are_not_taken_for_flame_heads(model):
     obj, armature = official_style_head(model)
     obj.data.shape_keys.key_blocks["Exp1"].name = "jawOpen"
     assert flame_head_mesh(armature) is None and flame_head_mesh(None) is None
+    vertex_layout = ChannelLayout("vertex", tuple(f"v{i}" for i in range(3 * model.n_vertices)))
+    with pytest.raises(UserError, match="'FLAME-male' is not a FLAME head: a vertex-space model animates FLAME heads"):
+        binding_layout(obj, vertex_layout)
+    obj.data.shape_keys.key_blocks["jawOpen"].name = "Exp1"
+    assert binding_layout(obj, vertex_layout) == flame_layout(20)  # as many Exp keys as the head has
+    assert binding_layout(obj, flame_layout(4)) == flame_layout(4)  # other layouts bind as they are
 
 
 # --- A FLAME-space model on a FLAME head ---------------------------------------------------------
@@ -344,7 +352,6 @@ def vertex_model(model, tmp_path_factory):
     the synthetic model's mesh, saved as an installable model folder."""
     import torch
     from threediface.engine.checkpoint import save_model
-    from threediface.engine.channels import ChannelLayout
     from threediface.engine.flame_fit import JawExpressionBasis
     from threediface.engine.model import TalkingHeadModel
     from threediface.engine.training import Clip, TrainConfig, Trainer
