@@ -140,6 +140,22 @@ def flat(q: dict) -> dict:
     return out
 
 
+def real_speech_table(model_dir: Path, manifest: Path, takes: int, steps: int) -> dict | None:
+    """The real-speech figures (printed), when `make real-speech` has fetched the recordings."""
+    from engine.alignment import pocketsphinx_available
+
+    if not manifest.is_file():
+        return None
+    if not pocketsphinx_available():
+        print("real speech: skipped, its reference timings need pocketsphinx (requirements/dev.txt)")
+        return None
+    from tools.transcript_quality import print_real_speech_table, real_speech_quality
+
+    real = real_speech_quality(model_dir, manifest, takes, steps)
+    print_real_speech_table(real)
+    return real
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--model", type=Path, default=ROOT / "assets" / "models" / "default")
@@ -160,11 +176,8 @@ def main(argv=None) -> int:
     q = evaluate(args.model, args.corpus, args.clips, args.div_clips, steps)
     print_table(q)
     figures = flat(q)
-    if args.real_speech.is_file():
-        from tools.transcript_quality import print_real_speech_table, real_speech_quality
-
-        real = real_speech_quality(args.model, args.real_speech, args.real_takes, steps)
-        print_real_speech_table(real)
+    real = real_speech_table(args.model, args.real_speech, args.real_takes, steps)
+    if real:
         figures["real_speech"] = {**real["results"], "details": real}
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(figures, indent=2))
