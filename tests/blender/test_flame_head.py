@@ -429,8 +429,10 @@ def test_a_vertex_model_generates_on_a_flame_head_through_the_fit(model, setting
     from threediface.engine.pipeline import GenerationJob, GenerationRequest, run
     from threediface.engine.sampling import SampleSettings
 
-    head, rig = build_flame_head(bpy.context, model, n_expression=4, n_shape=0) if made_by == "3diface" \
+    head, rig = build_flame_head(bpy.context, model, n_expression=4, n_shape=2) if made_by == "3diface" \
         else official_style_head(model, n_expression=4)
+    head.data.shape_keys.key_blocks["Shape1"].value = 1.5  # the displacements apply to this identity
+    neutral = evaluated_vertices(head)
     settings.character = head
     binding = bind_character(head, flame_layout(4))
     undriven = "follow no bone" in binding.report()
@@ -449,8 +451,6 @@ def test_a_vertex_model_generates_on_a_flame_head_through_the_fit(model, setting
     job = GenerationJob(models_registry.load(plan.model),
                         GenerationRequest(plan.samples, plan.fps, plan.n_frames, SampleSettings(takes=1, seed=1, steps=4)))
     vertices = run(job)[0].face.reshape(72, -1, 3)
-    rest = bpy.data.objects[head.name].data.vertices
-    neutral = np.array([v.co for v in rest], np.float64)
     rms = [np.sqrt((np.linalg.norm(head_only_vertices(head, rig, f + 1) - neutral - vertices[f], axis=1) ** 2).mean())
            for f in range(72)]
     assert abs(1000 * np.mean(rms) - info["flame_fit_rms_mm"]) < 1e-3
