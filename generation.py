@@ -20,8 +20,6 @@ of a FLAME head (an official add-on head) drivers where they have none.
 """
 from __future__ import annotations
 
-import math
-import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -39,6 +37,7 @@ from .engine.errors import UserError
 from .engine.flame_drive import FlameDrive, drive_all
 from .engine.flame_fit import FlameFit
 from .engine.motion import Constraints
+from .stepped_session import SteppedSession
 
 GENERATE = "generate"
 REGENERATE = "regenerate"
@@ -141,7 +140,7 @@ def start_session(plan: Plan) -> GenerationSession:
     return _running
 
 
-class GenerationSession:
+class GenerationSession(SteppedSession):
     def __init__(self, plan: Plan):
         self.plan = plan
         self.fraction = 0.0
@@ -194,18 +193,6 @@ class GenerationSession:
     @property
     def done(self) -> bool:
         return self._motions is not None
-
-    def advance(self, budget_s: float = math.inf) -> bool:
-        """Run engine steps for about `budget_s` seconds (at least one); True once all are done."""
-        deadline = time.perf_counter() + budget_s
-        while not self.done:
-            try:
-                next(self._steps)
-            except StopIteration:
-                break
-            if time.perf_counter() >= deadline:
-                break
-        return self.done
 
     def finish(self) -> list[bpy.types.Action]:
         """Write the finished takes; the first one becomes active. All or nothing."""

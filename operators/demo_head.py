@@ -2,6 +2,7 @@
 import bpy
 
 from ..character.demo_head import build_demo_head
+from .added_head import select_added_head
 
 
 class THREEDIFACE_OT_add_demo_head(bpy.types.Operator):
@@ -17,13 +18,7 @@ class THREEDIFACE_OT_add_demo_head(bpy.types.Operator):
 
     def execute(self, context):
         head, rig = build_demo_head(context, location=context.scene.cursor.location.copy())
-        for obj in context.selected_objects:
-            obj.select_set(False)
-        rig.select_set(True)
-        head.select_set(True)
-        context.view_layer.objects.active = head
-        self.report({'INFO'}, f"Added {head.name} rigged by {rig.name}")
-        return {'FINISHED'}
+        return select_added_head(self, context, head, rig)
 
 
 classes = (THREEDIFACE_OT_add_demo_head,)

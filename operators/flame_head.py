@@ -6,6 +6,7 @@ from ..character.flame_head import build_flame_head, head_name_for
 from ..engine.errors import UserError
 from ..engine.flame import load_flame
 from ..engine.flame_layout import MAX_EXPRESSIONS
+from .added_head import select_added_head
 
 
 class THREEDIFACE_OT_add_flame_head(bpy.types.Operator, ImportHelper):
@@ -37,13 +38,7 @@ class THREEDIFACE_OT_add_flame_head(bpy.types.Operator, ImportHelper):
         head, rig = build_flame_head(context, model, n_expression=self.expressions, n_shape=self.shapes,
                                      name=head_name_for(path), location=context.scene.cursor.location.copy(),
                                      source=path)
-        for obj in context.selected_objects:
-            obj.select_set(False)
-        rig.select_set(True)
-        head.select_set(True)
-        context.view_layer.objects.active = head
-        self.report({'INFO'}, f"Added {head.name} rigged by {rig.name}")
-        return {'FINISHED'}
+        return select_added_head(self, context, head, rig)
 
 
 classes = (THREEDIFACE_OT_add_flame_head,)

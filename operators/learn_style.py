@@ -15,11 +15,9 @@ Rename Model and Delete Model act on models in the user folder only (never the s
 from __future__ import annotations
 
 import json
-import math
 import os
 import re
 import shutil
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +27,7 @@ import numpy as np
 from .. import models_registry, workflow
 from ..bridge.read import face_curves, read_motion, scene_fps
 from ..engine.errors import UserError
+from ..stepped_session import SteppedSession
 from .modal_session import FrameRangeMixin, ModalSessionMixin
 
 MIN_SECONDS = 30.0  # issue 8 / paper Table 3: about 30 s is the least that gives a good style
@@ -169,7 +168,7 @@ def start_session(plan: LearnPlan) -> LearnSession:
     return _running
 
 
-class LearnSession:
+class LearnSession(SteppedSession):
     """advance() runs fine-tuning steps, finish() saves the model, close() frees the slot."""
 
     def __init__(self, plan: LearnPlan):
@@ -201,18 +200,6 @@ class LearnSession:
     @property
     def done(self) -> bool:
         return self._result is not None
-
-    def advance(self, budget_s: float = math.inf) -> bool:
-        """Run steps for about `budget_s` seconds (at least one); True once fine-tuning is done."""
-        deadline = time.perf_counter() + budget_s
-        while not self.done:
-            try:
-                next(self._steps)
-            except StopIteration:
-                break
-            if time.perf_counter() >= deadline:
-                break
-        return self.done
 
     def finish(self) -> tuple[str, dict]:
         """Save the personalised model as a new user model; returns (model id, report)."""

@@ -6,10 +6,6 @@ In-process bpy (Blender 5.0 in .venv, 4.5 in .venv45); the repository root is im
 package `threediface`, as in test_bridge.py. The model file is the synthetic FLAME-layout model
 (tests/synthetic_flame.py) on its small mesh.
 """
-import sys
-import types
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -17,16 +13,7 @@ bpy = pytest.importorskip("bpy")
 
 pytestmark = pytest.mark.blender
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-if "threediface" not in sys.modules:
-    package = types.ModuleType("threediface")
-    package.__path__ = [str(REPO_ROOT)]
-    sys.modules["threediface"] = package
-if "threediface.operators" not in sys.modules:
-    # The operator module alone, without registering every other operator of the extension.
-    operators = types.ModuleType("threediface.operators")
-    operators.__path__ = [str(REPO_ROOT / "operators")]
-    sys.modules["threediface.operators"] = operators
+import in_process  # noqa: E402,F401  (the repository root as the package `threediface`)
 
 from threediface.bridge import fcurve_io  # noqa: E402
 from threediface.bridge.binding import bind_character, binding_layout, flame_head_mesh  # noqa: E402
