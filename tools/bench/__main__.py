@@ -2,12 +2,16 @@
 
     .venv/bin/python -m tools.bench [--model assets/models/default] [--quick]
 
-Prints a table and writes the same figures to out/bench.json. Everything is measured side by
-side in this run on this machine (it is noisy: compare ratios, not absolute numbers across runs).
+Prints a table and writes the same figures to out/bench.json (the table to out/bench.txt).
+Everything is measured side by side in this run on this machine (it is noisy: compare ratios,
+not absolute numbers across runs). Both samplers run at the model card's settings, so the
+bench works with whichever model is installed.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import sys
 from pathlib import Path
@@ -25,7 +29,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--model", type=Path, default=ROOT / "assets" / "models" / "default")
     p.add_argument("--corpus", type=Path, default=ROOT / "data" / "corpus")
-    p.add_argument("--quality-clips", type=int, default=40, help="held-out clips for the lip-sync comparison")
+    p.add_argument("--quality-clips", type=int, default=90, help="held-out clips for the lip-sync comparison")
     p.add_argument("--quick", action="store_true", help="short lengths only (a smoke run)")
     p.add_argument("--json", type=Path, default=ROOT / "out" / "bench.json")
     args = p.parse_args(argv)
@@ -34,7 +38,7 @@ def main(argv=None) -> int:
 
     model = load_model(args.model)
     model.receptive_fields()
-    clips = load_split(args.corpus, "test", 60)
+    clips = load_split(args.corpus, "test", max(60, args.quality_clips))
     lengths = (5, 10) if args.quick else (5, 10, 30, 60)
     scaling = engine_speed.thread_scaling(model, clips)
     threads = min(scaling, key=scaling.get)  # the faster setting on this machine, used below
@@ -51,9 +55,13 @@ def main(argv=None) -> int:
                   "achieved_flops_per_s": flops * 10 / ten, "fraction_of_peak": flops * 10 / ten / peak}
     r["memory_10min"] = engine_speed.peak_memory_long_audio(model, args.model, 2.0 if args.quick else 10.0)
     r["blender"] = blender_io.measure(args.model)
-    print_table(r)
+    table = io.StringIO()
+    with contextlib.redirect_stdout(table):
+        print_table(r)
+    print(table.getvalue(), end="")
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(r, indent=2, default=float))
+    args.json.with_suffix(".txt").write_text(table.getvalue())
     return 0
 
 
@@ -80,7 +88,7 @@ def print_table(r: dict) -> None:
         ratio = f"{row['speedup']:.0f}x" if "speedup" in row else "-"
         print(f"{row['seconds_audio']:>5}s {paper:>20} {row['ours_s']:>8.3f} {ratio:>9}")
     q = r["lip_sync"]
-    print(f"sampler (model card): {r['sampler']}; lip-sync on {q['clips']} held-out clips, same seeds, "
+    print(f"sampler (model card): {r['sampler']}; lip-sync on {q['clips']} held-out clips, same seeds, head held: "
           f"paper {q['paper_s']:.0f} s, ours {q['ours_s']:.1f} s ({q['speedup']:.0f}x)")
     print(f"{'':<26}{'closure':>9}{'open':>9}{'DTW mm':>9}")
     for name in ("paper", "ours"):
