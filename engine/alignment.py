@@ -3,7 +3,8 @@
 pocketsphinx (an optional dependency; its PyPI wheel ships the US-English acoustic model and
 dictionary) aligns 16 kHz audio in two passes: a word-level pass over the transcript's word
 sequence, then a phone-level pass restricted to that word path. One decoder per process is
-reused, because loading the acoustic model costs more than aligning a sentence.
+reused, because loading the acoustic model costs more than aligning a sentence; its feature
+front end starts afresh for every pass, so no alignment depends on the ones before it.
 
 Nothing here may break a generation: `align_transcript` turns every failure (package missing,
 no English words, a transcript that does not match the audio, decoder errors) into a message
@@ -40,6 +41,14 @@ DITHER = 1.5e-4
 # words, -10 to -47 for the robotic espeak-ng voices; another sentence of the same voice -26 to
 # -65 (median -45).
 MIN_SCORE_PER_FRAME = -30.0
+# Silence and filler segments absorb whatever speech the transcript does not name, and they score
+# well, so a short text on longer audio passes the score test ("five five" on "go somewhere and do
+# something": -7.3 per frame). Frames within LOUD_DB of the clip's loud level (its 99th-percentile
+# frame energy) are speech; at most MAX_SPEECH_IN_SILENCE of them may lie in silence. Measured:
+# true transcripts 0 to 0.10 on 14 real recordings, 0 to 0.22 on 128 synthetic clips of 16 voices
+# (0 on the 60 held-out ones); another recording's transcript or half of its own: up to 0.90.
+LOUD_DB = 20.0
+MAX_SPEECH_IN_SILENCE = 0.25
 # More unknown words than this share means the text is probably not English.
 MAX_GUESSED_SHARE = 0.5
 # Every phone of pocketsphinx's 3-state models takes at least three frames.
@@ -178,6 +187,10 @@ class ForcedAligner:
         alignment = _to_alignment(segments, guessed, len(samples) / SAMPLE_RATE)
         if alignment.score_per_frame < MIN_SCORE_PER_FRAME:
             raise AlignmentError("The transcript does not match the audio well enough to trust its timings.")
+        unmatched = speech_in_silence(samples, segments)
+        if unmatched > MAX_SPEECH_IN_SILENCE:
+            raise AlignmentError(f"The transcript accounts for only {100 * (1 - unmatched):.0f} % of the speech in the "
+                                 "audio (words missing, or another recording's text).")
         return alignment
 
     def _pronunciation(self, word: str) -> list[str]:
@@ -223,6 +236,22 @@ class ForcedAligner:
         return pieces
 
 
+def speech_in_silence(samples: np.ndarray, segments) -> float:
+    """Share of the clip's loud frames (see LOUD_DB) that the alignment gives to silence or fillers."""
+    step = int(SAMPLE_RATE * FRAME_S)
+    n = len(samples) // step
+    if n == 0:
+        return 0.0
+    frames = np.asarray(samples[:n * step], np.float64).reshape(n, step)
+    energy_db = 10.0 * np.log10(np.mean(frames * frames, axis=1) + 1e-10)
+    loud = energy_db > np.percentile(energy_db, 99) - LOUD_DB
+    silent = np.zeros(n, bool)
+    for name, start, length, _score, _phones in segments:
+        if _is_filler(name):
+            silent[max(start, 0):start + length] = True
+    return float(np.mean(silent[loud]))
+
+
 def _two_pass(decoder, raw: bytes, text: str):
     """Word pass, then phone pass; None when no path survives the beam."""
     decoder.set_align_text(text)
@@ -243,6 +272,11 @@ def _add_words(decoder, words: list[str]) -> None:
 
 
 def _decode(decoder, raw: bytes) -> None:
+    # The feature front end carries its noise estimate and cepstral mean over from the last
+    # utterance (timings shifted by 10 ms and pauses appeared with what was aligned before): a
+    # fresh one per pass makes every alignment depend on its own audio only (0.02 ms; a fresh
+    # decoder costs 0.56 s).
+    decoder.reinit_feat()
     decoder.start_utt()
     decoder.process_raw(raw, full_utt=True)
     decoder.end_utt()

@@ -99,6 +99,37 @@ def test_unknown_words_get_guessed_pronunciations_and_are_named(flite, aligner):
     assert aligner.align(samples * 0.9, text) is again  # the same clip and text again: the last result
 
 
+def test_an_alignment_does_not_depend_on_what_was_aligned_before(flite):
+    """pocketsphinx's front end carries its noise estimate and cepstral mean from one utterance
+    to the next; the aligner starts it afresh, so clip B after clip A aligns as B alone."""
+    other_text = "The birch canoe slid on the smooth planks."
+    first, _ = flite(other_text, "rms")
+    second, _ = flite(SENTENCE, "slt")
+    alone = ForcedAligner().align(second, SENTENCE)
+    used = ForcedAligner()
+    used.align(first, other_text)
+    used.align(second * 0.5, SENTENCE)
+    after = used.align(second, SENTENCE)
+    assert after is not alone and after.phone_tuples() == alone.phone_tuples()
+    assert after.score_per_frame == alone.score_per_frame
+
+
+def test_a_transcript_of_part_of_the_speech_is_refused(flite, aligner, monkeypatch):
+    """Silence absorbs the speech a short transcript leaves out, and scores well doing so: the
+    loud frames it covers give the short text away."""
+    pause = np.zeros(16000, np.float32)
+    samples = np.concatenate([pause, flite("Five five.", "rms")[0], pause, flite("Seven of clubs.", "rms")[0], pause])
+    parts = ["five five", "seven of clubs"]
+    for part in parts:
+        outcome = align_transcript(samples, part, aligner)
+        assert outcome.alignment is None
+        assert "% of the speech" in outcome.message and outcome.message.endswith("from the audio alone.")
+    assert align_transcript(samples, "Five five, seven of clubs.", aligner).alignment is not None
+    # The score per frame alone would have taken both parts.
+    monkeypatch.setattr(alignment_module, "MAX_SPEECH_IN_SILENCE", 1.0)
+    assert all(align_transcript(samples, part, aligner).alignment is not None for part in parts)
+
+
 @pytest.mark.parametrize("transcript", [
     "The quick brown fox jumps over the lazy dog.",  # another sentence
     "Hello.",  # far too short for the audio
