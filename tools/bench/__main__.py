@@ -40,10 +40,11 @@ def main(argv=None) -> int:
     model.receptive_fields()
     clips = load_split(args.corpus, "test", max(60, args.quality_clips))
     lengths = (5, 10) if args.quick else (5, 10, 30, 60)
-    scaling = engine_speed.thread_scaling(model, clips)
-    threads = min(scaling, key=scaling.get)  # the faster setting on this machine, used below
+    scaling = engine_speed.thread_scaling(model, clips, (10, 20) if args.quick else (10, 60))
+    # The faster setting on this machine over both lengths, used below.
+    threads = min((1, 2), key=lambda n: sum(times[n] for times in scaling.values()))
     torch.set_num_threads(threads)
-    r: dict = {"threads": threads, "params": model.parameter_counts(), "thread_scaling_10s": scaling}
+    r: dict = {"threads": threads, "params": model.parameter_counts(), "thread_scaling": scaling}
     r["full_generation"] = engine_speed.full_generation(model, clips, lengths)
     r["sampler"] = card_sampler(model)
     r["lip_sync"] = lip_sync.side_by_side(model, clips[: 3 if args.quick else args.quality_clips])
@@ -80,7 +81,9 @@ def regenerate_2s(model, clips, long_seconds: float) -> dict:
 
 
 def print_table(r: dict) -> None:
-    print(f"threads: {r['threads']} (10 s face+head: {', '.join(f'{k} thr {v:.3f} s' for k, v in r['thread_scaling_10s'].items())})")
+    scaling = "; ".join(f"{seconds} s: " + ", ".join(f"{n} thr {t:.3f} s" for n, t in times.items())
+                        for seconds, times in r["thread_scaling"].items())
+    print(f"threads: {r['threads']} (face+head, medians of turns: {scaling})")
     print(f"parameters: {r['params']}")
     print(f"{'audio':>6} {'paper (DDPM-1000) s':>20} {'ours s':>8} {'speed-up':>9}")
     for row in r["full_generation"]:

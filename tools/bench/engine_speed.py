@@ -54,7 +54,7 @@ def full_generation(model, clips, lengths=(5, 10, 30, 60), paper_lengths=None) -
     rows = []
     for seconds in lengths:
         audio = speech_of_length(clips, seconds)
-        ours = timed(lambda: generate(model, audio, default_settings(model)), 3)
+        ours = timed(lambda: generate(model, audio, default_settings(model)), 5)
         row = {"seconds_audio": seconds, "ours_s": ours}
         if paper_lengths is None or seconds in paper_lengths:
             row["paper_s"] = timed(lambda: generate(model, audio, paper_settings(model)), 1)
@@ -63,13 +63,18 @@ def full_generation(model, clips, lengths=(5, 10, 30, 60), paper_lengths=None) -
     return rows
 
 
-def thread_scaling(model, clips) -> dict:
-    audio = speech_of_length(clips, 10)
+def thread_scaling(model, clips, lengths=(10, 60), repeats: int = 5) -> dict:
+    """{seconds of audio: {threads: median seconds}}, face + head; 1 and 2 threads timed in turn."""
     before = torch.get_num_threads()
     out = {}
-    for threads in (1, 2):
-        torch.set_num_threads(threads)
-        out[threads] = timed(lambda: generate(model, audio, default_settings(model)), 3)
+    for seconds in lengths:
+        audio = speech_of_length(clips, seconds)
+        times: dict[int, list[float]] = {1: [], 2: []}
+        for _ in range(repeats):
+            for threads in times:
+                torch.set_num_threads(threads)
+                times[threads].append(timed(lambda: generate(model, audio, default_settings(model)), 1))
+        out[seconds] = {threads: statistics.median(t) for threads, t in times.items()}
     torch.set_num_threads(before)
     return out
 
