@@ -7,7 +7,8 @@ This is the engine's one entry point for generation and regeneration:
 Work is local: only the frames that are not fully known, plus each network's context on each
 side (the face network's receptive field, the head network's HEAD_CONTEXT_FRAMES), are encoded
 and denoised, so regenerating two seconds costs about the same in a ten-second clip as in a
-ten-minute one.
+one-minute one. What still grows with the clip is the audio encoder's clip-wide loudness
+reference and the copy of the wave (about 0.15 ms per second of audio on one core).
 """
 from __future__ import annotations
 

@@ -76,7 +76,12 @@ def regenerate_2s(model, clips, long_seconds: float) -> dict:
     out["long_clip_seconds"] = long_seconds
     if model.head is not None:
         audio, source = takes[30]
-        out["head_context"] = regeneration.head_context_error(model, audio, source, [(250, 310), (421, 481), (607, 667)])
+        ranges = [(250, 310), (421, 481), (607, 667)]
+        out["head_context"] = regeneration.head_context_error(model, audio, source, ranges)
+        # The curve the cap was chosen from: the largest change for other contexts.
+        out["head_context_sweep_max_rad"] = {
+            context: regeneration.head_context_error(model, audio, source, ranges, context=context)["head_max_rad"]
+            for context in (30, 60, 120)}
     return out
 
 
@@ -107,6 +112,8 @@ def print_table(r: dict) -> None:
         print(f"head context {h['context_frames']} of {h['receptive_field_frames']} frames: largest change inside the "
               f"range {h['head_max_rad']:.1e} rad ({np.degrees(h['head_max_rad']):.3f} deg; median {h['head_median_rad']:.1e}), "
               f"face {h['face_max']:.1e}, over {h['cases']} ranges x seeds")
+        print("  other contexts, largest change: " + ", ".join(
+            f"{context} frames {err:.1e} rad" for context, err in g["head_context_sweep_max_rad"].items()))
     f = r["flops"]
     print(f"FLOPs per generated second {f['per_generated_second'] / 1e9:.2f} G; achieved {f['achieved_flops_per_s'] / 1e9:.1f} "
           f"GFLOP/s of a measured {f['cpu_peak_flops_per_s'] / 1e9:.1f} GFLOP/s peak ({100 * f['fraction_of_peak']:.1f} %)")

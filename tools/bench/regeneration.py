@@ -86,7 +86,7 @@ def head_context_error(model, audio: np.ndarray, source: Motion, ranges, seeds=(
 
 
 def regenerate_side_by_side(model, short: tuple[np.ndarray, Motion], long: tuple[np.ndarray, Motion],
-                            range_frames: int = 60, repeats: int = 9) -> dict:
+                            range_frames: int = 60, repeats: int = 15) -> dict:
     """Median seconds of regenerating `range_frames` in the middle of each clip, the two timed in
     turn (so load changes on a shared machine hit both alike), and their ratio."""
     jobs = []
