@@ -1,9 +1,10 @@
 """From a transcript's phone timings to lip constraints that in-painting meets exactly.
 
 Bilabials (P B M) pin the lips closed for a short span at the phone's middle, labiodentals (F V)
-pin the lower lip tucked, and optionally UW OW W pin the rounding. The pinned values are the
-phone's viseme target from engine.phonemes on the lip channels the model has; all other
-channels and every other frame stay free, so diffusion fills in the rest. Constraints live on
+pin the lower lip tucked, an open vowel right beside such a pin gets its jaw opening, and
+optionally UW OW W pin the rounding. The pinned values are the phone's viseme target from
+engine.phonemes on the lip channels the model has; all other channels and every other frame stay
+free, so diffusion fills in the rest. Constraints live on
 the scene frame grid (frame k at audio time k / fps), like animator keys, and never replace an
 animator's own key: `merge_constraints` only fills entries the animator left unknown.
 
@@ -21,7 +22,7 @@ import numpy as np
 
 from .errors import UserError
 from .motion import Constraints
-from .phonemes import BILABIALS, LABIODENTALS, viseme_target
+from .phonemes import BILABIALS, LABIODENTALS, OPEN_VOWELS, viseme_target
 
 # The channels that shape the lip opening: pinned together, so a closure is not undone by an
 # open lower lip. Channels that close the lips are scaled by the strength setting.
@@ -31,6 +32,13 @@ LIP_SHAPE_CHANNELS = ("jawOpen", "mouthClose", "mouthPress_L", "mouthPress_R", "
 LIP_CLOSING_CHANNELS = frozenset({"mouthClose", "mouthPress_L", "mouthPress_R", "mouthRollUpper", "mouthRollLower"})
 ROUNDING_CHANNELS = ("mouthPucker", "mouthFunnel")
 ROUNDED_PHONES = frozenset({"UW", "OW", "W"})
+# Beside a closure pinned shut, the model does not open the mouth again for a vowel one or two
+# frames away: on real speech the closures alone lowered the open-vowel share (0.779 -> 0.768, 10
+# takes of 14 clips; 37 of 52 vowels lost lay within 2 frames of a pin). So an open vowel whose
+# middle lies within OPEN_VOWEL_REACH_S of a closure's pinned frame gets its jawOpen pinned at its
+# middle frame (2 frames at the model's 30 fps). Measured at s = 1: open vowels 0.768 -> 0.951 on
+# real speech, 0.914 -> 0.968 on the held-out split (without the transcript 0.779 and 0.909).
+OPEN_VOWEL_REACH_S = 0.07
 
 
 @dataclass(frozen=True)
@@ -42,6 +50,7 @@ class TranscriptSettings:
     # vowels (open-vowel share 0.84, below the 0.85 of the audio alone; 20 ms: 0.855).
     span_s: float = 0.02
     labiodentals: bool = True  # F, V: lower lip tucked
+    open_vowels: bool = True  # AA AE AH AO AW AY beside a closure or tuck: jaw opened (OPEN_VOWEL_REACH_S)
     rounding: bool = False  # UW, OW, W: lips rounded
 
     def validate(self) -> None:
@@ -75,26 +84,49 @@ def lip_constraints(phones: Sequence[tuple[str, float, float]], channels: Sequen
                     n_frames: int, settings: TranscriptSettings = TranscriptSettings()) -> Constraints:
     """Face constraints on the scene grid from (ARPAbet label, start s, end s) phones.
 
-    Where spans of two phones meet on one frame, a closure wins over a tuck, a tuck over rounding.
+    Where spans of two phones meet on one frame, a closure wins over a tuck, a tuck over an open
+    vowel's jaw, and all of them over rounding (a set entry is never overwritten).
     """
     settings.validate()
     channels = tuple(channels)
     c = Constraints.empty(n_frames, len(channels))
-    kinds = [(BILABIALS, LIP_SHAPE_CHANNELS, LIP_CLOSING_CHANNELS)]
+    _pin(c, phones, BILABIALS, channels, fps, LIP_SHAPE_CHANNELS, LIP_CLOSING_CHANNELS, settings)
     if settings.labiodentals:
-        kinds.append((LABIODENTALS, LIP_SHAPE_CHANNELS, LIP_CLOSING_CHANNELS))
+        _pin(c, phones, LABIODENTALS, channels, fps, LIP_SHAPE_CHANNELS, LIP_CLOSING_CHANNELS, settings)
+    if settings.open_vowels and "jawOpen" in channels:
+        _open_vowels_beside_closures(c, phones, channels, fps)
     if settings.rounding:
-        kinds.append((ROUNDED_PHONES, ROUNDING_CHANNELS, frozenset(ROUNDING_CHANNELS)))
-    for labels, pinned, scaled in kinds:  # in priority order: a set entry is never overwritten
-        for label, start_s, end_s in phones:
-            if label not in labels:
-                continue
-            index, values = _pose(label, channels, pinned, scaled, settings.strength)
-            for frame in pinned_frames(start_s, end_s, fps, n_frames, settings.span_s):
-                free = ~c.face_mask[frame, index]
-                c.face_values[frame, index[free]] = values[free]
-                c.face_mask[frame, index[free]] = True
+        _pin(c, phones, ROUNDED_PHONES, channels, fps, ROUNDING_CHANNELS, frozenset(ROUNDING_CHANNELS), settings)
     return c
+
+
+def _pin(c: Constraints, phones, labels, channels, fps: float, pinned, scaled, settings: TranscriptSettings) -> None:
+    """Pin the pose of every phone in `labels` on its frames, where nothing is pinned yet."""
+    for label, start_s, end_s in phones:
+        if label not in labels:
+            continue
+        index, values = _pose(label, channels, pinned, scaled, settings.strength)
+        for frame in pinned_frames(start_s, end_s, fps, c.n_frames, settings.span_s):
+            free = ~c.face_mask[frame, index]
+            c.face_values[frame, index[free]] = values[free]
+            c.face_mask[frame, index[free]] = True
+
+
+def _open_vowels_beside_closures(c: Constraints, phones, channels, fps: float) -> None:
+    """jawOpen at its viseme value on the middle frame of each open vowel near a pinned frame."""
+    closures = np.nonzero(c.face_mask.any(axis=1))[0]
+    if closures.size == 0:
+        return
+    jaw = channels.index("jawOpen")
+    for label, start_s, end_s in phones:
+        if label not in OPEN_VOWELS:
+            continue
+        middle = pinned_frames(start_s, end_s, fps, c.n_frames, 0.0)  # the frame nearest the middle
+        if middle.size == 0 or c.face_mask[middle[0]].any():
+            continue
+        if np.abs(closures - middle[0]).min() / fps <= OPEN_VOWEL_REACH_S:
+            c.face_values[middle[0], jaw] = viseme_target(label, channels)[jaw]
+            c.face_mask[middle[0], jaw] = True
 
 
 def merge_constraints(animator: Constraints, transcript: Constraints) -> Constraints:

@@ -75,6 +75,20 @@ def test_labiodentals_tuck_the_lower_lip_and_rounding_is_optional():
     assert not no_tuck.face_mask.any()
 
 
+@pytest.mark.parametrize("fps, closures, vowel, far", [(30.0, [10, 14], 12, 20), (24.0, [8, 11], 9, 16)])
+def test_an_open_vowel_beside_a_closure_gets_its_jaw_opening(fps, closures, vowel, far):
+    """The model does not reopen the mouth a frame or two after a pinned closure by itself."""
+    phones = [("SIL", 0.0, 0.3), ("M", 0.3, 0.36), ("AH", 0.36, 0.42), ("P", 0.42, 0.5), ("AA", 0.5, 0.8)]
+    c = lip_constraints(phones, CH, fps, int(fps))
+    assert np.nonzero(c.face_mask.any(axis=1))[0].tolist() == sorted(closures + [vowel])
+    assert np.nonzero(c.face_mask[vowel])[0].tolist() == [IDX["jawOpen"]]  # the jaw only
+    assert c.face_values[vowel, IDX["jawOpen"]] == pytest.approx(viseme_target("AH", CH)[IDX["jawOpen"]])
+    assert not c.face_mask[far].any()  # AA's middle is 0.15 s from the P: the model opens it itself
+    off = lip_constraints(phones, CH, fps, int(fps), TranscriptSettings(open_vowels=False))
+    assert np.nonzero(off.face_mask.any(axis=1))[0].tolist() == closures
+    assert not lip_constraints([("AH", 0.36, 0.42)], CH, fps, int(fps)).face_mask.any()  # no closure, no pin
+
+
 def test_a_closure_wins_over_rounding_on_a_shared_frame():
     # W and M both claim frame 9 (0.3 s): the closure's mouthFunnel = 0 is kept.
     phones = [("W", 0.25, 0.31), ("M", 0.29, 0.35)]
