@@ -146,7 +146,8 @@ class GenerationJob:
         for i in range(k):
             m = impose(Motion(MODEL_FPS, face[i], head[i]), c)
             if req.settings.seam_blend:  # after impose: the blend reads the known side's values
-                m.face = blend_seams(m.face, c.face_mask, req.settings.seam_blend)
+                m.face = blend_seams(m.face, c.face_mask if c.face_seams is None else c.face_seams,
+                                     req.settings.seam_blend)
                 m.head = blend_seams(m.head, c.head_mask[:, None], req.settings.seam_blend)
             scene = Motion(req.fps, resample_frames(m.face, MODEL_FPS, req.fps, req.n_frames),
                            resample_frames(m.head, MODEL_FPS, req.fps, req.n_frames))

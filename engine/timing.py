@@ -87,10 +87,13 @@ def _mask_to_grid(mask: np.ndarray, values: np.ndarray, src_fps: float, dst_fps:
 def constraints_to_grid(c: Constraints, src_fps: float, dst_fps: float, n_dst: int) -> Constraints:
     """Constraints given on one frame grid, carried to another (see _mask_to_grid)."""
     if math.isclose(src_fps, dst_fps) and n_dst == c.n_frames:
-        return Constraints(c.face_values.copy(), c.face_mask.copy(), c.head_values.copy(), c.head_mask.copy())
+        return Constraints(c.face_values.copy(), c.face_mask.copy(), c.head_values.copy(), c.head_mask.copy(),
+                           None if c.face_seams is None else c.face_seams.copy())
     face_mask, face_vals = _mask_to_grid(c.face_mask, c.face_values, src_fps, dst_fps, n_dst)
     head_mask, head_vals = _mask_to_grid(c.head_mask[:, None], c.head_values, src_fps, dst_fps, n_dst)
-    return Constraints(face_vals, face_mask, head_vals, head_mask[:, 0])
+    seams = None if c.face_seams is None else _mask_to_grid(c.face_seams, c.face_values, src_fps, dst_fps,
+                                                            n_dst)[0] & face_mask
+    return Constraints(face_vals, face_mask, head_vals, head_mask[:, 0], seams)
 
 
 def impose(motion: Motion, c: Constraints) -> Motion:

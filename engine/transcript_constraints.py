@@ -36,8 +36,9 @@ ROUNDED_PHONES = frozenset({"UW", "OW", "W"})
 # frames away: on real speech the closures alone lowered the open-vowel share (0.779 -> 0.768, 10
 # takes of 14 clips; 37 of 52 vowels lost lay within 2 frames of a pin). So an open vowel whose
 # middle lies within OPEN_VOWEL_REACH_S of a closure's pinned frame gets its jawOpen pinned at its
-# middle frame (2 frames at the model's 30 fps). Measured at s = 1: open vowels 0.768 -> 0.951 on
-# real speech, 0.914 -> 0.968 on the held-out split (without the transcript 0.779 and 0.909).
+# middle frame (2 frames at the model's 30 fps). Measured at s = 1 (tools/transcript_quality.py):
+# open vowels with the transcript 0.762 -> 0.959 on real speech, 0.917 -> 0.963 on the held-out
+# split (without it 0.774 and 0.894); closures stay at 1.000 and 0.991.
 OPEN_VOWEL_REACH_S = 0.07
 
 
@@ -130,12 +131,18 @@ def _open_vowels_beside_closures(c: Constraints, phones, channels, fps: float) -
 
 
 def merge_constraints(animator: Constraints, transcript: Constraints) -> Constraints:
-    """The animator's constraints plus the transcript's on entries the animator left unknown."""
+    """The animator's constraints plus the transcript's on entries the animator left unknown.
+
+    Seams are blended at the animator's entries only: easing the motion into a one-frame closure
+    over the blend's 8 frames dragged the neighbouring phones towards it (held-out lip DTW with the
+    transcript 0.96 mm blended, 0.76 mm not; 0.77 mm without the transcript).
+    """
     if animator.face_mask.shape != transcript.face_mask.shape:
         raise ValueError("animator and transcript constraints must share one grid and channel list")
     add = transcript.face_mask & ~animator.face_mask
+    seams = animator.face_mask if animator.face_seams is None else animator.face_seams
     return Constraints(np.where(add, transcript.face_values, animator.face_values).astype(np.float32),
-                       animator.face_mask | add, animator.head_values.copy(), animator.head_mask.copy())
+                       animator.face_mask | add, animator.head_values.copy(), animator.head_mask.copy(), seams.copy())
 
 
 def has_lip_channels(channels: Sequence[str]) -> bool:

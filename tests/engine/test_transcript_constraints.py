@@ -162,6 +162,32 @@ def test_generation_meets_transcript_constraints_and_animator_keys_exactly(make_
     assert take.face[b_frame, 1] == pytest.approx(viseme_target("B", layout)[1], abs=1e-6)
 
 
+@pytest.mark.parametrize("fps", [24.0, 30.0])
+def test_seams_are_blended_at_the_animators_keys_only(make_model, make_clip, fps):
+    """Easing the motion into a one-frame closure over the seam blend's 8 frames would drag the
+    neighbouring phones towards it: transcript pins take part in in-painting, not in the blend."""
+    model = make_model()
+    layout = model.layout.face
+    n = int(2.0 * fps)
+    samples = make_clip(seconds=2.0, seed=3).samples
+    transcript = lip_constraints([("B", 0.4, 0.5), ("AA", 0.5, 0.55), ("M", 1.2, 1.3)], layout, fps, n)
+    animator = Constraints.empty(n, len(layout))
+    animator.face_mask[n // 2 + 3, 2] = True  # a key of the animator's own, which is blended in
+    animator.face_values[n // 2 + 3, 2] = 0.8
+    merged = merge_constraints(animator, transcript)
+    assert np.array_equal(merged.face_seams, animator.face_mask)
+
+    def take(constraints, seam_blend=8):
+        settings = SampleSettings(steps=3, seam_blend=seam_blend)
+        return run(GenerationJob(model, GenerationRequest(samples, fps, n, settings, constraints)))[0].face
+
+    only_transcript = merge_constraints(Constraints.empty(n, len(layout)), transcript)
+    assert np.array_equal(take(only_transcript), take(only_transcript, seam_blend=0))
+    blended_everywhere = Constraints(merged.face_values, merged.face_mask, merged.head_values, merged.head_mask)
+    assert not np.allclose(take(blended_everywhere), take(merged))
+    assert not np.allclose(take(merged), take(merged, seam_blend=0))  # the animator's key is still blended
+
+
 def test_word_markers_sit_at_each_word_start_on_the_scene_grid():
     words = (AlignedWord("bring", 0.175, 0.425, ()), AlignedWord("me", 0.425, 0.595, ()))
     alignment = Alignment(words, (), (), -10.0)
