@@ -4,7 +4,7 @@ pocketsphinx (an optional dependency; its PyPI wheel ships the US-English acoust
 dictionary) aligns 16 kHz audio in two passes: a word-level pass over the transcript's word
 sequence, then a phone-level pass restricted to that word path. One decoder per process is
 reused, because loading the acoustic model costs more than aligning a sentence; its feature
-front end starts afresh for every pass, so no alignment depends on the ones before it.
+front end starts afresh for every alignment, so none depends on the ones before it.
 
 Nothing here may break a generation: `align_transcript` turns every failure (package missing,
 no English words, a transcript that does not match the audio, decoder errors) into a message
@@ -44,9 +44,9 @@ MIN_SCORE_PER_FRAME = -30.0
 # Silence and filler segments absorb whatever speech the transcript does not name, and they score
 # well, so a short text on longer audio passes the score test ("five five" on "go somewhere and do
 # something": -7.3 per frame). Frames within LOUD_DB of the clip's loud level (its 99th-percentile
-# frame energy) are speech; at most MAX_SPEECH_IN_SILENCE of them may lie in silence. Measured:
-# true transcripts 0 to 0.10 on 14 real recordings, 0 to 0.22 on 128 synthetic clips of 16 voices
-# (0 on the 60 held-out ones); another recording's transcript or half of its own: up to 0.90.
+# frame energy) are speech; at most MAX_SPEECH_IN_SILENCE of them may lie in silence. Measured on
+# the true transcripts: 0 to 0.10 on 14 real recordings, 0 on the 60 held-out clips, 0 to 0.22 on
+# 112 clips of 15 other synthetic voices; another recording's text or half of its own: up to 0.96.
 LOUD_DB = 20.0
 MAX_SPEECH_IN_SILENCE = 0.25
 # More unknown words than this share means the text is probably not English.
@@ -259,7 +259,7 @@ def _two_pass(decoder, raw: bytes, text: str):
     if decoder.hyp() is None:
         return None
     decoder.set_alignment()
-    _decode(decoder, raw)
+    _decode(decoder, raw, fresh=False)
     # Read the alignment only: hyp() after set_alignment() crashes pocketsphinx 5.1.1.
     return [(w.name, w.start, w.duration, w.score, [(p.name, p.start, p.duration) for p in w])
             for w in decoder.get_alignment()]
@@ -271,12 +271,14 @@ def _add_words(decoder, words: list[str]) -> None:
         decoder.add_word(word, " ".join(letter_to_sound(word)), i == len(words) - 1)
 
 
-def _decode(decoder, raw: bytes) -> None:
+def _decode(decoder, raw: bytes, fresh: bool = True) -> None:
     # The feature front end carries its noise estimate and cepstral mean over from the last
     # utterance (timings shifted by 10 ms and pauses appeared with what was aligned before): a
-    # fresh one per pass makes every alignment depend on its own audio only (0.02 ms; a fresh
-    # decoder costs 0.56 s).
-    decoder.reinit_feat()
+    # fresh one (0.02 ms; a fresh decoder costs 0.56 s) makes every alignment depend on its own
+    # audio only. The phone pass keeps what the word pass learnt from the same audio (a fresh one
+    # there times phones alike but put one more espeak clip of 120 below MIN_SCORE_PER_FRAME).
+    if fresh:
+        decoder.reinit_feat()
     decoder.start_utt()
     decoder.process_raw(raw, full_utt=True)
     decoder.end_utt()
