@@ -27,11 +27,8 @@ WEIGHTS_NAME = "weights.safetensors"
 
 
 def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
     with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
+        return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
 def save_model(model: TalkingHeadModel, folder: str | os.PathLike, extra_card: dict | None = None) -> Path:
