@@ -52,7 +52,8 @@ class Clip:
 @dataclass
 class TrainConfig:
     part: str = "face"  # "face" or "head"
-    steps: int = 2000
+    steps: int = 2000  # the length of the cosine learning-rate schedule
+    stop_at: int = 0  # end the run after this many steps of that schedule (0: all of it)
     batch: int = 64
     window: int = 30
     lr: float = 1e-3
@@ -62,6 +63,12 @@ class TrainConfig:
     cond_drop: float = 0.1
     augment: float = 1.0  # audio augmentation strength, 0 disables
     closure_weight: float = 0.0  # extra loss weight on frames where the lips are shut (face only)
+    aperture_weight: float = 0.0  # ARKit face only: loss on the lip aperture (cm), closure-weighted like the channels
+    shut_aperture_weight: float = 0.0  # ARKit face only: loss on the lip aperture (cm) on shut-lip frames alone
+    # The lip geometry the aperture losses measure: {"rest": [x, y, z], "deltas": {channel: [x, y, z]}},
+    # the inner-lip gap vector (upper minus lower midpoint, mm) at rest and per unit of each shape
+    # key. Empty: engine.phonemes.lip_aperture_proxy.
+    lip_gap: dict = field(default_factory=dict)
     seed: int = 0
     log_every: int = 50
     save_every: int = 500
@@ -162,6 +169,28 @@ def _velocity(x: torch.Tensor) -> torch.Tensor:
     return x[:, 1:] - x[:, :-1]
 
 
+def lip_aperture_mm(face: torch.Tensor, channels) -> torch.Tensor:
+    """engine.phonemes.lip_aperture_proxy on torch tensors, differentiable: (B, T, F) -> (B, T)."""
+    from .phonemes import _APERTURE_CLOSING_MM as CLOSING, _APERTURE_OPENING_MM as OPENING
+
+    index = {name: i for i, name in enumerate(channels)}
+    zero = torch.zeros_like(face[..., 0])
+
+    def mean_of(*names: str) -> torch.Tensor:
+        cols = [face[..., index[n]] for n in names if n in index]
+        return torch.stack(cols).mean(0) if cols else zero
+
+    aperture = (OPENING["jaw_gap"] * torch.relu(mean_of("jawOpen") - mean_of("mouthClose"))
+                + OPENING["upper_up"] * mean_of("mouthUpperUp_L", "mouthUpperUp_R")
+                + OPENING["lower_down"] * mean_of("mouthLowerDown_L", "mouthLowerDown_R")
+                + OPENING["funnel"] * mean_of("mouthFunnel")
+                - CLOSING["press"] * mean_of("mouthPress_L", "mouthPress_R")
+                - CLOSING["roll_upper"] * mean_of("mouthRollUpper")
+                - CLOSING["roll_lower"] * mean_of("mouthRollLower")
+                - CLOSING["pucker"] * mean_of("mouthPucker"))
+    return torch.relu(aperture)
+
+
 def _masked_mse(a: torch.Tensor, b: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
     """Mean squared error weighted per frame; weight (B, T)."""
     err = ((a - b) ** 2).mean(dim=2)
@@ -238,16 +267,26 @@ class Trainer:
             x_t = self.schedule.q_sample(x0, t, torch.randn_like(x0))
             style = F.one_hot(styles, len(self.model.styles)).float()
             pred = self.model.face(x_t, t, feats, style)
-            weight = valid
-            if cfg.closure_weight and self.model.layout.kind == "arkit":
+            weight, extra = valid, 0.0
+            if (cfg.closure_weight or cfg.aperture_weight or cfg.shut_aperture_weight) \
+                    and self.model.layout.kind == "arkit":
                 # Mean regression hedges on uncertain stops; weighting shut-lip frames makes the
                 # model commit to closures (measured: see shared/notes/lip-sync-transfer.md).
-                from .phonemes import lip_aperture_proxy
+                target_mm = lip_aperture_mm(face, self.model.layout.face)
+                shut = valid * (target_mm < 0.5).float()
+                weight = valid + cfg.closure_weight * shut
+                if cfg.aperture_weight or cfg.shut_aperture_weight:
+                    # The channel loss spreads the lip gap over many channels of little weight each;
+                    # the aperture itself is what the lips are judged by. Measured alone with the
+                    # proxy, the loss on every frame opens vowels wider and follows the target
+                    # better but closes fewer bilabials; on shut frames alone it closes more of them.
+                    gap_mm = self._lip_gap_mm()
+                    pred_mm, target_mm = gap_mm(self.model.face_norm.decode(pred)), gap_mm(face)
 
-                shut = torch.from_numpy(lip_aperture_proxy(face.cpu().numpy(), self.model.layout.face) < 0.5)
-                shut = shut.to(self.device)
-                weight = valid * (1.0 + cfg.closure_weight * shut.float())
-            mask_term = 0.0
+                    def aperture_error(frames: torch.Tensor) -> torch.Tensor:
+                        return _masked_mse(pred_mm[..., None] / 10.0, target_mm[..., None] / 10.0, frames)
+
+                    extra = cfg.aperture_weight * aperture_error(weight) + cfg.shut_aperture_weight * aperture_error(shut)
         else:
             x0 = self.model.head_norm.encode(head)
             x_t = self.schedule.q_sample(x0, t, torch.randn_like(x0))
@@ -256,10 +295,22 @@ class Trainer:
             x_in = torch.cat([torch.where(mask, x0, x_t), mask.float()], dim=2)
             pred = self.model.head(x_in, t, feats, None)
             weight = valid
-            mask_term = _masked_mse(pred, x0, valid * mask[:, :, 0].float())
+            extra = cfg.mask_weight * _masked_mse(pred, x0, valid * mask[:, :, 0].float())
         vel_w = weight[:, 1:] * weight[:, :-1]
-        return (_masked_mse(pred, x0, weight) + cfg.vel_weight * _masked_mse(_velocity(pred), _velocity(x0), vel_w)
-                + cfg.mask_weight * mask_term)
+        return _masked_mse(pred, x0, weight) + cfg.vel_weight * _masked_mse(_velocity(pred), _velocity(x0), vel_w) + extra
+
+    def _lip_gap_mm(self):
+        """(B, T, F) channel values -> (B, T) lip aperture in mm, as cfg.lip_gap defines it."""
+        channels = self.model.layout.face
+        if not self.cfg.lip_gap:
+            return lambda face: lip_aperture_mm(face, channels)
+        deltas = self.cfg.lip_gap["deltas"]
+        rest = torch.tensor(self.cfg.lip_gap["rest"], dtype=torch.float32, device=self.device)
+        per_channel = torch.tensor([deltas.get(c, [0.0, 0.0, 0.0]) for c in channels], dtype=torch.float32,
+                                   device=self.device)
+        # Shape keys are linear: the gap vector is the rest gap plus the weighted deltas. The small
+        # constant keeps the norm's gradient finite where the lips meet exactly.
+        return lambda face: torch.sqrt(((rest + face @ per_channel) ** 2).sum(-1) + 1e-4)
 
     # --- the loop ----------------------------------------------------------------------------
     def run(self, should_stop=lambda: False) -> dict:
@@ -269,7 +320,8 @@ class Trainer:
         self._resume()
         started, history = time.time(), []
         self.trainable.train()
-        while self.step < cfg.steps and not should_stop():
+        end = min(cfg.stop_at or cfg.steps, cfg.steps)
+        while self.step < end and not should_stop():
             lr = cfg.lr * 0.5 * (1 + math.cos(math.pi * self.step / cfg.steps))
             for group in self.opt.param_groups:
                 group["lr"] = lr
@@ -283,12 +335,12 @@ class Trainer:
             self.step += 1
             history.append(float(loss.detach()))
             if self.rank == 0:
-                _progress_bar(self.step, cfg.steps, history[-1], time.time() - started)
-            if self.step % cfg.log_every == 0 or self.step == cfg.steps:
+                _progress_bar(self.step, end, history[-1], time.time() - started)
+            if self.step % cfg.log_every == 0 or self.step == end:
                 val = self.validate()
                 self.log(json.dumps({"part": cfg.part, "step": self.step, "loss": float(np.mean(history[-cfg.log_every:])),
                                      "val": val, "lr": lr, "elapsed_s": round(time.time() - started, 1)}))
-            if self.step % cfg.save_every == 0 or self.step == cfg.steps:
+            if self.step % cfg.save_every == 0 or self.step == end:
                 self.save()
         self.trainable.eval()
         return {"steps": self.step, "final_loss": float(np.mean(history[-cfg.log_every:])) if history else None}

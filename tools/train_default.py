@@ -2,9 +2,12 @@
 
     .venv/bin/python -m tools.train_default [--work out/models/default] [--face-steps 6000] ...
 
-Every stage resumes where it stopped (the corpus skips written utterances; training continues
-from its state file), so the command can be rerun after an interruption. The finished model is
-copied to assets/models/default with its measured quality in the card.
+Stages: face model (encoder + U-Net), head model, a U-Net pass with the encoder frozen, and the
+closure fine-tune of configs/default_model/closure.json (the U-Net alone again, on windows that
+cover its receptive field, with a loss on the demo head's lip aperture). Every stage resumes
+where it stopped (the corpus skips written utterances; training continues from its state file),
+so the command can be rerun after an interruption.
+The finished model is copied to assets/models/default with its measured quality in the card.
 """
 from __future__ import annotations
 
@@ -13,10 +16,12 @@ import json
 import shutil
 import subprocess
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 ASSET = ROOT / "assets" / "models" / "default"
+CLOSURE_RECIPE = ROOT / "configs" / "default_model" / "closure.json"
 DEFAULT_STYLE = "festival/slt_hts"  # the most natural training voice: a neutral default style
 # Chosen by measurement on the held-out split (README, "Quality"): 10 steps matched 20 and 50.
 SAMPLER = {"steps": 10, "eta": 0.5, "guidance": 1.0}
@@ -37,9 +42,28 @@ def runs(work: Path) -> list[dict]:
     return training.get("history", []) + latest
 
 
-def stage_done(work: Path, part: str, steps: int, train_encoder: bool = True) -> bool:
-    return any(r["part"] == part and r["steps_done"] >= steps
-               and r["config"].get("train_encoder", True) == train_encoder for r in runs(work))
+def _matches(run_config: dict, config: dict) -> bool:
+    """Whether a recorded run used these settings (a setting older cards lack has its default)."""
+    from engine.training import TrainConfig
+
+    defaults = asdict(TrainConfig())
+    return all(run_config.get(name, defaults[name]) == value for name, value in config.items())
+
+
+def stage_done(work: Path, part: str, steps: int, /, **config) -> bool:
+    """Whether a run of `part` with these settings finished `steps` steps."""
+    return any(r["part"] == part and r["steps_done"] >= steps and _matches(r["config"], config) for r in runs(work))
+
+
+def start_stage(work: Path, part: str, /, **config) -> None:
+    """A new stage of a part trained before must not resume the finished run's state file; an
+    interrupted run of this very stage (the card's latest run of the part) does resume."""
+    state, card = work / "state.pt", work / "card.json"
+    if not (state.is_file() and card.is_file()):
+        return
+    latest = json.loads(card.read_text()).get("training", {}).get(part)
+    if latest is None or not _matches(latest["config"], config):
+        state.unlink()
 
 
 def main(argv=None) -> int:
@@ -56,16 +80,21 @@ def main(argv=None) -> int:
     run("-m", "tools.corpus.build", "--out", str(args.corpus), "--utterances", str(args.utterances))
     common = ["--data", str(args.corpus), "--out", str(args.work), "--threads", str(args.threads),
               "--log-every", "100", "--save-every", "250"]
-    if not stage_done(args.work, "face", args.face_steps):
+    if not stage_done(args.work, "face", args.face_steps, train_encoder=True, lr=0.001):
         run("-m", "engine", "train", "--part", "face", "--steps", str(args.face_steps), "--closure-weight", "4",
             *common)
-    if not stage_done(args.work, "head", args.head_steps):
+    if not stage_done(args.work, "head", args.head_steps, lr=0.001):
         run("-m", "engine", "train", "--part", "head", "--steps", str(args.head_steps), "--window", "90",
             "--batch", "32", *common)
-    # A last pass on the face U-Net alone, at a lower rate: the encoder stays as the head learned it.
-    if not stage_done(args.work, "face", args.finetune_steps, train_encoder=False):
+    # Passes on the face U-Net alone, at a lower rate: the encoder stays as the head learned it.
+    if not stage_done(args.work, "face", args.finetune_steps, train_encoder=False, window=30):
         run("-m", "engine", "train", "--part", "face", "--steps", str(args.finetune_steps), "--lr", "0.0003",
             "--freeze-encoder", "--closure-weight", "4", *common)
+    # Then the closure fine-tune: long windows and the lip-aperture loss (its recipe says why).
+    closure = json.loads(CLOSURE_RECIPE.read_text())["train"]
+    if not stage_done(args.work, "face", closure["stop_at"], **closure):
+        start_stage(args.work, "face", **closure)
+        run("-m", "engine", "train", "--config", str(CLOSURE_RECIPE), *common)
     card_path = args.work / "card.json"
     card = json.loads(card_path.read_text())
     card.update({"name": "3DiFACE default (synthetic voices, ARKit)", "default_style": DEFAULT_STYLE,

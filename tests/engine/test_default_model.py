@@ -15,15 +15,17 @@ from engine.checkpoint import load_model
 from engine.datasets import load_split
 from engine.sampling import SampleSettings
 from tools.quality import DemoHeadAperture, generate_faces, lip_sync_scores
+from tools.train_default import CLOSURE_RECIPE, stage_done, start_stage
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "assets" / "models" / "default"
 HELD_OUT = ROOT / "tests" / "data" / "heldout"
 # Measured on these 12 clips with the card's sampler at the default s = 1 (tools/quality.py
-# scoring): closure 0.863, open vowels 0.921; set a little lower so float differences between
-# machines do not trip the guard, while a real loss of lip-sync does.
-MIN_CLOSURE_SHARE = 0.83
-MIN_OPEN_VOWEL_SHARE = 0.89
+# scoring, seed = clip index): closure 0.897, open vowels 0.938 (the model before the closure
+# fine-tune: 0.863, 0.921); set a little lower so float differences between machines do not trip
+# the guard, while a real loss of lip-sync does.
+MIN_CLOSURE_SHARE = 0.87
+MIN_OPEN_VOWEL_SHARE = 0.91
 
 
 @pytest.fixture(scope="module")
@@ -57,3 +59,33 @@ def test_default_model_keeps_its_lip_sync_on_held_out_speech(model, clips):
     assert scores["open_vowel_share"] >= MIN_OPEN_VOWEL_SHARE, scores
     # Heads move: the SGDiff model was trained, it does not sit at the mean pose.
     assert np.mean([h.std(axis=0).mean() for h in heads]) > 1e-3
+
+
+def test_closure_recipe_measures_the_demo_heads_lip_gap(model):
+    gap = json.loads(CLOSURE_RECIPE.read_text())["train"]["lip_gap"]
+    aperture = DemoHeadAperture(model.layout.face)
+    assert np.allclose(gap["rest"], aperture.rest * 1000, atol=1e-3)
+    deltas = np.array([gap["deltas"].get(c, [0.0, 0.0, 0.0]) for c in model.layout.face])
+    assert np.allclose(deltas, aperture.deltas * 1000, atol=1e-3)
+
+
+def test_shipped_card_records_every_stage_of_make_model():
+    closure = json.loads(CLOSURE_RECIPE.read_text())["train"]
+    assert stage_done(MODEL, "face", 4000, train_encoder=True, lr=0.001)
+    assert stage_done(MODEL, "head", 1500, lr=0.001)
+    assert stage_done(MODEL, "face", 1500, train_encoder=False, window=30)
+    assert stage_done(MODEL, "face", closure["stop_at"], **closure)
+
+
+def test_a_new_stage_does_not_resume_the_finished_one(tmp_path):
+    def card_with_latest_face_run(config):
+        (tmp_path / "card.json").write_text(json.dumps({"training": {"face": {"config": config, "steps_done": 250}}}))
+        (tmp_path / "state.pt").write_bytes(b"state")
+
+    closure = json.loads(CLOSURE_RECIPE.read_text())["train"]
+    card_with_latest_face_run({"window": 30, "train_encoder": False})  # the finished U-Net pass
+    start_stage(tmp_path, "face", **closure)
+    assert not (tmp_path / "state.pt").exists()
+    card_with_latest_face_run(closure)  # an interrupted closure stage
+    start_stage(tmp_path, "face", **closure)
+    assert (tmp_path / "state.pt").exists()

@@ -5,11 +5,13 @@ import numpy as np
 import pytest
 import torch
 
+from engine.channels import ARKIT_LAYOUT
 from engine.checkpoint import load_model
 from engine.motion import Constraints
+from engine.phonemes import lip_aperture_proxy
 from engine.pipeline import GenerationJob, GenerationRequest, run
 from engine.sampling import SampleSettings
-from engine.training import TrainConfig, Trainer, sgdiff_mask
+from engine.training import TrainConfig, Trainer, lip_aperture_mm, sgdiff_mask
 
 
 def _train(model, clips, tmp_path, **cfg):
@@ -93,3 +95,68 @@ def test_fine_tuning_keeps_normalisation_history_and_a_frozen_encoder(make_model
     assert all(torch.equal(v, encoder_before[k]) for k, v in tuned.encoder.state_dict().items())
     training = tuned.card["training"]
     assert training["face"]["steps_done"] == 3 and training["history"][0]["steps_done"] == 4
+
+
+def test_lip_aperture_mm_is_the_phoneme_proxy_in_torch():
+    rng = np.random.default_rng(3)
+    face = rng.uniform(0, 1, (2, 7, len(ARKIT_LAYOUT.face))).astype(np.float32)
+    expected = lip_aperture_proxy(face.reshape(-1, face.shape[2]), ARKIT_LAYOUT.face).reshape(2, 7)
+    got = lip_aperture_mm(torch.from_numpy(face), ARKIT_LAYOUT.face).numpy()
+    assert np.allclose(got, expected, atol=1e-5)
+    assert (expected == 0).any() and (expected > 1).any()  # both the clipped and the open case
+
+
+@pytest.mark.parametrize("option", ["aperture_weight", "shut_aperture_weight"])
+def test_aperture_losses_add_a_weighted_term_to_the_face_loss(make_model, make_clip, tmp_path, option):
+    clip = make_clip()
+    trainer = Trainer(make_model(), [clip], [clip], TrainConfig(batch=8, augment=0.0), tmp_path, log=lambda _: None)
+    torch.nn.init.normal_(trainer.model.face.out.weight, std=0.5)  # predictions away from the targets
+    batch = trainer.val.batch(8)
+
+    def loss_at(weight: float) -> float:
+        setattr(trainer.cfg, option, weight)
+        torch.manual_seed(0)
+        with torch.no_grad():
+            return float(trainer.loss(batch, train=False))
+
+    base, five, ten = loss_at(0.0), loss_at(5.0), loss_at(10.0)
+    assert five > base + 1e-4
+    assert np.isclose(ten - base, 2 * (five - base), rtol=1e-4)
+
+
+def test_shut_aperture_loss_leaves_open_lips_alone(make_model, make_clip, tmp_path):
+    clip = make_clip()
+    clip.face[:, 0] = 0.5 + 0.3 * clip.face[:, 0]  # the jaw always open,
+    clip.face[:, 1] = 0.0  # the lips never sealed
+    trainer = Trainer(make_model(), [clip], [clip], TrainConfig(batch=8, augment=0.0), tmp_path, log=lambda _: None)
+    torch.nn.init.normal_(trainer.model.face.out.weight, std=0.5)
+    batch = trainer.val.batch(8)
+    losses = []
+    for option in ("shut_aperture_weight", "aperture_weight"):
+        setattr(trainer.cfg, option, 10.0)
+        torch.manual_seed(0)
+        with torch.no_grad():
+            losses.append(float(trainer.loss(batch, train=False)))
+    trainer.cfg.aperture_weight = trainer.cfg.shut_aperture_weight = 0.0
+    torch.manual_seed(0)
+    with torch.no_grad():
+        base = float(trainer.loss(batch, train=False))
+    assert losses[0] == pytest.approx(base, abs=1e-6) and losses[1] > losses[0] + 1e-4
+
+
+def test_lip_gap_geometry_replaces_the_proxy(make_model, make_clip, tmp_path):
+    gap = {"rest": [0.0, 0.0, 1.0], "deltas": {"jawOpen": [0.0, -3.0, 4.0], "mouthSmile_L": [2.0, 0.0, 0.0]}}
+    clip = make_clip()
+    trainer = Trainer(make_model(), [clip], [clip], TrainConfig(lip_gap=gap), tmp_path, log=lambda _: None)
+    face = torch.tensor([[[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.0, 1.0]]])  # jawOpen, mouthClose, mouthSmile_L
+    expected = [1.0, np.hypot(3.0, 5.0), np.linalg.norm([2.0, -1.5, 3.0])]  # mouthClose has no delta here
+    assert np.allclose(trainer._lip_gap_mm()(face)[0].numpy(), expected, atol=1e-3)
+
+
+def test_a_run_can_stop_partway_through_its_schedule(make_model, make_clip, tmp_path):
+    _, result, logs = _train(make_model(), [make_clip()], tmp_path, steps=10, stop_at=4, log_every=2)
+    assert result["steps"] == 4 and load_model(tmp_path).card["training"]["face"]["steps_done"] == 4
+    last = json.loads(logs[-1])
+    assert last["step"] == 4
+    # The rate follows the 10-step schedule: the step-4 update used 3e-3 * (1 + cos(pi * 3 / 10)) / 2.
+    assert last["lr"] == pytest.approx(3e-3 * 0.5 * (1 + np.cos(np.pi * 3 / 10)))
