@@ -19,6 +19,7 @@ from pathlib import Path
 
 import bpy
 
+from . import preferences
 from .engine.channels import ChannelLayout
 from .engine.errors import UserError
 
@@ -106,9 +107,14 @@ def _change_key(folder: Path) -> tuple:
 
 
 def load(model: InstalledModel):
-    """The engine's TalkingHeadModel for `model`, loaded once and reused until its files change."""
-    from .engine.checkpoint import load_model  # imports torch: only when a model is really needed
+    """The engine's TalkingHeadModel for `model`, loaded once and reused until its files change.
+    Sets torch's CPU thread count from the preferences first (every job loads its model here)."""
+    import torch  # only when a model is really needed: never at Blender start
 
+    from .engine.checkpoint import load_model
+
+    if threads := preferences.cpu_threads():
+        torch.set_num_threads(threads)
     folder = model.folder.resolve()
     key = _change_key(folder)
     cached = _loaded.get(folder)

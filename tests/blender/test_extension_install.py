@@ -208,6 +208,30 @@ def test_check_device_names_the_device_torch_would_use():
     assert outcome["device"] == outcome["expected"]
 
 
+_THREADS = r"""
+import torch
+prefs = bpy.context.preferences.addons[ADDON_MODULE].preferences
+registry = addon.models_registry
+model = registry.find_model("default")
+torch.set_num_threads(2)
+out = {"default_pref": prefs.cpu_threads}
+registry.load(model)
+out["after_default"] = torch.get_num_threads()
+prefs.cpu_threads = 3
+registry.load(model)  # cached: the setting still applies
+out["after_three"] = torch.get_num_threads()
+prefs.cpu_threads = 0
+registry.load(model)
+out["after_zero"] = torch.get_num_threads()
+emit(out)
+"""
+
+
+def test_the_cpu_threads_preference_sets_torchs_threads_when_a_model_loads():
+    out = run_in_blender(_THREADS)
+    assert out == {"default_pref": 1, "after_default": 1, "after_three": 3, "after_zero": 3}
+
+
 _CLI = r"""
 import contextlib, io
 cli = addon.cli
