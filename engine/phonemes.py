@@ -227,6 +227,20 @@ _APERTURE_OPENING_MM = {"jaw_gap": 16.0, "upper_up": 2.5, "lower_down": 2.5, "fu
 _APERTURE_CLOSING_MM = {"press": 6.0, "roll_upper": 4.0, "roll_lower": 5.0, "pucker": 1.5}
 
 
+def aperture_formula(mean_of, relu):
+    """The proxy's formula over any array type (numpy arrays, torch tensors): `mean_of(*names)`
+    gives the mean of those channels (0 where none is present), `relu(x)` is max(x, 0)."""
+    opening, closing = _APERTURE_OPENING_MM, _APERTURE_CLOSING_MM
+    return relu(opening["jaw_gap"] * relu(mean_of("jawOpen") - mean_of("mouthClose"))
+                + opening["upper_up"] * mean_of("mouthUpperUp_L", "mouthUpperUp_R")
+                + opening["lower_down"] * mean_of("mouthLowerDown_L", "mouthLowerDown_R")
+                + opening["funnel"] * mean_of("mouthFunnel")
+                - closing["press"] * mean_of("mouthPress_L", "mouthPress_R")
+                - closing["roll_upper"] * mean_of("mouthRollUpper")
+                - closing["roll_lower"] * mean_of("mouthRollLower")
+                - closing["pucker"] * mean_of("mouthPucker"))
+
+
 def lip_aperture_proxy(face: np.ndarray, channels=ARKIT_SPEECH_CHANNELS) -> np.ndarray:
     """Approximate inner-lip aperture in mm from ARKit channel values, (T, F) -> (T,).
 
@@ -242,15 +256,4 @@ def lip_aperture_proxy(face: np.ndarray, channels=ARKIT_SPEECH_CHANNELS) -> np.n
         cols = [face[..., index[n]] for n in names if n in index]
         return np.mean(cols, axis=0) if cols else np.zeros(face.shape[:-1], np.float32)
 
-    jaw_gap = np.maximum(mean_of("jawOpen") - mean_of("mouthClose"), 0.0)
-    aperture = (
-        _APERTURE_OPENING_MM["jaw_gap"] * jaw_gap
-        + _APERTURE_OPENING_MM["upper_up"] * mean_of("mouthUpperUp_L", "mouthUpperUp_R")
-        + _APERTURE_OPENING_MM["lower_down"] * mean_of("mouthLowerDown_L", "mouthLowerDown_R")
-        + _APERTURE_OPENING_MM["funnel"] * mean_of("mouthFunnel")
-        - _APERTURE_CLOSING_MM["press"] * mean_of("mouthPress_L", "mouthPress_R")
-        - _APERTURE_CLOSING_MM["roll_upper"] * mean_of("mouthRollUpper")
-        - _APERTURE_CLOSING_MM["roll_lower"] * mean_of("mouthRollLower")
-        - _APERTURE_CLOSING_MM["pucker"] * mean_of("mouthPucker")
-    )
-    return np.maximum(aperture, 0.0).astype(np.float32)
+    return aperture_formula(mean_of, lambda x: np.maximum(x, 0.0)).astype(np.float32)

@@ -171,7 +171,7 @@ def _velocity(x: torch.Tensor) -> torch.Tensor:
 
 def lip_aperture_mm(face: torch.Tensor, channels) -> torch.Tensor:
     """engine.phonemes.lip_aperture_proxy on torch tensors, differentiable: (B, T, F) -> (B, T)."""
-    from .phonemes import _APERTURE_CLOSING_MM as CLOSING, _APERTURE_OPENING_MM as OPENING
+    from .phonemes import aperture_formula
 
     index = {name: i for i, name in enumerate(channels)}
     zero = torch.zeros_like(face[..., 0])
@@ -180,15 +180,7 @@ def lip_aperture_mm(face: torch.Tensor, channels) -> torch.Tensor:
         cols = [face[..., index[n]] for n in names if n in index]
         return torch.stack(cols).mean(0) if cols else zero
 
-    aperture = (OPENING["jaw_gap"] * torch.relu(mean_of("jawOpen") - mean_of("mouthClose"))
-                + OPENING["upper_up"] * mean_of("mouthUpperUp_L", "mouthUpperUp_R")
-                + OPENING["lower_down"] * mean_of("mouthLowerDown_L", "mouthLowerDown_R")
-                + OPENING["funnel"] * mean_of("mouthFunnel")
-                - CLOSING["press"] * mean_of("mouthPress_L", "mouthPress_R")
-                - CLOSING["roll_upper"] * mean_of("mouthRollUpper")
-                - CLOSING["roll_lower"] * mean_of("mouthRollLower")
-                - CLOSING["pucker"] * mean_of("mouthPucker"))
-    return torch.relu(aperture)
+    return aperture_formula(mean_of, torch.relu)
 
 
 def _masked_mse(a: torch.Tensor, b: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
