@@ -177,14 +177,14 @@ def real_speech(list_file: Path) -> dict:
     """Own transcript accepted? An unrelated sentence and every other recording's transcript
     rejected, with the message the user sees? (Another recording may share most of the words,
     as the card names do: its acceptance is listed.)"""
-    from engine.alignment import ForcedAligner, align_transcript
+    from engine.alignment import align_transcript, shared_aligner
     from engine.audio import load_audio
     from tools.real_speech import read_manifest
 
     recordings = [(path, text, load_audio(path)) for path, text in read_manifest(list_file)]
     own, wrong, details, messages, accepted_wrong, unrelated = [], [], [], defaultdict(int), [], []
     for path, text, samples in recordings:
-        aligner = ForcedAligner()  # fresh: pocketsphinx carries its cepstral mean from utterance to utterance
+        aligner = shared_aligner()  # each alignment starts afresh (engine/alignment.py resets the front end)
         for other_path, other_text in [(path, text)] + [(p, t) for p, t, _ in recordings if p != path]:
             outcome = align_transcript(samples, other_text, aligner)
             if other_path == path:
@@ -247,7 +247,7 @@ class RealRecording:
 
 def aligned_real_clips(list_file: Path, model) -> tuple[list[RealRecording], list[dict]]:
     """The listed recordings whose own transcript aligns; and those that did not, with the message."""
-    from engine.alignment import ForcedAligner
+    from engine.alignment import shared_aligner
     from engine.audio import SAMPLE_RATE, load_audio
     from engine.datasets import Utterance
     from engine.timing import frames_for_duration
@@ -257,11 +257,10 @@ def aligned_real_clips(list_file: Path, model) -> tuple[list[RealRecording], lis
     style = target_style(model)
     recordings, rejected = [], []
     for path, text in read_manifest(list_file):
-        # As `python -m engine generate --transcript` does it in a fresh process, with a fresh
-        # aligner: pocketsphinx carries its cepstral mean from one utterance to the next.
+        # As `python -m engine generate --transcript` does it (alignments do not depend on earlier ones).
         samples = load_audio(path)
         n = frames_for_duration(samples.shape[0] / SAMPLE_RATE, 30.0)
-        aligner = ForcedAligner()
+        aligner = shared_aligner()
         tc = transcript_constraints(samples, text, model.layout.face, 30.0, n, settings=TranscriptSettings(),
                                     aligner=aligner)
         if tc.alignment is None:
