@@ -14,7 +14,11 @@ import numpy as np
 
 from .audio import SAMPLE_RATE
 from .errors import UserError
+from .metrics import phone_frames
+from .phonemes import ARPABET_PHONES
 from .training import Clip
+
+_PHONE_IDS = {p: i for i, p in enumerate(ARPABET_PHONES)}
 
 
 @dataclass
@@ -68,6 +72,17 @@ def load_split(folder: str | Path, split: str, limit: int | None = None) -> list
     return out
 
 
+def frame_phone_ids(phones, n_frames: int) -> np.ndarray:
+    """(n_frames,) index into ARPABET_PHONES of the phone each frame shows (metrics.phone_frames
+    decides which frames a phone covers; stress digits dropped); -1 where no known phone is."""
+    ids = np.full(n_frames, -1, np.int64)
+    for label, start, end in phones:
+        phone = label.upper().rstrip("012")
+        if phone in _PHONE_IDS:
+            ids[phone_frames(start, end, 30.0, n_frames)] = _PHONE_IDS[phone]
+    return ids
+
+
 def load_corpus(folder: str | Path, max_clips: int | None = None,
                 styles: list[str] | None = None) -> tuple[list[Clip], list[Clip], list[str]]:
     """Training clips, validation clips and the style names (the training voices, sorted).
@@ -84,6 +99,7 @@ def load_corpus(folder: str | Path, max_clips: int | None = None,
     styles = list(styles) if styles is not None else sorted({u.voice for u in train})
 
     def clip(u: Utterance) -> Clip:
-        return Clip(u.samples, u.face, u.head, styles.index(u.voice) if u.voice in styles else 0)
+        return Clip(u.samples, u.face, u.head, styles.index(u.voice) if u.voice in styles else 0,
+                    frame_phone_ids(u.phones, u.face.shape[0]))
 
     return [clip(u) for u in train], [clip(u) for u in val], styles

@@ -30,6 +30,7 @@ from .audio import SAMPLE_RATE
 from .checkpoint import load_model, save_model
 from .diffusion import Schedule
 from .model import Normaliser, TalkingHeadModel
+from .phonemes import ARPABET_PHONES
 from .timing import MODEL_FPS
 
 SAMPLES_PER_FRAME = SAMPLE_RATE / MODEL_FPS
@@ -43,6 +44,7 @@ class Clip:
     face: np.ndarray  # (T, F)
     head: np.ndarray  # (T, 3)
     style: int
+    phones: np.ndarray | None = None  # (T,) frame phone ids into ARPABET_PHONES, -1 unknown
 
     @property
     def n_frames(self) -> int:
@@ -62,6 +64,10 @@ class TrainConfig:
     mask_weight: float = 1.0
     cond_drop: float = 0.1
     augment: float = 1.0  # audio augmentation strength, 0 disables
+    # Face with the encoder trained: weight of a frame-wise phone classification loss on the audio
+    # features (clips with phone timings only). Every frame carries a label, far denser supervision
+    # than the motion alone, and phone identity is what must carry over to voices never heard.
+    phone_weight: float = 0.0
     closure_weight: float = 0.0  # extra loss weight on frames where the lips are shut (face only)
     aperture_weight: float = 0.0  # ARKit face only: loss on the lip aperture (cm), closure-weighted like the channels
     shut_aperture_weight: float = 0.0  # ARKit face only: loss on the lip aperture (cm) on shut-lip frames alone
@@ -120,6 +126,7 @@ class WindowSampler:
         head = np.zeros((size, w, 3), np.float32)
         valid = np.zeros((size, w), np.float32)
         styles = np.zeros(size, np.int64)
+        phones = np.full((size, w), -1, np.int64)
         for i, ci in enumerate(self.rng.choice(len(self.clips), size=size, p=self.p)):
             clip = self.clips[ci]
             start = int(self.rng.integers(0, max(1, clip.n_frames - w + 1)))
@@ -130,6 +137,8 @@ class WindowSampler:
             face[i, n:] = clip.face[start + n - 1]
             head[i, n:] = clip.head[start + n - 1]
             valid[i, :n] = 1.0
+            if clip.phones is not None:
+                phones[i, :n] = clip.phones[start:start + n]
             # Half a frame early: encoders centre frame j on its share (see pipeline.model_grid_wave).
             s0 = round((start - ctx - 0.5) * SAMPLES_PER_FRAME)
             a, b = max(s0, 0), min(s0 + n_samples, clip.samples.shape[0])
@@ -142,7 +151,7 @@ class WindowSampler:
             for i in range(size):
                 waves[i] = augment_audio(waves[i], SAMPLE_RATE, self.rng, self.augment)
         return (torch.from_numpy(waves), torch.from_numpy(face), torch.from_numpy(head),
-                torch.from_numpy(valid), torch.from_numpy(styles))
+                torch.from_numpy(valid), torch.from_numpy(styles), torch.from_numpy(phones))
 
 
 def sgdiff_mask(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -201,6 +210,8 @@ class Trainer:
             torch.cuda.set_device(self.device)
         for module in model.modules().values():
             module.to(self.device)
+        if cfg.phone_weight and not (cfg.part == "face" and cfg.train_encoder):
+            raise ValueError("phone_weight trains the audio encoder: face part with train_encoder only")
         self.rng = np.random.default_rng(cfg.seed + 7919 * self.rank)
         torch.manual_seed(cfg.seed + self.rank)
         self.schedule = Schedule.cosine()
@@ -216,6 +227,9 @@ class Trainer:
                 model.face_norm = Normaliser.fit(np.concatenate([c.face for c in clips]))
             model.encoder.set_trainable(cfg.train_encoder)
             parts = {"encoder": model.encoder, "net": model.face} if cfg.train_encoder else {"net": model.face}
+            if cfg.phone_weight and cfg.train_encoder:
+                # A training-only read-out of the features; kept in state.pt, not in the model.
+                parts["phone_head"] = torch.nn.Conv1d(model.encoder.out_dim, len(ARPABET_PHONES), 1)
             self.trainable = torch.nn.ModuleDict(parts)
         elif cfg.part == "head":
             if model.head is None:
@@ -232,6 +246,7 @@ class Trainer:
         self.sampler = WindowSampler(clips, cfg.window, context, self.rng, cfg.augment)
         self.val = WindowSampler(val_clips or clips, cfg.window, context, np.random.default_rng(12345), 0.0)
         self.context = context
+        self.trainable.to(self.device)
         self.params = [p for p in self.trainable.parameters() if p.requires_grad]
         self.opt = torch.optim.AdamW(self.params, lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.step = 0
@@ -247,11 +262,12 @@ class Trainer:
         return feats[:, self.context:self.context + w]
 
     def loss(self, batch, train: bool = True) -> torch.Tensor:
-        waves, face, head, valid, styles = (x.to(self.device) for x in batch)
+        waves, face, head, valid, styles, phones = (x.to(self.device) for x in batch)
         cfg, b = self.cfg, waves.shape[0]
         t = torch.randint(0, self.schedule.n_steps, (b,), device=self.device)
         part = cfg.part
         feats = self._features(waves, train and part == "face")
+        phone_loss = self._phone_loss(feats, phones) if "phone_head" in self.trainable else 0.0
         drop = (torch.rand(b, device=self.device) < cfg.cond_drop)[:, None, None]
         feats = torch.where(drop, torch.zeros_like(feats), feats)
         if part == "face":
@@ -289,7 +305,16 @@ class Trainer:
             weight = valid
             extra = cfg.mask_weight * _masked_mse(pred, x0, valid * mask[:, :, 0].float())
         vel_w = weight[:, 1:] * weight[:, :-1]
-        return _masked_mse(pred, x0, weight) + cfg.vel_weight * _masked_mse(_velocity(pred), _velocity(x0), vel_w) + extra
+        return (_masked_mse(pred, x0, weight) + cfg.vel_weight * _masked_mse(_velocity(pred), _velocity(x0), vel_w)
+                + extra + cfg.phone_weight * phone_loss)
+
+    def _phone_loss(self, feats: torch.Tensor, phones: torch.Tensor) -> torch.Tensor:
+        """Cross-entropy of the phone read-out on labelled frames (0 when a batch has none)."""
+        logits = self.trainable["phone_head"](feats.transpose(1, 2))
+        known = phones >= 0
+        if not bool(known.any()):
+            return logits.sum() * 0.0
+        return F.cross_entropy(logits.transpose(1, 2)[known], phones[known])
 
     def _lip_gap_mm(self):
         """(B, T, F) channel values -> (B, T) lip aperture in mm, as cfg.lip_gap defines it."""
@@ -356,7 +381,10 @@ class Trainer:
             training["history"] = self.history
         save_model(self.model, self.out_dir, {"training": training})
         tmp = self.out_dir / "state.pt.tmp"
-        torch.save({"part": self.cfg.part, "step": self.step, "opt": self.opt.state_dict()}, tmp)
+        state = {"part": self.cfg.part, "step": self.step, "opt": self.opt.state_dict()}
+        if "phone_head" in self.trainable:
+            state["phone_head"] = self.trainable["phone_head"].state_dict()
+        torch.save(state, tmp)
         os.replace(tmp, self.out_dir / "state.pt")
 
     def _state(self) -> dict | None:
@@ -375,6 +403,8 @@ class Trainer:
         for name, module in saved.modules().items():
             self.model.modules()[name].load_state_dict(module.state_dict())
         self.model.face_norm, self.model.head_norm = saved.face_norm, saved.head_norm
+        if "phone_head" in self.trainable and "phone_head" in state:
+            self.trainable["phone_head"].load_state_dict(state["phone_head"])
         self.opt.load_state_dict(state["opt"])
         self.step = int(state["step"])
         self.log(json.dumps({"resumed_at_step": self.step, "part": self.cfg.part}))

@@ -160,3 +160,65 @@ def test_a_run_can_stop_partway_through_its_schedule(make_model, make_clip, tmp_
     assert last["step"] == 4
     # The rate follows the 10-step schedule: the step-4 update used 3e-3 * (1 + cos(pi * 3 / 10)) / 2.
     assert last["lr"] == pytest.approx(3e-3 * 0.5 * (1 + np.cos(np.pi * 3 / 10)))
+
+
+def test_frame_phone_ids_follow_the_metrics_frames():
+    from engine.datasets import frame_phone_ids
+    from engine.phonemes import ARPABET_PHONES
+
+    ids = frame_phone_ids([("SIL", 0.0, 0.1), ("M", 0.1, 0.2), ("AA1", 0.2, 0.4), ("??", 0.4, 0.5)], 16)
+    name = {i: p for i, p in enumerate(ARPABET_PHONES)}
+    assert [name.get(i, "-") for i in ids] == ["SIL"] * 3 + ["M"] * 3 + ["AA"] * 6 + ["-"] * 4
+
+
+def _phone_clip(make_clip):
+    from engine.datasets import frame_phone_ids
+
+    clip = make_clip()
+    # Phones alternate with the clip's loud and quiet stretches, as the jaw does.
+    loud = clip.face[:, 0] > clip.face[:, 0].mean()
+    phones, start = [], 0
+    for t in range(1, clip.n_frames + 1):
+        if t == clip.n_frames or loud[t] != loud[start]:
+            phones.append(("AA" if loud[start] else "M", start / 30.0, t / 30.0))
+            start = t
+    clip.phones = frame_phone_ids(phones, clip.n_frames)
+    return clip
+
+
+def test_phone_loss_is_a_weighted_term_that_trains_and_resumes(make_model, make_clip, tmp_path):
+    clip = _phone_clip(make_clip)
+    trainer = Trainer(make_model(), [clip], [clip], TrainConfig(batch=8, augment=0.0, phone_weight=1.0), tmp_path,
+                      log=lambda _: None)
+    batch = trainer.val.batch(8)
+    assert (batch[5] >= 0).all()
+
+    def loss_at(weight: float) -> float:
+        trainer.cfg.phone_weight = weight
+        torch.manual_seed(0)
+        with torch.no_grad():
+            return float(trainer.loss(batch, train=False))
+
+    base, one, two = loss_at(0.0), loss_at(1.0), loss_at(2.0)
+    assert one > base + 0.5  # an untrained read-out of 41 phones: about log(41) nats
+    assert np.isclose(two - base, 2 * (one - base), rtol=1e-4)
+
+    def phone_ce() -> float:
+        with torch.no_grad():
+            return float(trainer._phone_loss(trainer._features(batch[0], False), batch[5]))
+
+    before = phone_ce()
+    _, result, _ = _train(trainer.model, [clip], tmp_path, steps=60, phone_weight=1.0)
+    state = torch.load(tmp_path / "state.pt", weights_only=True)
+    trainer = Trainer(trainer.model, [clip], [clip], TrainConfig(batch=8, augment=0.0, phone_weight=1.0, steps=60),
+                      tmp_path, log=lambda _: None)
+    trainer._resume()
+    assert torch.equal(trainer.trainable["phone_head"].weight, state["phone_head"]["weight"])
+    assert phone_ce() < 0.5 * before  # the encoder and read-out learned which frames are M and AA
+
+
+def test_phone_loss_needs_a_trained_encoder(make_model, make_clip, tmp_path):
+    clip = _phone_clip(make_clip)
+    for cfg in (TrainConfig(phone_weight=1.0, train_encoder=False), TrainConfig(part="head", phone_weight=1.0)):
+        with pytest.raises(ValueError, match="phone_weight"):
+            Trainer(make_model(), [clip], [clip], cfg, tmp_path, log=lambda _: None)
