@@ -227,7 +227,7 @@ class Trainer:
                 model.face_norm = Normaliser.fit(np.concatenate([c.face for c in clips]))
             model.encoder.set_trainable(cfg.train_encoder)
             parts = {"encoder": model.encoder, "net": model.face} if cfg.train_encoder else {"net": model.face}
-            if cfg.phone_weight and cfg.train_encoder:
+            if cfg.phone_weight:  # checked above: the encoder trains
                 # A training-only read-out of the features; kept in state.pt, not in the model.
                 parts["phone_head"] = torch.nn.Conv1d(model.encoder.out_dim, len(ARPABET_PHONES), 1)
             self.trainable = torch.nn.ModuleDict(parts)
