@@ -16,6 +16,7 @@ from .audio import SAMPLE_RATE
 from .errors import UserError
 from .metrics import phone_frames
 from .phonemes import ARPABET_PHONES
+from .timing import MODEL_FPS
 from .training import Clip
 
 _PHONE_IDS = {p: i for i, p in enumerate(ARPABET_PHONES)}
@@ -79,7 +80,7 @@ def frame_phone_ids(phones, n_frames: int) -> np.ndarray:
     for label, start, end in phones:
         phone = label.upper().rstrip("012")
         if phone in _PHONE_IDS:
-            ids[phone_frames(start, end, 30.0, n_frames)] = _PHONE_IDS[phone]
+            ids[phone_frames(start, end, MODEL_FPS, n_frames)] = _PHONE_IDS[phone]
     return ids
 
 
