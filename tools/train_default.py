@@ -2,9 +2,10 @@
 
     .venv/bin/python -m tools.train_default [--work out/models/default] [--face-steps 6000] ...
 
-Stages: face model (encoder + U-Net), head model, a U-Net pass with the encoder frozen, and the
-closure fine-tune of configs/default_model/closure.json (the U-Net alone again, on windows that
-cover its receptive field, with a loss on the demo head's lip aperture). Every stage resumes
+Stages: face model (encoder + U-Net, plus a phone classification loss on the audio features),
+head model, a U-Net pass with the encoder frozen, and the closure fine-tune of
+configs/default_model/closure.json (the U-Net alone again, on windows that cover its receptive
+field, with a loss on the demo head's lip aperture). Every stage resumes
 where it stopped (the corpus skips written utterances; training continues from its state file),
 so the command can be rerun after an interruption.
 The finished model is copied to assets/models/default with its measured quality in the card.
@@ -25,6 +26,9 @@ CLOSURE_RECIPE = ROOT / "configs" / "default_model" / "closure.json"
 DEFAULT_STYLE = "festival/slt_hts"  # the most natural training voice: a neutral default style
 # Chosen by measurement on the held-out split (README, "Quality"): 10 steps matched 20 and 50.
 SAMPLER = {"steps": 10, "eta": 0.5, "guidance": 1.0}
+# The face stage also learns to name each frame's phone from its audio features: denser supervision
+# that carries over to voices never heard (README, "The default model and its quality").
+PHONE_WEIGHT = 2.0
 
 
 def run(*args: str) -> None:
@@ -80,9 +84,9 @@ def main(argv=None) -> int:
     run("-m", "tools.corpus.build", "--out", str(args.corpus), "--utterances", str(args.utterances))
     common = ["--data", str(args.corpus), "--out", str(args.work), "--threads", str(args.threads),
               "--log-every", "100", "--save-every", "250"]
-    if not stage_done(args.work, "face", args.face_steps, train_encoder=True, lr=0.001):
+    if not stage_done(args.work, "face", args.face_steps, train_encoder=True, lr=0.001, phone_weight=PHONE_WEIGHT):
         run("-m", "engine", "train", "--part", "face", "--steps", str(args.face_steps), "--closure-weight", "4",
-            *common)
+            "--phone-weight", str(PHONE_WEIGHT), *common)
     if not stage_done(args.work, "head", args.head_steps, lr=0.001):
         run("-m", "engine", "train", "--part", "head", "--steps", str(args.head_steps), "--window", "90",
             "--batch", "32", *common)

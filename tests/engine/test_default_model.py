@@ -15,16 +15,17 @@ from engine.checkpoint import load_model
 from engine.datasets import load_split
 from engine.sampling import SampleSettings
 from tools.quality import DemoHeadAperture, generate_faces, lip_sync_scores
-from tools.train_default import CLOSURE_RECIPE, stage_done, start_stage
+from tools.train_default import CLOSURE_RECIPE, PHONE_WEIGHT, stage_done, start_stage
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "assets" / "models" / "default"
 HELD_OUT = ROOT / "tests" / "data" / "heldout"
 # Measured on these 12 clips with the card's sampler at the default s = 1 (tools/quality.py
-# scoring, seed = clip index): closure 0.897, open vowels 0.938 (the model before the closure
-# fine-tune: 0.863, 0.921); set a little lower so float differences between machines do not trip
-# the guard, while a real loss of lip-sync does.
-MIN_CLOSURE_SHARE = 0.87
+# scoring, seed = clip index): closure 0.952, open vowels 0.938 (the previous model, without the
+# phone loss: 0.897, 0.938). Closure on so few clips swings with the seeds (0.905 and 0.817 with
+# seeds offset by 1000 and 2000), so these fixed seeds are what the guard holds; set a little
+# lower so float differences between machines do not trip it, while a real loss of lip-sync does.
+MIN_CLOSURE_SHARE = 0.92
 MIN_OPEN_VOWEL_SHARE = 0.91
 
 
@@ -71,7 +72,7 @@ def test_closure_recipe_measures_the_demo_heads_lip_gap(model):
 
 def test_shipped_card_records_every_stage_of_make_model():
     closure = json.loads(CLOSURE_RECIPE.read_text())["train"]
-    assert stage_done(MODEL, "face", 4000, train_encoder=True, lr=0.001)
+    assert stage_done(MODEL, "face", 4000, train_encoder=True, lr=0.001, phone_weight=PHONE_WEIGHT)
     assert stage_done(MODEL, "head", 1500, lr=0.001)
     assert stage_done(MODEL, "face", 1500, train_encoder=False, window=30)
     assert stage_done(MODEL, "face", closure["stop_at"], **closure)
