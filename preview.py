@@ -146,8 +146,11 @@ def render_preview(scene: bpy.types.Scene, out_dir: str | os.PathLike, *, frames
             audio_strip.add_sound_strip(copy, file_audio.path, round(file_audio.start_frame))
         shown = sorted({int(round(f)) for f in np.linspace(first, last, min(frames, last - first + 1))})
         sheet_path, video_path = out_dir / CONTACT_SHEET_NAME, out_dir / VIDEO_NAME
-        _contact_sheet(copy, shown, min(columns, len(shown)), sheet_path, work)
-        _video(copy, first, last, video_path, work)
+        # Rendered with the copy as the context's scene: otherwise Blender evaluates no animation
+        # for it and every frame shows the same face.
+        with bpy.context.temp_override(scene=copy):
+            _contact_sheet(copy, shown, min(columns, len(shown)), sheet_path, work)
+            _video(copy, first, last, video_path, work)
     finally:
         bpy.data.scenes.remove(copy)
         if camera is not None:

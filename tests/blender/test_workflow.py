@@ -562,6 +562,8 @@ out["sheet"] = list(sheet.size)
 pixels = np.empty(sheet.size[0] * sheet.size[1] * 4, np.float32)
 sheet.pixels.foreach_get(pixels)
 out["sheet_std"] = float(pixels.reshape(-1, 4)[:, :3].std())
+tiles = pixels.reshape(2, 96, 3, 96, 4)[..., :3].transpose(0, 2, 1, 3, 4).reshape(6, -1)
+out["tile_change"] = float(np.abs(tiles[1:] - tiles[0]).mean(axis=1).max())
 import aud
 sound = aud.Sound(f"{FOLDER}/preview/preview.mp4")
 out["video_audio"] = [sound.specs[0], sound.length]
@@ -590,6 +592,7 @@ def test_batch_command_generates_regenerates_and_previews(tiny_model, tmp_path):
     assert out["active"] == "3DiFACE_DemoHead Take 3"
     assert out["left_behind"] == [["Scene"], 0, []], "the preview must not leave its scene, camera or images"
     assert out["sheet"] == [3 * 96, 2 * 96] and out["sheet_std"] > 0.02
+    assert out["tile_change"] > 1e-3, "the contact sheet shows the same frame in every tile"
     rate, length = out["video_audio"]
     assert rate > 0 and length > 0, "the preview video has no audio"
     assert out["video_frames"] == generated[0]["frames"]
