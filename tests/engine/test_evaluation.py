@@ -156,6 +156,19 @@ def test_train_and_evaluate_on_a_synthetic_corpus(tmp_path, make_clip, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
+def test_training_the_same_run_twice_gives_the_same_weights(tmp_path, make_clip):
+    torch.set_num_threads(1)
+    corpus = write_corpus(tmp_path / "corpus", make_clip)
+    weights = []
+    for run in ("a", "b"):
+        out = tmp_path / run
+        assert cli.main(["train", "--steps", "2", "--encoder", '{"kind": "mel", "channels": 16, "out_dim": 16}',
+                         "--face-config", '{"ch": 8}', "--data", str(corpus), "--out", str(out), "--batch", "4",
+                         "--threads", "1"]) == 0
+        weights.append((out / "weights.safetensors").read_bytes())
+    assert weights[0] == weights[1]  # `make model` reproduces its weights: initialisation is seeded too
+
+
 def test_takes_generated_in_smaller_batches_are_the_same_takes(make_model, make_clip, monkeypatch):
     torch.set_num_threads(1)
     model = make_model()
