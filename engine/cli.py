@@ -86,8 +86,8 @@ def _transcript_constraints(args, samples, channels, n_frames):
     return result.constraints, report
 
 
-_TRAIN_FLAGS = ("steps", "batch", "window", "lr", "seed", "closure_weight", "phone_weight", "formant_warp", "augment",
-                "threads", "save_every", "log_every", "device", "train_encoder")
+_TRAIN_FLAGS = ("steps", "batch", "window", "lr", "seed", "closure_weight", "phone_weight", "augment", "threads",
+                "save_every", "log_every", "device", "train_encoder")
 
 
 def _train(args) -> int:
@@ -238,8 +238,6 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--closure-weight", type=float, default=None)
     t.add_argument("--phone-weight", type=float, default=None,
                    help="face: weight of a phone classification loss on the audio features (corpus clips)")
-    t.add_argument("--formant-warp", type=float, default=None,
-                   help="mel encoder: scale each window's spectrum in frequency by up to this share (0.1: +-10%%)")
     t.add_argument("--freeze-encoder", dest="train_encoder", action="store_false", default=None,
                    help="face: fine-tune the U-Net only, keeping the audio features the head model was trained on")
     t.add_argument("--augment", type=float, default=None)

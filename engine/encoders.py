@@ -143,18 +143,16 @@ class MelEncoder(AudioEncoder):
             "motion_fps": self.motion_fps,
         }
 
-    def forward(self, wave: torch.Tensor, n_frames: int, frequency_warp: torch.Tensor | None = None) -> torch.Tensor:
-        """(B, n_frames, out_dim) features; `frequency_warp` (B,), training only: warp_frequencies."""
+    def forward(self, wave: torch.Tensor, n_frames: int) -> torch.Tensor:
         _check_wave(wave, n_frames)
-        mel = self.log_mel(wave, frequency_warp)
+        mel = self.log_mel(wave)
         positions = _frame_positions(wave.shape[-1], n_frames, 0, n_frames) / self.hop_length
         return self._encode_mel(mel, 0, positions)
 
-    def log_mel(self, wave: torch.Tensor, frequency_warp: torch.Tensor | None = None) -> torch.Tensor:
+    def log_mel(self, wave: torch.Tensor) -> torch.Tensor:
         """Level-normalised log-mel energies, (B, n_mels, 1 + S // hop); frame k is centred on sample k * hop."""
         padded = self._pad(wave)
-        return self._log_mel_frames(padded, self._speech_level(padded), 0, 1 + wave.shape[-1] // self.hop_length,
-                                    frequency_warp)
+        return self._log_mel_frames(padded, self._speech_level(padded), 0, 1 + wave.shape[-1] // self.hop_length)
 
     def _encode_frames(self, wave, n_frames, first, stop):
         # Exact windowed encoding: the level reference is the whole clip's (a cheap time-domain
@@ -182,15 +180,12 @@ class MelEncoder(AudioEncoder):
         # in [-0.5, 1.6] nats, and silence -18.4 nats (80 dB below).
         return torch.exp(reference_db * (math.log(10.0) / 10.0)) * self._window_energy
 
-    def _log_mel_frames(self, padded: torch.Tensor, level: torch.Tensor, lo: int, hi: int,
-                        frequency_warp: torch.Tensor | None = None) -> torch.Tensor:
+    def _log_mel_frames(self, padded: torch.Tensor, level: torch.Tensor, lo: int, hi: int) -> torch.Tensor:
         """Normalised log-mel frames [lo, hi) of the padded wave."""
         segment = padded[:, lo * self.hop_length : (hi - 1) * self.hop_length + self.n_fft]
         spectrum = torch.stft(segment, self.n_fft, self.hop_length, window=self.stft_window,
                               center=False, return_complex=True)
         power = spectrum.real.square() + spectrum.imag.square()  # (B, bins, hi - lo)
-        if frequency_warp is not None:
-            power = warp_frequencies(power, frequency_warp)
         mel = torch.einsum("mf,bft->bmt", self.mel_filters, power) / level[:, None, None]
         return torch.log(mel + 10.0 ** (-self.dynamic_range_db / 10.0)) / 4.0  # /4: inputs near unit scale
 
@@ -290,25 +285,6 @@ def mel_filterbank(n_mels: int, n_fft: int, sample_rate: int) -> torch.Tensor:
     rising = (freqs[None, :] - edges[:-2, None]) / (edges[1:-1, None] - edges[:-2, None])
     falling = (edges[2:, None] - freqs[None, :]) / (edges[2:, None] - edges[1:-1, None])
     return torch.from_numpy(np.maximum(0.0, np.minimum(rising, falling))).float()
-
-
-def warp_frequencies(power: torch.Tensor, alpha: torch.Tensor, knee: float = 0.8) -> torch.Tensor:
-    """Vocal tract length perturbation (Jaitly and Hinton, 2013) of (B, bins, T) power spectra.
-
-    Sample b's frequency axis is scaled by alpha[b] up to `knee` of the Nyquist frequency and
-    then joined linearly to Nyquist, so a formant at f moves to alpha * f: another speaker's
-    vocal tract, same timing and pitch contour. alpha must lie above `knee`; 1 changes nothing.
-    """
-    top = power.shape[1] - 1
-    out_bin = torch.arange(top + 1, dtype=power.dtype, device=power.device)[None]
-    alpha = alpha.to(power)[:, None]
-    bend = knee * top
-    upper = bend / alpha + (top - bend / alpha) * (out_bin - bend) / (top - bend)
-    source = torch.where(out_bin <= bend, out_bin / alpha, upper)  # (B, bins): the bin each output reads
-    below = source.floor().clamp(0, top - 1)
-    frac = (source - below)[:, :, None]
-    index = below.long()[:, :, None].expand(-1, -1, power.shape[2])
-    return power.gather(1, index) * (1 - frac) + power.gather(1, index + 1) * frac
 
 
 def _frame_positions(n_samples: int, n_frames: int, first: int, stop: int) -> np.ndarray:

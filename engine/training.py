@@ -68,9 +68,6 @@ class TrainConfig:
     # features (clips with phone timings only). Every frame carries a label, far denser supervision
     # than the motion alone, and phone identity is what must carry over to voices never heard.
     phone_weight: float = 0.0
-    # Mel encoder: each training window's spectrum is scaled in frequency by a random factor in
-    # [1 - w, 1 + w] (vocal tract length perturbation), so the features name phones, not voices.
-    formant_warp: float = 0.0
     closure_weight: float = 0.0  # extra loss weight on frames where the lips are shut (face only)
     aperture_weight: float = 0.0  # ARKit face only: loss on the lip aperture (cm), closure-weighted like the channels
     shut_aperture_weight: float = 0.0  # ARKit face only: loss on the lip aperture (cm) on shut-lip frames alone
@@ -215,8 +212,6 @@ class Trainer:
             module.to(self.device)
         if cfg.phone_weight and not (cfg.part == "face" and cfg.train_encoder):
             raise ValueError("phone_weight trains the audio encoder: face part with train_encoder only")
-        if cfg.formant_warp and (model.encoder.kind != "mel" or not 0 < cfg.formant_warp < 0.2):
-            raise ValueError("formant_warp needs the mel encoder and a value between 0 and 0.2")
         self.rng = np.random.default_rng(cfg.seed + 7919 * self.rank)
         torch.manual_seed(cfg.seed + self.rank)
         self.schedule = Schedule.cosine()
@@ -260,14 +255,10 @@ class Trainer:
                 torch.distributed.broadcast(tensor, 0)  # all ranks start from rank 0's weights
 
     # --- one optimisation step -------------------------------------------------------------
-    def _features(self, waves: torch.Tensor, train: bool, train_encoder: bool) -> torch.Tensor:
-        w, n = self.cfg.window, self.cfg.window + 2 * self.context
+    def _features(self, waves: torch.Tensor, train_encoder: bool) -> torch.Tensor:
+        w = self.cfg.window
         with torch.set_grad_enabled(train_encoder):
-            if train and self.cfg.formant_warp:
-                warp = 1 + self.rng.uniform(-self.cfg.formant_warp, self.cfg.formant_warp, waves.shape[0])
-                feats = self.model.encoder(waves, n, frequency_warp=torch.from_numpy(warp).to(waves))
-            else:
-                feats = self.model.encoder(waves, n)
+            feats = self.model.encoder(waves, w + 2 * self.context)
         return feats[:, self.context:self.context + w]
 
     def loss(self, batch, train: bool = True) -> torch.Tensor:
@@ -275,7 +266,7 @@ class Trainer:
         cfg, b = self.cfg, waves.shape[0]
         t = torch.randint(0, self.schedule.n_steps, (b,), device=self.device)
         part = cfg.part
-        feats = self._features(waves, train, train and part == "face")
+        feats = self._features(waves, train and part == "face")
         phone_loss = self._phone_loss(feats, phones) if "phone_head" in self.trainable else 0.0
         drop = (torch.rand(b, device=self.device) < cfg.cond_drop)[:, None, None]
         feats = torch.where(drop, torch.zeros_like(feats), feats)

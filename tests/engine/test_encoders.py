@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from engine.audio import SAMPLE_RATE
-from engine.encoders import AudioEncoder, MelEncoder, Wav2Vec2Encoder, build_encoder, warp_frequencies
+from engine.encoders import AudioEncoder, MelEncoder, Wav2Vec2Encoder, build_encoder
 from engine.errors import UserError
 
 torch.set_num_threads(1)
@@ -82,21 +82,6 @@ def test_mel_filterbank_covers_the_spectrum():
     assert (filters.max(dim=1).values > 0.3).all()  # no empty band
     peaks = filters.argmax(dim=1)
     assert (peaks[1:] >= peaks[:-1]).all() and peaks[-1] > 240  # ordered, reaching Nyquist
-
-
-def test_frequency_warp_moves_a_tone_by_its_factor_and_one_changes_nothing():
-    encoder = MelEncoder()
-    tone = torch.sin(2 * np.pi * 1000.0 * torch.arange(SAMPLE_RATE) / SAMPLE_RATE)[None]
-    power = torch.stft(encoder._pad(tone), 512, 160, window=encoder.stft_window, center=False,
-                       return_complex=True).abs().square()
-    bin_hz = SAMPLE_RATE / 512
-    warped = warp_frequencies(power.expand(3, -1, -1), torch.tensor([0.9, 1.0, 1.1]))
-    peaks = warped.mean(dim=2).argmax(dim=1) * bin_hz
-    assert torch.allclose(peaks, torch.tensor([900.0, 1000.0, 1100.0]), atol=bin_hz)
-    assert torch.equal(warped[1], power[0])
-    assert torch.equal(encoder(tone, 30, frequency_warp=torch.tensor([1.0])), encoder(tone, 30))
-    # Nyquist stays where it is: the warp bends above 80 % of it rather than pushing energy out.
-    assert torch.allclose(warped[:, -1], power[0, -1].expand(3, -1))
 
 
 def test_mel_gradients_reach_every_parameter():

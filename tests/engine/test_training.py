@@ -205,7 +205,7 @@ def test_phone_loss_is_a_weighted_term_that_trains_and_resumes(make_model, make_
 
     def phone_ce() -> float:
         with torch.no_grad():
-            return float(trainer._phone_loss(trainer._features(batch[0], False, False), batch[5]))
+            return float(trainer._phone_loss(trainer._features(batch[0], False), batch[5]))
 
     before = phone_ce()
     _, result, _ = _train(trainer.model, [clip], tmp_path, steps=60, phone_weight=1.0)
@@ -222,19 +222,3 @@ def test_phone_loss_needs_a_trained_encoder(make_model, make_clip, tmp_path):
     for cfg in (TrainConfig(phone_weight=1.0, train_encoder=False), TrainConfig(part="head", phone_weight=1.0)):
         with pytest.raises(ValueError, match="phone_weight"):
             Trainer(make_model(), [clip], [clip], cfg, tmp_path, log=lambda _: None)
-
-
-def test_formant_warp_changes_training_features_only(make_model, make_clip, tmp_path):
-    clip = make_clip()
-    trainer = Trainer(make_model(), [clip], [clip], TrainConfig(batch=4, augment=0.0, formant_warp=0.1), tmp_path,
-                      log=lambda _: None)
-    waves = trainer.val.batch(4)[0]
-    with torch.no_grad():
-        plain = trainer.model.encoder(waves, trainer.cfg.window + 2 * trainer.context)
-        plain = plain[:, trainer.context:trainer.context + trainer.cfg.window]
-        evaluated, trained = (trainer._features(waves, train, False) for train in (False, True))
-    assert torch.equal(evaluated, plain)  # validation sees the audio as it is
-    assert (trained - plain).abs().amax(dim=(1, 2)).min() > 1e-4  # every training window is warped
-    for bad in (0.25, -0.1):
-        with pytest.raises(ValueError, match="formant_warp"):
-            Trainer(make_model(), [clip], [clip], TrainConfig(formant_warp=bad), tmp_path, log=lambda _: None)
