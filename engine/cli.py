@@ -91,6 +91,8 @@ _TRAIN_FLAGS = ("steps", "batch", "window", "lr", "seed", "closure_weight", "pho
 
 
 def _train(args) -> int:
+    import torch
+
     from .evaluation_data import detect_dataset
     from .recipes import Recipe, load_recipe, training_data
     from .training import TrainConfig, Trainer, log_to, setup_distributed
@@ -109,8 +111,6 @@ def _train(args) -> int:
     data = {**recipe.data, **({"max_clips": args.max_clips} if args.max_clips is not None else {})}
     train_clips, val_clips, styles, layout = training_data(
         kind, args.data, part, data, styles=continued.styles if continued else None, flame=_flame(args))
-    import torch
-
     torch.manual_seed(cfg.seed)  # a new model's initial weights: the same run twice gives the same model
     model = continued or _new_model(args, part, styles, layout, recipe.model)
     if part == "face" and tuple(model.layout.face) != tuple(layout.face):
