@@ -87,7 +87,7 @@ def _transcript_constraints(args, samples, channels, n_frames):
 
 
 _TRAIN_FLAGS = ("steps", "batch", "window", "lr", "seed", "closure_weight", "phone_weight", "augment", "threads",
-                "save_every", "log_every", "device", "train_encoder")
+                "save_every", "log_every", "device", "train_encoder", "ema")
 
 
 def _train(args) -> int:
@@ -241,6 +241,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--freeze-encoder", dest="train_encoder", action="store_false", default=None,
                    help="face: fine-tune the U-Net only, keeping the audio features the head model was trained on")
     t.add_argument("--augment", type=float, default=None)
+    t.add_argument("--ema", type=float, default=None,
+                   help="keep an exponential moving average of the weights with this decay (e.g. 0.999) and save it")
     t.add_argument("--threads", type=int, default=None)
     t.add_argument("--save-every", type=int, default=None)
     t.add_argument("--log-every", type=int, default=None)

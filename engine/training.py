@@ -81,6 +81,9 @@ class TrainConfig:
     threads: int = 0  # 0: torch default
     device: str = "auto"  # "auto": this process's GPU (LOCAL_RANK) when CUDA is available, else the CPU
     train_encoder: bool = True  # face only; False fine-tunes the U-Net and keeps the head model's features valid
+    # Exponential moving average of the trained weights, the decay's upper bound (0: off). The model
+    # written to the folder is the average; the raw weights live on in state.pt for resuming.
+    ema: float = 0.0
     extra: dict = field(default_factory=dict)
 
 
@@ -253,6 +256,7 @@ class Trainer:
         if _is_distributed():
             for tensor in self.trainable.state_dict().values():
                 torch.distributed.broadcast(tensor, 0)  # all ranks start from rank 0's weights
+        self.average = {name: p.detach().clone() for name, p in self._averaged()} if cfg.ema else None
 
     # --- one optimisation step -------------------------------------------------------------
     def _features(self, waves: torch.Tensor, train_encoder: bool) -> torch.Tensor:
@@ -350,6 +354,7 @@ class Trainer:
             torch.nn.utils.clip_grad_norm_(self.trainable.parameters(), 1.0)
             self.opt.step()
             self.step += 1
+            self._update_average()
             history.append(float(loss.detach()))
             if self.rank == 0:
                 _progress_bar(self.step, end, history[-1], time.time() - started)
@@ -372,6 +377,29 @@ class Trainer:
         self.trainable.train()
         return val
 
+    # --- weight averaging ----------------------------------------------------------------------
+    def _averaged(self):
+        return ((name, p) for name, p in self.trainable.named_parameters() if p.requires_grad)
+
+    def _update_average(self) -> None:
+        """EMA step. The decay ramps up as step / (step + 4), an average over about the last quarter
+        of the steps so far, so that a short stage (the 500-step closure fine-tune) averages its
+        own recent steps rather than the weights it started from."""
+        if self.average is None:
+            return
+        decay = min(self.cfg.ema, self.step / (self.step + 4))
+        with torch.no_grad():
+            for name, p in self._averaged():
+                self.average[name].lerp_(p.detach(), 1.0 - decay)
+
+    def _swap_average(self) -> None:
+        """Exchange the raw and the averaged weights in place (twice restores them)."""
+        with torch.no_grad():
+            for name, p in self._averaged():
+                raw = p.detach().clone()
+                p.copy_(self.average[name])
+                self.average[name].copy_(raw)
+
     def save(self) -> None:
         if self.rank != 0:
             return
@@ -379,9 +407,16 @@ class Trainer:
         training[self.cfg.part] = {"config": asdict(self.cfg), "steps_done": self.step}
         if self.history:
             training["history"] = self.history
-        save_model(self.model, self.out_dir, {"training": training})
-        tmp = self.out_dir / "state.pt.tmp"
         state = {"part": self.cfg.part, "step": self.step, "opt": self.opt.state_dict()}
+        if self.average is not None:
+            state["raw"] = {name: p.detach().clone() for name, p in self._averaged()}
+            self._swap_average()
+        try:
+            save_model(self.model, self.out_dir, {"training": training})
+        finally:
+            if self.average is not None:
+                self._swap_average()
+        tmp = self.out_dir / "state.pt.tmp"
         if "phone_head" in self.trainable:
             state["phone_head"] = self.trainable["phone_head"].state_dict()
         torch.save(state, tmp)
@@ -405,6 +440,12 @@ class Trainer:
         self.model.face_norm, self.model.head_norm = saved.face_norm, saved.head_norm
         if "phone_head" in self.trainable and "phone_head" in state:
             self.trainable["phone_head"].load_state_dict(state["phone_head"])
+        if self.average is not None and "raw" in state:
+            # The folder's model is the average; training goes on from the raw weights.
+            with torch.no_grad():
+                for name, p in self._averaged():
+                    self.average[name].copy_(p.detach())
+                    p.copy_(state["raw"][name])
         self.opt.load_state_dict(state["opt"])
         self.step = int(state["step"])
         self.log(json.dumps({"resumed_at_step": self.step, "part": self.cfg.part}))

@@ -29,6 +29,9 @@ SAMPLER = {"steps": 10, "eta": 0.5, "guidance": 1.0}
 # The face stage also learns to name each frame's phone from its audio features: denser supervision
 # that carries over to voices never heard (README, "The default model and its quality").
 PHONE_WEIGHT = 2.0
+# Every stage saves an exponential moving average of its weights: the last stage stops while its
+# learning rate is still high, where single checkpoints swing (README, "The default model and its quality").
+EMA = 0.999
 
 
 def run(*args: str) -> None:
@@ -79,25 +82,28 @@ def main(argv=None) -> int:
     p.add_argument("--head-steps", type=int, default=1500)
     p.add_argument("--finetune-steps", type=int, default=1500)
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0, help="another seed trains another model of the same recipe")
     args = p.parse_args(argv)
 
     run("-m", "tools.corpus.build", "--out", str(args.corpus), "--utterances", str(args.utterances))
     common = ["--data", str(args.corpus), "--out", str(args.work), "--threads", str(args.threads),
-              "--log-every", "100", "--save-every", "250"]
-    if not stage_done(args.work, "face", args.face_steps, train_encoder=True, lr=0.001, phone_weight=PHONE_WEIGHT):
+              "--log-every", "100", "--save-every", "250", "--seed", str(args.seed), "--ema", str(EMA)]
+    run_settings = {"seed": args.seed, "ema": EMA}
+    if not stage_done(args.work, "face", args.face_steps, train_encoder=True, lr=0.001, phone_weight=PHONE_WEIGHT,
+                      **run_settings):
         run("-m", "engine", "train", "--part", "face", "--steps", str(args.face_steps), "--closure-weight", "4",
             "--phone-weight", str(PHONE_WEIGHT), *common)
-    if not stage_done(args.work, "head", args.head_steps, lr=0.001):
+    if not stage_done(args.work, "head", args.head_steps, lr=0.001, **run_settings):
         run("-m", "engine", "train", "--part", "head", "--steps", str(args.head_steps), "--window", "90",
             "--batch", "32", *common)
     # Passes on the face U-Net alone, at a lower rate: the encoder stays as the head learned it.
-    if not stage_done(args.work, "face", args.finetune_steps, train_encoder=False, window=30):
+    if not stage_done(args.work, "face", args.finetune_steps, train_encoder=False, window=30, **run_settings):
         run("-m", "engine", "train", "--part", "face", "--steps", str(args.finetune_steps), "--lr", "0.0003",
             "--freeze-encoder", "--closure-weight", "4", *common)
     # Then the closure fine-tune: long windows and the lip-aperture loss (its recipe says why).
     closure = json.loads(CLOSURE_RECIPE.read_text())["train"]
-    if not stage_done(args.work, "face", closure["stop_at"], **closure):
-        start_stage(args.work, "face", **closure)
+    if not stage_done(args.work, "face", closure["stop_at"], **closure, **run_settings):
+        start_stage(args.work, "face", **closure, **run_settings)
         run("-m", "engine", "train", "--config", str(CLOSURE_RECIPE), *common)
     card_path = args.work / "card.json"
     card = json.loads(card_path.read_text())

@@ -21,12 +21,14 @@ ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "assets" / "models" / "default"
 HELD_OUT = ROOT / "tests" / "data" / "heldout"
 # Measured on these 12 clips with the card's sampler at the default s = 1 (tools/quality.py
-# scoring, seed = clip index): closure 0.952, open vowels 0.938 (the previous model, without the
-# phone loss: 0.897, 0.938). Closure on so few clips swings with the seeds (0.905 and 0.817 with
-# seeds offset by 1000 and 2000), so these fixed seeds are what the guard holds; set a little
-# lower so float differences between machines do not trip it, while a real loss of lip-sync does.
-MIN_CLOSURE_SHARE = 0.92
-MIN_OPEN_VOWEL_SHARE = 0.91
+# scoring), mean over three seed sets (seed = clip index + 0, 1000, 2000): closure 0.892 (sets
+# 0.952, 0.905, 0.817), open vowels 0.953 (0.938, 0.942, 0.979). Single sets swing that much on
+# so few clips (a model of the same recipe: open vowels 0.796 on one set, 0.921 on the next), so
+# the guard holds the mean, set a little lower so float differences between machines do not trip
+# it, while a real loss of lip-sync does.
+SEED_SETS = (0, 1000, 2000)
+MIN_CLOSURE_SHARE = 0.87
+MIN_OPEN_VOWEL_SHARE = 0.93
 
 
 @pytest.fixture(scope="module")
@@ -53,11 +55,14 @@ def test_default_model_card_describes_what_ships(model):
 def test_default_model_keeps_its_lip_sync_on_held_out_speech(model, clips):
     assert len(clips) == 12
     steps = model.card["sampler"]["steps"]
-    faces, heads = generate_faces(model, clips, lambda i: SampleSettings(steps=steps, guidance=1.0, seed=i))
-    assert all(np.isfinite(f).all() and np.isfinite(h).all() for f, h in zip(faces, heads))
-    scores = lip_sync_scores(DemoHeadAperture(model.layout.face), clips, faces)
-    assert scores["bilabial_closure_share"] >= MIN_CLOSURE_SHARE, scores
-    assert scores["open_vowel_share"] >= MIN_OPEN_VOWEL_SHARE, scores
+    aperture, sets = DemoHeadAperture(model.layout.face), []
+    for offset in SEED_SETS:
+        faces, heads = generate_faces(model, clips, lambda i: SampleSettings(steps=steps, guidance=1.0, seed=i + offset))
+        assert all(np.isfinite(f).all() and np.isfinite(h).all() for f, h in zip(faces, heads))
+        sets.append(lip_sync_scores(aperture, clips, faces))
+    closure, opened = (float(np.mean([s[key] for s in sets])) for key in ("bilabial_closure_share", "open_vowel_share"))
+    assert closure >= MIN_CLOSURE_SHARE, sets
+    assert opened >= MIN_OPEN_VOWEL_SHARE, sets
     # Heads move: the SGDiff model was trained, it does not sit at the mean pose.
     assert np.mean([h.std(axis=0).mean() for h in heads]) > 1e-3
 

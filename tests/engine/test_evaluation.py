@@ -164,8 +164,9 @@ def test_training_the_same_run_twice_gives_the_same_weights(tmp_path, make_clip)
         out = tmp_path / run
         assert cli.main(["train", "--steps", "2", "--encoder", '{"kind": "mel", "channels": 16, "out_dim": 16}',
                          "--face-config", '{"ch": 8}', "--data", str(corpus), "--out", str(out), "--batch", "4",
-                         "--threads", "1"]) == 0
+                         "--threads", "1", "--ema", "0.999"]) == 0
         weights.append((out / "weights.safetensors").read_bytes())
+        assert json.loads((out / "card.json").read_text())["training"]["face"]["config"]["ema"] == 0.999
     assert weights[0] == weights[1]  # `make model` reproduces its weights: initialisation is seeded too
 
 

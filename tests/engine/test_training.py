@@ -222,3 +222,35 @@ def test_phone_loss_needs_a_trained_encoder(make_model, make_clip, tmp_path):
     for cfg in (TrainConfig(phone_weight=1.0, train_encoder=False), TrainConfig(part="head", phone_weight=1.0)):
         with pytest.raises(ValueError, match="phone_weight"):
             Trainer(make_model(), [clip], [clip], cfg, tmp_path, log=lambda _: None)
+
+
+def test_the_folder_holds_the_weight_average_and_training_resumes_from_the_raw_weights(make_model, make_clip,
+                                                                                         tmp_path):
+    clip = make_clip()
+    trainer, _, _ = _train(make_model(), [clip], tmp_path, steps=6, save_every=6, ema=0.99)
+    raw = {name: p.detach().clone() for name, p in trainer._averaged()}
+    average = {name: t.clone() for name, t in trainer.average.items()}
+    net = {f"net.{k}": v for k, v in load_model(tmp_path).face.state_dict().items()}
+    state = torch.load(tmp_path / "state.pt", weights_only=True)
+    moved = 0
+    for name in raw:
+        if name.startswith("net."):
+            assert torch.equal(net[name], average[name]) and torch.equal(state["raw"][name], raw[name])
+            moved += int(not torch.equal(average[name], raw[name]))
+    assert moved > 0  # six steps with a decay of at most 0.99: the average lags the raw weights
+
+    resumed = Trainer(make_model(), [clip], [clip], trainer.cfg, tmp_path, log=lambda _: None)
+    resumed._resume()
+    for name, p in resumed._averaged():
+        assert torch.equal(p, raw[name]) and torch.equal(resumed.average[name], average[name])
+
+
+def test_the_weight_average_ramps_up_from_a_short_memory(make_model, make_clip, tmp_path):
+    trainer = Trainer(make_model(), [make_clip()], [], TrainConfig(ema=0.999), tmp_path, log=lambda _: None)
+    name, p = next(iter(trainer._averaged()))
+    before = trainer.average[name].clone()
+    with torch.no_grad():
+        p.add_(1.0)
+    trainer.step = 1  # the first step's decay is 1 / 5: the average moves most of the way
+    trainer._update_average()
+    assert torch.allclose(trainer.average[name], before + 0.8)
