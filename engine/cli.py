@@ -86,7 +86,7 @@ def _transcript_constraints(args, samples, channels, n_frames):
     return result.constraints, report
 
 
-_TRAIN_FLAGS = ("steps", "batch", "window", "lr", "seed", "closure_weight", "phone_weight", "augment", "threads",
+_TRAIN_FLAGS = ("steps", "batch", "window", "lr", "seed", "closure_weight", "phone_weight", "bilabial_phone_weight", "augment", "threads",
                 "save_every", "log_every", "device", "train_encoder", "ema")
 
 
@@ -238,6 +238,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--closure-weight", type=float, default=None)
     t.add_argument("--phone-weight", type=float, default=None,
                    help="face: weight of a phone classification loss on the audio features (corpus clips)")
+    t.add_argument("--bilabial-phone-weight", type=float, default=None,
+                   help="face: weight of the P, B and M classes within the phone loss (default 1)")
     t.add_argument("--freeze-encoder", dest="train_encoder", action="store_false", default=None,
                    help="face: fine-tune the U-Net only, keeping the audio features the head model was trained on")
     t.add_argument("--augment", type=float, default=None)

@@ -30,7 +30,7 @@ from .audio import SAMPLE_RATE
 from .checkpoint import load_model, save_model
 from .diffusion import Schedule
 from .model import Normaliser, TalkingHeadModel
-from .phonemes import ARPABET_PHONES
+from .phonemes import ARPABET_PHONES, BILABIALS
 from .timing import MODEL_FPS
 
 SAMPLES_PER_FRAME = SAMPLE_RATE / MODEL_FPS
@@ -68,6 +68,9 @@ class TrainConfig:
     # features (clips with phone timings only). Every frame carries a label, far denser supervision
     # than the motion alone, and phone identity is what must carry over to voices never heard.
     phone_weight: float = 0.0
+    # Weight of the P/B/M classes within that loss. Bilabials are a few percent of the frames, brief,
+    # and the phones whose miss an animator sees first (a mouth that never shuts on "b").
+    bilabial_phone_weight: float = 1.0
     closure_weight: float = 0.0  # extra loss weight on frames where the lips are shut (face only)
     aperture_weight: float = 0.0  # ARKit face only: loss on the lip aperture (cm), closure-weighted like the channels
     shut_aperture_weight: float = 0.0  # ARKit face only: loss on the lip aperture (cm) on shut-lip frames alone
@@ -215,6 +218,8 @@ class Trainer:
             module.to(self.device)
         if cfg.phone_weight and not (cfg.part == "face" and cfg.train_encoder):
             raise ValueError("phone_weight trains the audio encoder: face part with train_encoder only")
+        if cfg.bilabial_phone_weight != 1.0 and not cfg.phone_weight:
+            raise ValueError("bilabial_phone_weight weighs classes of the phone loss: set phone_weight too")
         self.rng = np.random.default_rng(cfg.seed + 7919 * self.rank)
         torch.manual_seed(cfg.seed + self.rank)
         self.schedule = Schedule.cosine()
@@ -233,6 +238,8 @@ class Trainer:
             if cfg.phone_weight:  # checked above: the encoder trains
                 # A training-only read-out of the features; kept in state.pt, not in the model.
                 parts["phone_head"] = torch.nn.Conv1d(model.encoder.out_dim, len(ARPABET_PHONES), 1)
+                self._phone_class_weight = torch.tensor(
+                    [cfg.bilabial_phone_weight if p in BILABIALS else 1.0 for p in ARPABET_PHONES], device=self.device)
             self.trainable = torch.nn.ModuleDict(parts)
         elif cfg.part == "head":
             if model.head is None:
@@ -318,7 +325,7 @@ class Trainer:
         known = phones >= 0
         if not bool(known.any()):
             return logits.sum() * 0.0
-        return F.cross_entropy(logits.transpose(1, 2)[known], phones[known])
+        return F.cross_entropy(logits.transpose(1, 2)[known], phones[known], weight=self._phone_class_weight)
 
     def _lip_gap_mm(self):
         """(B, T, F) channel values -> (B, T) lip aperture in mm, as cfg.lip_gap defines it."""

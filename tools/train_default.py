@@ -2,10 +2,10 @@
 
     .venv/bin/python -m tools.train_default [--work out/models/default] [--face-steps 6000] ...
 
-Stages: face model (encoder + U-Net, plus a phone classification loss on the audio features),
-head model, a U-Net pass with the encoder frozen, and the closure fine-tune of
-configs/default_model/closure.json (the U-Net alone again, on windows that cover its receptive
-field, with a loss on the demo head's lip aperture). Every stage resumes where it stopped (the
+Stages: face model (encoder + U-Net, plus a phone classification loss on the audio features in
+which the bilabials weigh most), head model, a U-Net pass with the encoder frozen, and the closure
+fine-tune of configs/default_model/closure.json (the U-Net alone again, on windows that cover its
+receptive field, with a loss on the demo head's lip aperture). Every stage resumes where it stopped (the
 corpus skips written utterances; training continues from its state file), so the command can be
 rerun after an interruption.
 The finished model is copied to assets/models/default with its measured quality in the card.
@@ -29,9 +29,13 @@ SAMPLER = {"steps": 10, "eta": 0.5, "guidance": 1.0}
 # The face stage also learns to name each frame's phone from its audio features: denser supervision
 # that carries over to voices never heard (README, "The default model and its quality").
 PHONE_WEIGHT = 2.0
+# Within that loss P, B and M weigh 4x: rare, brief, and the closures the lips must not miss.
+BILABIAL_PHONE_WEIGHT = 4.0
 # Every stage saves an exponential moving average of its weights: the last stage stops while its
 # learning rate is still high, where single checkpoints swing (README, "The default model and its quality").
 EMA = 0.999
+# The shipped run's seed: of seeds 0 and 1 it closed more bilabials on the validation split.
+SEED = 1
 
 
 def run(*args: str) -> None:
@@ -82,7 +86,7 @@ def main(argv=None) -> int:
     p.add_argument("--head-steps", type=int, default=1500)
     p.add_argument("--finetune-steps", type=int, default=1500)
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--seed", type=int, default=0, help="another seed trains another model of the same recipe")
+    p.add_argument("--seed", type=int, default=SEED, help="another seed trains another model of the same recipe")
     args = p.parse_args(argv)
 
     run("-m", "tools.corpus.build", "--out", str(args.corpus), "--utterances", str(args.utterances))
@@ -90,9 +94,9 @@ def main(argv=None) -> int:
               "--log-every", "100", "--save-every", "250", "--seed", str(args.seed), "--ema", str(EMA)]
     run_settings = {"seed": args.seed, "ema": EMA}
     if not stage_done(args.work, "face", args.face_steps, train_encoder=True, lr=0.001, phone_weight=PHONE_WEIGHT,
-                      **run_settings):
+                      bilabial_phone_weight=BILABIAL_PHONE_WEIGHT, **run_settings):
         run("-m", "engine", "train", "--part", "face", "--steps", str(args.face_steps), "--closure-weight", "4",
-            "--phone-weight", str(PHONE_WEIGHT), *common)
+            "--phone-weight", str(PHONE_WEIGHT), "--bilabial-phone-weight", str(BILABIAL_PHONE_WEIGHT), *common)
     if not stage_done(args.work, "head", args.head_steps, lr=0.001, **run_settings):
         run("-m", "engine", "train", "--part", "head", "--steps", str(args.head_steps), "--window", "90",
             "--batch", "32", *common)

@@ -15,19 +15,19 @@ from engine.checkpoint import load_model
 from engine.datasets import load_split
 from engine.sampling import SampleSettings
 from tools.quality import DemoHeadAperture, generate_faces, lip_sync_scores
-from tools.train_default import CLOSURE_RECIPE, PHONE_WEIGHT, stage_done, start_stage
+from tools.train_default import BILABIAL_PHONE_WEIGHT, CLOSURE_RECIPE, EMA, PHONE_WEIGHT, SEED, stage_done, start_stage
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "assets" / "models" / "default"
 HELD_OUT = ROOT / "tests" / "data" / "heldout"
 # Measured on these 12 clips with the card's sampler at the default s = 1 (tools/quality.py
-# scoring), mean over three seed sets (seed = clip index + 0, 1000, 2000): closure 0.892 (sets
-# 0.952, 0.905, 0.817), open vowels 0.953 (0.938, 0.942, 0.979). Single sets swing that much on
+# scoring), mean over three seed sets (seed = clip index + 0, 1000, 2000): closure 0.924 (sets
+# 0.966, 0.932, 0.874), open vowels 0.951 (0.958, 0.917, 0.979). Single sets swing that much on
 # so few clips (a model of the same recipe: open vowels 0.796 on one set, 0.921 on the next), so
 # the guard holds the mean, set a little lower so float differences between machines do not trip
 # it, while a real loss of lip-sync does.
 SEED_SETS = (0, 1000, 2000)
-MIN_CLOSURE_SHARE = 0.87
+MIN_CLOSURE_SHARE = 0.90
 MIN_OPEN_VOWEL_SHARE = 0.93
 
 
@@ -76,11 +76,13 @@ def test_closure_recipe_measures_the_demo_heads_lip_gap(model):
 
 
 def test_shipped_card_records_every_stage_of_make_model():
-    closure = json.loads(CLOSURE_RECIPE.read_text())["train"]
-    assert stage_done(MODEL, "face", 4000, train_encoder=True, lr=0.001, phone_weight=PHONE_WEIGHT)
-    assert stage_done(MODEL, "head", 1500, lr=0.001)
-    assert stage_done(MODEL, "face", 1500, train_encoder=False, window=30)
-    assert stage_done(MODEL, "face", closure["stop_at"], **closure)
+    """`make model` finds every stage of the shipped model done: it trained the shipped bytes."""
+    closure, run = json.loads(CLOSURE_RECIPE.read_text())["train"], {"seed": SEED, "ema": EMA}
+    assert stage_done(MODEL, "face", 4000, train_encoder=True, lr=0.001, phone_weight=PHONE_WEIGHT,
+                      bilabial_phone_weight=BILABIAL_PHONE_WEIGHT, **run)
+    assert stage_done(MODEL, "head", 1500, lr=0.001, **run)
+    assert stage_done(MODEL, "face", 1500, train_encoder=False, window=30, **run)
+    assert stage_done(MODEL, "face", closure["stop_at"], **closure, **run)
 
 
 def test_a_new_stage_does_not_resume_the_finished_one(tmp_path):

@@ -8,7 +8,7 @@ import torch
 from engine.channels import ARKIT_LAYOUT
 from engine.checkpoint import load_model
 from engine.motion import Constraints
-from engine.phonemes import lip_aperture_proxy
+from engine.phonemes import ARPABET_PHONES, lip_aperture_proxy
 from engine.pipeline import GenerationJob, GenerationRequest, run
 from engine.sampling import SampleSettings
 from engine.training import TrainConfig, Trainer, lip_aperture_mm, sgdiff_mask
@@ -217,9 +217,27 @@ def test_phone_loss_is_a_weighted_term_that_trains_and_resumes(make_model, make_
     assert phone_ce() < 0.5 * before  # the encoder and read-out learned which frames are M and AA
 
 
+def test_bilabial_frames_weigh_more_in_the_phone_loss(make_model, make_clip, tmp_path):
+    clip = _phone_clip(make_clip)
+    trainer = Trainer(make_model(), [clip], [clip], TrainConfig(batch=8, augment=0.0, phone_weight=1.0,
+                                                                bilabial_phone_weight=4.0), tmp_path, log=lambda _: None)
+    batch = trainer.val.batch(8)
+    phones = batch[5]
+    with torch.no_grad():
+        feats = trainer._features(batch[0], False)
+        logits = trainer.trainable["phone_head"](feats.transpose(1, 2)).transpose(1, 2)
+        weighted = float(trainer._phone_loss(feats, phones))
+    is_m = phones == ARPABET_PHONES.index("M")
+    assert is_m.any() and (~is_m).any()
+    per_frame = torch.nn.functional.cross_entropy(logits[phones >= 0], phones[phones >= 0], reduction="none")
+    w = 1.0 + 3.0 * is_m[phones >= 0].float()
+    assert np.isclose(weighted, float((w * per_frame).sum() / w.sum()), rtol=1e-5)
+
+
 def test_phone_loss_needs_a_trained_encoder(make_model, make_clip, tmp_path):
     clip = _phone_clip(make_clip)
-    for cfg in (TrainConfig(phone_weight=1.0, train_encoder=False), TrainConfig(part="head", phone_weight=1.0)):
+    for cfg in (TrainConfig(phone_weight=1.0, train_encoder=False), TrainConfig(part="head", phone_weight=1.0),
+                TrainConfig(bilabial_phone_weight=4.0)):
         with pytest.raises(ValueError, match="phone_weight"):
             Trainer(make_model(), [clip], [clip], cfg, tmp_path, log=lambda _: None)
 
