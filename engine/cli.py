@@ -86,8 +86,8 @@ def _transcript_constraints(args, samples, channels, n_frames):
     return result.constraints, report
 
 
-_TRAIN_FLAGS = ("steps", "batch", "window", "lr", "seed", "closure_weight", "phone_weight", "bilabial_phone_weight", "augment", "threads",
-                "save_every", "log_every", "device", "train_encoder", "ema")
+_TRAIN_FLAGS = ("steps", "batch", "window", "lr", "seed", "closure_weight", "phone_weight", "bilabial_phone_weight",
+                "augment", "threads", "save_every", "log_every", "device", "train_encoder", "ema")
 
 
 def _train(args) -> int:

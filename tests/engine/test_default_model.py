@@ -76,7 +76,7 @@ def test_closure_recipe_measures_the_demo_heads_lip_gap(model):
 
 
 def test_shipped_card_records_every_stage_of_make_model():
-    """`make model` finds every stage of the shipped model done: it trained the shipped bytes."""
+    """`make model` finds every stage of the shipped model done, with the settings it trains with."""
     closure, run = json.loads(CLOSURE_RECIPE.read_text())["train"], {"seed": SEED, "ema": EMA}
     assert stage_done(MODEL, "face", 4000, train_encoder=True, lr=0.001, phone_weight=PHONE_WEIGHT,
                       bilabial_phone_weight=BILABIAL_PHONE_WEIGHT, **run)
