@@ -238,7 +238,8 @@ class Trainer:
             if cfg.phone_weight:  # checked above: the encoder trains
                 # A training-only read-out of the features; kept in state.pt, not in the model.
                 parts["phone_head"] = torch.nn.Conv1d(model.encoder.out_dim, len(ARPABET_PHONES), 1)
-                self._phone_class_weight = torch.tensor(
+                # None at weight 1: the plain mean, exactly as runs before the setting existed.
+                self._phone_class_weight = None if cfg.bilabial_phone_weight == 1.0 else torch.tensor(
                     [cfg.bilabial_phone_weight if p in BILABIALS else 1.0 for p in ARPABET_PHONES], device=self.device)
             self.trainable = torch.nn.ModuleDict(parts)
         elif cfg.part == "head":

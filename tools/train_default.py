@@ -5,9 +5,9 @@
 Stages: face model (encoder + U-Net, plus a phone classification loss on the audio features in
 which the bilabials weigh most), head model, a U-Net pass with the encoder frozen, and the closure
 fine-tune of configs/default_model/closure.json (the U-Net alone again, on windows that cover its
-receptive field, with a loss on the demo head's lip aperture). Every stage resumes where it stopped (the
-corpus skips written utterances; training continues from its state file), so the command can be
-rerun after an interruption.
+receptive field, with a loss on the demo head's lip aperture). Every stage resumes where it
+stopped (the corpus skips written utterances; training continues from its state file), so the
+command can be rerun after an interruption.
 The finished model is copied to assets/models/default with its measured quality in the card.
 """
 from __future__ import annotations
