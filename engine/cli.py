@@ -47,12 +47,14 @@ def _generate(args) -> int:
     model = load_model(args.model)
     samples = load_audio(args.audio)
     n = frames_for_duration(samples.shape[0] / SAMPLE_RATE, args.fps)
+    limit = {} if args.guidance_limit is None else {"guidance_limit": args.guidance_limit}
     settings = SampleSettings(takes=args.takes, seed=args.seed, guidance=args.guidance,
-                              steps=None if args.steps == 0 else args.steps, style=args.style)
+                              steps=None if args.steps == 0 else args.steps, style=args.style, **limit)
     started = time.perf_counter()
     constraints, transcript = _transcript_constraints(args, samples, model.layout.face, n)
     takes = run(GenerationJob(model, GenerationRequest(samples, args.fps, n, settings, constraints)))
     meta = {"audio": str(args.audio), "model": str(args.model), "seed": args.seed, "guidance": args.guidance,
+            "guidance_limit": settings.guidance_limit,
             "steps": args.steps, "takes": args.takes, "style": args.style or model.default_style}
     if transcript:
         meta["transcript"] = transcript
@@ -209,6 +211,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--takes", type=int, default=1)
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--guidance", type=float, default=1.0, help="classifier-free guidance scale s (below 1: more varied)")
+    g.add_argument("--guidance-limit", type=float, default=None,
+                   help="s acts on the steps below this share of the noise schedule (default 0.8; 1: every step, as the paper)")
     g.add_argument("--steps", type=int, default=10, help="sampling steps; 0 = the full 1000-step DDPM")
     g.add_argument("--style", default=None)
     g.add_argument("--transcript", default=None, metavar="TEXT_OR_FILE",

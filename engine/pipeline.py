@@ -62,6 +62,8 @@ def validate(model: TalkingHeadModel, request: GenerationRequest) -> None:
         raise UserError(f"Sampling steps must be between 1 and {MAX_STEPS}.")
     if not (0.0 <= s.guidance <= 10.0) or not (0.0 <= s.head_guidance <= 10.0):
         raise UserError("The guidance scale s must be between 0 and 10.")
+    if not (0.0 < s.guidance_limit <= 1.0):
+        raise UserError("The guidance limit must be above 0 and at most 1 (1: guidance on every step).")
     if not (1 <= s.takes <= MAX_TAKES):
         raise UserError(f"The number of takes must be between 1 and {MAX_TAKES}.")
     # Take k uses seed + k, and every take's seed must fit the 32-bit integers a .blend stores.

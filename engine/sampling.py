@@ -33,6 +33,12 @@ class SampleSettings:
     eta: float | None = None  # None: 1.0 for the full DDPM, 0.5 for respaced sampling
     style: str | None = None
     batched_guidance: bool = True  # False: separate conditional and unconditional passes (the paper's code)
+    # s acts on the steps with t < guidance_limit * T; the noisier ones take the conditional
+    # prediction alone. There the unconditional prediction no longer follows x_t (measured: it
+    # leaves bilabials 2-3.6 mm open from t = 850 up, where the conditional one shuts them), so
+    # mixing it in shrinks the articulation more than it varies it (README, "Guidance s").
+    # 1.0: every step, as the paper.
+    guidance_limit: float = 0.8
     seam_blend: int = 8  # frames over which a step at a known/generated border is blended out; 0: off
 
 
@@ -56,6 +62,11 @@ class Inpainting:
     features: torch.Tensor  # (T, A)
     known: torch.Tensor  # (T, C)
     mask: torch.Tensor  # (T, C) or (T, 1) bool
+
+
+def _scale_at(scale: float, t: int, settings: SampleSettings, schedule: Schedule) -> float:
+    """The guidance scale of step t: 1 (conditional alone) from guidance_limit * T up."""
+    return scale if t < settings.guidance_limit * schedule.n_steps else 1.0
 
 
 def _guided(net, x, t, audio, style, scale: float, batched: bool = True) -> torch.Tensor:
@@ -119,8 +130,8 @@ def _face_step(model, p: Inpainting, x, tt, t, t_prev, eta, style, settings, sch
     audio = p.features.unsqueeze(0).expand(x.shape[0], -1, -1)
     if bool(p.mask.any()):
         x = torch.where(mask, schedule.q_sample(known.expand_as(x), tt, noise("face", tuple(x.shape[1:]))), x)
-    x0 = torch.where(mask, known, _guided(model.face, x, tt, audio, style, settings.guidance,
-                                          settings.batched_guidance))
+    scale = _scale_at(settings.guidance, t, settings, schedule)
+    x0 = torch.where(mask, known, _guided(model.face, x, tt, audio, style, scale, settings.batched_guidance))
     return schedule.step(x, x0, t, t_prev, eta, lambda: noise("face", tuple(x.shape[1:])))
 
 
@@ -130,6 +141,7 @@ def _head_step(model, p: Inpainting, y, tt, t, t_prev, eta, settings, schedule, 
     audio = p.features.unsqueeze(0).expand(y.shape[0], -1, -1)
     flag = mask.to(y.dtype).expand(y.shape[0], -1, -1)
     y = torch.where(mask, known, y)
-    y0 = torch.where(mask, known, _guided(model.head, torch.cat([y, flag], dim=2), tt, audio, None,
-                                          settings.head_guidance, settings.batched_guidance))
+    scale = _scale_at(settings.head_guidance, t, settings, schedule)
+    y0 = torch.where(mask, known, _guided(model.head, torch.cat([y, flag], dim=2), tt, audio, None, scale,
+                                          settings.batched_guidance))
     return schedule.step(y, y0, t, t_prev, eta, lambda: noise("head", tuple(y.shape[1:])))

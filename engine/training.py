@@ -30,7 +30,7 @@ from .audio import SAMPLE_RATE
 from .checkpoint import load_model, save_model
 from .diffusion import Schedule
 from .model import Normaliser, TalkingHeadModel
-from .phonemes import ARPABET_PHONES, BILABIALS
+from .phonemes import ARPABET_PHONES, BILABIALS, OPEN_VOWELS
 from .timing import MODEL_FPS
 
 SAMPLES_PER_FRAME = SAMPLE_RATE / MODEL_FPS
@@ -74,6 +74,7 @@ class TrainConfig:
     closure_weight: float = 0.0  # extra loss weight on frames where the lips are shut (face only)
     aperture_weight: float = 0.0  # ARKit face only: loss on the lip aperture (cm), closure-weighted like the channels
     shut_aperture_weight: float = 0.0  # ARKit face only: loss on the lip aperture (cm) on shut-lip frames alone
+    open_aperture_weight: float = 0.0  # ARKit face only: loss on the lip aperture (cm) on open-vowel frames (phone-labelled)
     # The lip geometry the aperture losses measure: {"rest": [x, y, z], "deltas": {channel: [x, y, z]}},
     # the inner-lip gap vector (upper minus lower midpoint, mm) at rest and per unit of each shape
     # key. Empty: engine.phonemes.lip_aperture_proxy.
@@ -288,25 +289,28 @@ class Trainer:
             style = F.one_hot(styles, len(self.model.styles)).float()
             pred = self.model.face(x_t, t, feats, style)
             weight, extra = valid, 0.0
-            if (cfg.closure_weight or cfg.aperture_weight or cfg.shut_aperture_weight) \
-                    and self.model.layout.kind == "arkit":
+            aperture_terms = cfg.aperture_weight or cfg.shut_aperture_weight or cfg.open_aperture_weight
+            if (cfg.closure_weight or aperture_terms) and self.model.layout.kind == "arkit":
                 # Mean regression hedges on uncertain stops; weighting shut-lip frames makes the
                 # model commit to closures (measured: see shared/notes/lip-sync-transfer.md).
                 target_mm = lip_aperture_mm(face, self.model.layout.face)
                 shut = valid * (target_mm < 0.5).float()
                 weight = valid + cfg.closure_weight * shut
-                if cfg.aperture_weight or cfg.shut_aperture_weight:
+                if aperture_terms:
                     # The channel loss spreads the lip gap over many channels of little weight each;
                     # the aperture itself is what the lips are judged by. Measured alone with the
                     # proxy, the loss on every frame opens vowels wider and follows the target
                     # better but closes fewer bilabials; on shut frames alone it closes more of them.
+                    # On open-vowel frames it also keeps the unconditional prediction from settling
+                    # on a half-open mouth (README, "The default model and its quality").
                     gap_mm = self._lip_gap_mm()
                     pred_mm, target_mm = gap_mm(self.model.face_norm.decode(pred)), gap_mm(face)
 
                     def aperture_error(frames: torch.Tensor) -> torch.Tensor:
                         return _masked_mse(pred_mm[..., None] / 10.0, target_mm[..., None] / 10.0, frames)
 
-                    extra = cfg.aperture_weight * aperture_error(weight) + cfg.shut_aperture_weight * aperture_error(shut)
+                    extra = (cfg.aperture_weight * aperture_error(weight) + cfg.shut_aperture_weight * aperture_error(shut)
+                             + cfg.open_aperture_weight * aperture_error(valid * self._open_vowel(phones)))
         else:
             x0 = self.model.head_norm.encode(head)
             x_t = self.schedule.q_sample(x0, t, torch.randn_like(x0))
@@ -327,6 +331,11 @@ class Trainer:
         if not bool(known.any()):
             return logits.sum() * 0.0
         return F.cross_entropy(logits.transpose(1, 2)[known], phones[known], weight=self._phone_class_weight)
+
+    def _open_vowel(self, phones: torch.Tensor) -> torch.Tensor:
+        """(B, T) phone ids -> 1.0 on frames of open vowels (AA AE AH AO AW AY), else 0."""
+        ids = torch.tensor([i for i, p in enumerate(ARPABET_PHONES) if p in OPEN_VOWELS], device=phones.device)
+        return torch.isin(phones, ids).float()
 
     def _lip_gap_mm(self):
         """(B, T, F) channel values -> (B, T) lip aperture in mm, as cfg.lip_gap defines it."""

@@ -3,8 +3,8 @@
     .venv/bin/python -m tools.quality [--model assets/models/default] [--clips 150] [--json out/quality.json]
         [--real-speech data/real_speech/manifest.tsv] [--real-takes 5]
 
-Generated with the default sampler at s = 0.5 and s = 1.0, and compared with a loudness baseline
-(jaw opening follows the speech envelope). Lip aperture is measured in mm on the demo head:
+Generated with the default sampler at s = 0.5 and s = 1.0 (and at s = 0.5 with guidance on every
+step, as the paper), and compared with a loudness baseline (jaw opening follows the speech envelope). Lip aperture is measured in mm on the demo head:
 shape keys are linear, so the inner-lip marker distance is computed exactly from the channel
 values without Blender. When the real-speech list exists (`make real-speech`), a second table
 scores real recordings (tools.transcript_quality.real_speech_quality; keys real_speech.*).
@@ -20,7 +20,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-GUIDANCE_SCALES = (0.5, 1.0)
+# (row name, s, guidance limit; None: the sampler's default): the default sampler at both scales,
+# then s = 0.5 with the paper's guidance on every step beside it.
+SAMPLERS = (("s0.5", 0.5, None), ("s1.0", 1.0, None), ("s0.5_every_step", 0.5, 1.0))
 
 
 class DemoHeadAperture:
@@ -98,21 +100,24 @@ def evaluate(model_dir: Path, corpus: Path, n_clips: int, n_div_clips: int, step
             loudness_baseline(u.samples, u.face.shape[0], rest, jaw, jaw_p95) for u in clips]),
     }
     ba = []
-    for s in GUIDANCE_SCALES:
-        faces, heads = generate_faces(model, clips, lambda i: SampleSettings(steps=steps, guidance=s, seed=i))
-        results[f"model_s{s}"] = lip_sync_scores(aperture, clips, faces)
-        if s == 0.5:
+    def settings(s: float, limit: float | None, **more) -> SampleSettings:
+        return SampleSettings(steps=steps, guidance=s, **more, **({} if limit is None else {"guidance_limit": limit}))
+
+    for name, s, limit in SAMPLERS:
+        faces, heads = generate_faces(model, clips, lambda i: settings(s, limit, seed=i))
+        results[f"model_{name}"] = lip_sync_scores(aperture, clips, faces)
+        if name == "s0.5":
             ba = [metrics.beat_alignment(h, metrics.speech_onsets(u.samples, 16000, 30.0)) for u, h in zip(clips, heads)]
     gen_seconds = time.perf_counter() - started
     div = {}
-    for s in GUIDANCE_SCALES:
+    for name, s, limit in SAMPLERS:
         dl, dh = [], []
         for i, u in enumerate(clips[:n_div_clips]):
-            takes = run(GenerationJob(model, GenerationRequest(u.samples, 30.0, u.face.shape[0], SampleSettings(
-                takes=10, steps=steps, guidance=s, seed=1000 + i))))
+            takes = run(GenerationJob(model, GenerationRequest(u.samples, 30.0, u.face.shape[0],
+                                                               settings(s, limit, takes=10, seed=1000 + i))))
             dl.append(metrics.diversity(np.stack([aperture(t.face) for t in takes])[:, :, None]))
             dh.append(metrics.diversity(np.stack([t.head for t in takes])))
-        div[f"s{s}"] = {"div_l_mm": float(np.mean(dl)), "div_h_rad": float(np.mean(dh))}
+        div[name] = {"div_l_mm": float(np.mean(dl)), "div_h_rad": float(np.mean(dh))}
     return {"clips": len(clips), "steps": steps, "results": results, "diversity": div,
             "beat_alignment": float(np.nanmean(ba)), "seconds": round(gen_seconds, 1),
             "split": "test (held-out sentences; held-out voice flite/awb included)"}

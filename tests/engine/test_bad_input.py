@@ -286,6 +286,8 @@ BAD_SETTINGS = {
     "steps_huge": (["--steps", "100000"], "Sampling steps must be between 1 and 1000"),
     "negative_s": (["--guidance", "-0.5"], "guidance scale s must be between 0 and 10"),
     "s_not_a_number": (["--guidance", "nan"], "guidance scale s must be between 0 and 10"),
+    "guidance_limit_zero": (["--guidance-limit", "0"], "guidance limit must be above 0 and at most 1"),
+    "guidance_limit_above_one": (["--guidance-limit", "1.5"], "guidance limit must be above 0 and at most 1"),
     "seed_negative": (["--seed", "-1"], "seed must be between 0 and 2147483647"),
     "seed_too_big": (["--seed", str(2**31)], "seed must be between 0 and 2147483647"),
     "last_take_seed_too_big": (["--seed", str(2**31 - 1), "--takes", "3"], "seed must be between 0 and 2147483647"),

@@ -20,15 +20,15 @@ from tools.train_default import BILABIAL_PHONE_WEIGHT, CLOSURE_RECIPE, EMA, PHON
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "assets" / "models" / "default"
 HELD_OUT = ROOT / "tests" / "data" / "heldout"
-# Measured on these 12 clips with the card's sampler at the default s = 1 (tools/quality.py
-# scoring), mean over three seed sets (seed = clip index + 0, 1000, 2000): closure 0.924 (sets
-# 0.966, 0.932, 0.874), open vowels 0.951 (0.958, 0.917, 0.979). Single sets swing that much on
-# so few clips (a model of the same recipe: open vowels 0.796 on one set, 0.921 on the next), so
-# the guard holds the mean, set a little lower so float differences between machines do not trip
-# it, while a real loss of lip-sync does.
+# Measured on these 12 clips with the card's sampler (tools/quality.py scoring), mean over three
+# seed sets (seed = clip index + 0, 1000, 2000), at s = 1: closure 0.918 (sets 0.932, 0.932, 0.888),
+# open vowels 0.972 (0.958, 0.958, 1.0); at s = 0.5: closure 0.883 (0.932, 0.918, 0.798), open
+# 0.932 (0.958, 0.900, 0.938). Single sets swing that much on so few clips, so the guard holds the
+# mean, set a little lower so float differences between machines do not trip it, while a real
+# loss of lip-sync does: the model shipped before this one opens 0.871 at s = 0.5.
 SEED_SETS = (0, 1000, 2000)
-MIN_CLOSURE_SHARE = 0.90
-MIN_OPEN_VOWEL_SHARE = 0.93
+# guidance s -> (minimum closure share, minimum open-vowel share)
+GUARDS = {1.0: (0.90, 0.95), 0.5: (0.86, 0.90)}
 
 
 @pytest.fixture(scope="module")
@@ -52,17 +52,19 @@ def test_default_model_card_describes_what_ships(model):
     assert size < 30e6
 
 
-def test_default_model_keeps_its_lip_sync_on_held_out_speech(model, clips):
+@pytest.mark.parametrize("guidance", sorted(GUARDS))
+def test_default_model_keeps_its_lip_sync_on_held_out_speech(model, clips, guidance):
     assert len(clips) == 12
     steps = model.card["sampler"]["steps"]
     aperture, sets = DemoHeadAperture(model.layout.face), []
     for offset in SEED_SETS:
-        faces, heads = generate_faces(model, clips, lambda i: SampleSettings(steps=steps, guidance=1.0, seed=i + offset))
+        faces, heads = generate_faces(model, clips, lambda i: SampleSettings(steps=steps, guidance=guidance, seed=i + offset))
         assert all(np.isfinite(f).all() and np.isfinite(h).all() for f, h in zip(faces, heads))
         sets.append(lip_sync_scores(aperture, clips, faces))
     closure, opened = (float(np.mean([s[key] for s in sets])) for key in ("bilabial_closure_share", "open_vowel_share"))
-    assert closure >= MIN_CLOSURE_SHARE, sets
-    assert opened >= MIN_OPEN_VOWEL_SHARE, sets
+    min_closure, min_open = GUARDS[guidance]
+    assert closure >= min_closure, sets
+    assert opened >= min_open, sets
     # Heads move: the SGDiff model was trained, it does not sit at the mean pose.
     assert np.mean([h.std(axis=0).mean() for h in heads]) > 1e-3
 

@@ -171,3 +171,33 @@ def test_unbatched_guidance_gives_the_same_samples(make_model):
     a = run(GenerationJob(model, _request(45, steps=4, seed=9, guidance=0.5)))[0]
     b = run(GenerationJob(model, _request(45, steps=4, seed=9, guidance=0.5, batched_guidance=False)))[0]
     assert np.allclose(a.face, b.face, atol=1e-5) and np.allclose(a.head, b.head, atol=1e-5)
+
+
+@pytest.mark.parametrize("limit, unguided", [(0.8, {999, 888}), (1.0, set())])
+def test_guidance_skips_the_noisiest_steps_below_the_limit(make_model, monkeypatch, limit, unguided):
+    import engine.sampling as sampling
+
+    model = _randomised(make_model())
+    scales = {}
+    original = sampling._guided
+
+    def spy(net, x, t, audio, style, scale, batched=True):
+        if net is model.face:
+            scales[int(t[0])] = scale
+        return original(net, x, t, audio, style, scale, batched)
+
+    monkeypatch.setattr(sampling, "_guided", spy)
+    run(GenerationJob(model, _request(30, steps=10, guidance=0.5, guidance_limit=limit)))
+    assert len(scales) == 10
+    assert {t for t, s in scales.items() if s == 1.0} == unguided
+    assert all(s == 0.5 for t, s in scales.items() if t not in unguided)
+
+
+def test_guidance_limit_changes_only_guided_samples(make_model):
+    model = _randomised(make_model())
+    guided = [run(GenerationJob(model, _request(45, steps=6, seed=2, guidance=0.5, guidance_limit=lim)))[0].face
+              for lim in (0.8, 1.0)]
+    plain = [run(GenerationJob(model, _request(45, steps=6, seed=2, guidance=1.0, guidance_limit=lim)))[0].face
+             for lim in (0.8, 1.0)]
+    assert not np.array_equal(*guided)
+    assert np.array_equal(*plain)

@@ -272,3 +272,23 @@ def test_the_weight_average_ramps_up_from_a_short_memory(make_model, make_clip, 
     trainer.step = 1  # the first step's decay is 1 / 5: the average moves most of the way
     trainer._update_average()
     assert torch.allclose(trainer.average[name], before + 0.8)
+
+
+def test_open_vowel_aperture_loss_weighs_only_open_vowel_frames(make_model, make_clip, tmp_path):
+    clip = _phone_clip(make_clip)  # AA on the loud frames, M on the quiet ones
+    trainer = Trainer(make_model(), [clip], [clip], TrainConfig(batch=8, augment=0.0), tmp_path, log=lambda _: None)
+    torch.nn.init.normal_(trainer.model.face.out.weight, std=0.5)  # predictions away from the targets
+    batch = trainer.val.batch(8)
+
+    def loss_at(weight: float, phones: torch.Tensor) -> float:
+        trainer.cfg.open_aperture_weight = weight
+        torch.manual_seed(0)
+        with torch.no_grad():
+            return float(trainer.loss((*batch[:5], phones), train=False))
+
+    phones = batch[5]
+    base, five, ten = (loss_at(w, phones) for w in (0.0, 5.0, 10.0))
+    assert five > base + 1e-4 and np.isclose(ten - base, 2 * (five - base), rtol=1e-4)
+    # With the AA frames relabelled M the term vanishes: it weighs open-vowel frames only.
+    closed = torch.where(phones == ARPABET_PHONES.index("AA"), ARPABET_PHONES.index("M"), phones)
+    assert loss_at(10.0, closed) == pytest.approx(loss_at(0.0, closed), abs=1e-6)

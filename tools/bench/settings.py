@@ -5,11 +5,11 @@ from engine.sampling import SampleSettings
 
 
 def card_sampler(model) -> dict:
-    """The model card's default sampler (steps, eta, guidance), the engine's defaults where it is silent."""
+    """The model card's default sampler (steps, eta, guidance and its limit), the engine's defaults
+    where it is silent."""
     engine = SampleSettings()
     card = model.card.get("sampler", {})
-    return {"steps": card.get("steps", engine.steps), "eta": card.get("eta", engine.eta),
-            "guidance": card.get("guidance", engine.guidance)}
+    return {name: card.get(name, getattr(engine, name)) for name in ("steps", "eta", "guidance", "guidance_limit")}
 
 
 def default_settings(model, seed: int = 0) -> SampleSettings:
@@ -18,6 +18,6 @@ def default_settings(model, seed: int = 0) -> SampleSettings:
 
 
 def paper_settings(model, seed: int = 0) -> SampleSettings:
-    """The authors' procedure: 1000-step ancestral DDPM, guidance passes run separately."""
+    """The authors' procedure: 1000-step ancestral DDPM, guidance passes run separately, on every step."""
     return SampleSettings(steps=None, eta=1.0, guidance=card_sampler(model)["guidance"], batched_guidance=False,
-                          seed=seed)
+                          guidance_limit=1.0, seed=seed)
