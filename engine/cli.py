@@ -212,7 +212,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--guidance", type=float, default=1.0, help="classifier-free guidance scale s (below 1: more varied)")
     g.add_argument("--guidance-limit", type=float, default=None,
-                   help="s acts on the steps below this share of the noise schedule (default 0.8; 1: every step, as the paper)")
+                   help="s acts on the steps below this share of the noise schedule "
+                        "(default 0.8; 1: every step, as the paper)")
     g.add_argument("--steps", type=int, default=10, help="sampling steps; 0 = the full 1000-step DDPM")
     g.add_argument("--style", default=None)
     g.add_argument("--transcript", default=None, metavar="TEXT_OR_FILE",

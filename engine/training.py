@@ -74,7 +74,7 @@ class TrainConfig:
     closure_weight: float = 0.0  # extra loss weight on frames where the lips are shut (face only)
     aperture_weight: float = 0.0  # ARKit face only: loss on the lip aperture (cm), closure-weighted like the channels
     shut_aperture_weight: float = 0.0  # ARKit face only: loss on the lip aperture (cm) on shut-lip frames alone
-    open_aperture_weight: float = 0.0  # ARKit face only: loss on the lip aperture (cm) on open-vowel frames (phone-labelled)
+    open_aperture_weight: float = 0.0  # ARKit face only: the same on open-vowel frames (phone-labelled)
     # The lip geometry the aperture losses measure: {"rest": [x, y, z], "deltas": {channel: [x, y, z]}},
     # the inner-lip gap vector (upper minus lower midpoint, mm) at rest and per unit of each shape
     # key. Empty: engine.phonemes.lip_aperture_proxy.
@@ -309,7 +309,8 @@ class Trainer:
                     def aperture_error(frames: torch.Tensor) -> torch.Tensor:
                         return _masked_mse(pred_mm[..., None] / 10.0, target_mm[..., None] / 10.0, frames)
 
-                    extra = (cfg.aperture_weight * aperture_error(weight) + cfg.shut_aperture_weight * aperture_error(shut)
+                    extra = (cfg.aperture_weight * aperture_error(weight)
+                             + cfg.shut_aperture_weight * aperture_error(shut)
                              + cfg.open_aperture_weight * aperture_error(valid * self._open_vowel(phones)))
         else:
             x0 = self.model.head_norm.encode(head)

@@ -4,9 +4,9 @@
         [--real-speech data/real_speech/manifest.tsv] [--real-takes 5]
 
 Generated with the default sampler at s = 0.5 and s = 1.0 (and at s = 0.5 with guidance on every
-step, as the paper), and compared with a loudness baseline (jaw opening follows the speech envelope). Lip aperture is measured in mm on the demo head:
-shape keys are linear, so the inner-lip marker distance is computed exactly from the channel
-values without Blender. When the real-speech list exists (`make real-speech`), a second table
+step, as the paper), and compared with a loudness baseline (jaw opening follows the speech
+envelope). Lip aperture is measured in mm on the demo head: shape keys are linear, so the
+inner-lip marker distance is computed exactly from the channel values without Blender. When the real-speech list exists (`make real-speech`), a second table
 scores real recordings (tools.transcript_quality.real_speech_quality; keys real_speech.*).
 """
 from __future__ import annotations
@@ -99,10 +99,12 @@ def evaluate(model_dir: Path, corpus: Path, n_clips: int, n_div_clips: int, step
         "loudness_baseline": lip_sync_scores(aperture, clips, [
             loudness_baseline(u.samples, u.face.shape[0], rest, jaw, jaw_p95) for u in clips]),
     }
-    ba = []
-    def settings(s: float, limit: float | None, **more) -> SampleSettings:
-        return SampleSettings(steps=steps, guidance=s, **more, **({} if limit is None else {"guidance_limit": limit}))
 
+    def settings(s: float, limit: float | None, **more) -> SampleSettings:
+        limited = {} if limit is None else {"guidance_limit": limit}
+        return SampleSettings(steps=steps, guidance=s, **more, **limited)
+
+    ba = []
     for name, s, limit in SAMPLERS:
         faces, heads = generate_faces(model, clips, lambda i: settings(s, limit, seed=i))
         results[f"model_{name}"] = lip_sync_scores(aperture, clips, faces)
@@ -125,9 +127,9 @@ def evaluate(model_dir: Path, corpus: Path, n_clips: int, n_div_clips: int, step
 
 def print_table(q: dict) -> None:
     print(f"held-out clips: {q['clips']}, sampler steps: {q['steps']}")
-    print(f"{'predictor':<20}{'closure share':>15}{'open share':>12}{'lip DTW mm':>12}")
+    print(f"{'predictor':<24}{'closure share':>15}{'open share':>12}{'lip DTW mm':>12}")
     for name, r in q["results"].items():
-        print(f"{name:<20}{r['bilabial_closure_share']:>15.3f}{r['open_vowel_share']:>12.3f}{r['lip_dtw_mm']:>12.3f}")
+        print(f"{name:<24}{r['bilabial_closure_share']:>15.3f}{r['open_vowel_share']:>12.3f}{r['lip_dtw_mm']:>12.3f}")
     for s, d in q["diversity"].items():
         print(f"diversity {s}: Div^L {d['div_l_mm']:.3f} mm, Div^H {d['div_h_rad']:.4f} rad")
     print(f"head beat alignment (s=0.5): {q['beat_alignment']:.3f}")
