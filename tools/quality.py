@@ -6,8 +6,9 @@
 Generated with the default sampler at s = 0.5 and s = 1.0 (and at s = 0.5 with guidance on every
 step, as the paper), and compared with a loudness baseline (jaw opening follows the speech
 envelope). Lip aperture is measured in mm on the demo head: shape keys are linear, so the
-inner-lip marker distance is computed exactly from the channel values without Blender. When the real-speech list exists (`make real-speech`), a second table
-scores real recordings (tools.transcript_quality.real_speech_quality; keys real_speech.*).
+inner-lip marker distance is computed exactly from the channel values without Blender. When the
+real-speech list exists (`make real-speech`), a second table scores real recordings
+(tools.transcript_quality.real_speech_quality; keys real_speech.*).
 """
 from __future__ import annotations
 
