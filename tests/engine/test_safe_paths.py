@@ -38,7 +38,7 @@ def test_refusal_does_not_tell_whether_the_path_exists(tree):
         resolve_inside(root, "../outside", "model")
     with pytest.raises(UserError) as absent:
         resolve_inside(root, "../nowhere", "model")
-    assert str(there.value).replace("outside", "X") == str(absent.value).replace("nowhere", "X")
+    assert str(there.value).replace("'../outside'", "X") == str(absent.value).replace("'../nowhere'", "X")
 
 
 @pytest.mark.parametrize("name", ["a/b", "..", ".", "x" * 121, "tab\there", "c:d", ""])
