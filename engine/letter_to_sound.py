@@ -16,8 +16,7 @@ from functools import lru_cache
 VOWEL_LETTERS = "aeiouy"
 _C = "[bcdfghjklmnpqrstvwxz]"  # a consonant letter
 _V = "[aeiouy]"
-# Long ("magic e") vowels: a vowel, one consonant, then a final e (bake, these, bike, hope, cube).
-_LONG = {"a": "EY", "e": "IY", "i": "AY", "o": "OW", "u": "UW", "y": "AY"}
+# One consonant, then a final e: the "magic e" that makes the vowel before it long (bake, hope).
 _MAGIC_E = "[bcdfgklmnprstvz]e(?:s|d)?$"
 
 # (letters, left context, right context, phones). Contexts are regexes: left must match at the

@@ -33,7 +33,6 @@ ARPABET_PHONES: tuple[str, ...] = tuple(sorted(VOWELS | CONSONANTS)) + (SILENCE,
 # Phone classes used by targets, metrics and transcript constraints.
 BILABIALS = frozenset({"P", "B", "M"})
 LABIODENTALS = frozenset({"F", "V"})
-LIP_CLOSURES = BILABIALS | LABIODENTALS
 PLOSIVES = frozenset({"P", "B", "T", "D", "K", "G"})
 AFFRICATES = frozenset({"CH", "JH"})
 ROUNDED = frozenset({"UW", "OW", "W", "OY", "UH", "ER", "R"})

@@ -88,7 +88,6 @@ class TrainConfig:
     # Exponential moving average of the trained weights, the decay's upper bound (0: off). The model
     # written to the folder is the average; the raw weights live on in state.pt for resuming.
     ema: float = 0.0
-    extra: dict = field(default_factory=dict)
 
 
 def _is_distributed() -> bool:

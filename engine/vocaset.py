@@ -36,7 +36,6 @@ from .safe_pickle import load_pickle
 
 N_VERTICES = 5023
 N_CHANNELS = 3 * N_VERTICES
-SOURCE_FPS = 60.0
 FRAME_STEP = 2  # 60 fps -> 30 fps
 
 TRAIN_SUBJECTS = tuple(f"FaceTalk_{s}_TA" for s in (
