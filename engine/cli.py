@@ -185,7 +185,8 @@ def _evaluate(args) -> int:
 
 
 def _personalise(args) -> int:
-    from .personalise import PersonaliseConfig, personalise_folder
+    from .personalise import PersonaliseConfig
+    from .style_measures import personalise_folder
 
     if args.threads:
         import torch

@@ -433,67 +433,6 @@ def personalise(base: TalkingHeadModel, train: list[Clip], val: list[Clip], conf
     return job.result
 
 
-# --- measuring a style ------------------------------------------------------------------------------
-
-def style_statistics(faces: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Per-channel mean and spread (standard deviation) over all frames of the clips."""
-    frames = np.concatenate([np.asarray(f, np.float64) for f in faces])
-    return frames.mean(axis=0), frames.std(axis=0)
-
-
-def style_distance(pred_faces: list[np.ndarray], gt_faces: list[np.ndarray]) -> dict:
-    """How far a speaking style is from the ground truth's, in channel units:
-
-    distance = mean over channels c of |mean_pred[c] - mean_gt[c]| + |std_pred[c] - std_gt[c]|,
-    mean and std over all frames of all clips (style_statistics). 0 = the same per-channel
-    distribution moments; for ARKit weights 0.01 = one percent of a shape key's full range.
-    """
-    mp, sp = style_statistics(pred_faces)
-    mg, sg = style_statistics(gt_faces)
-    mean_diff, std_diff = np.abs(mp - mg), np.abs(sp - sg)
-    return {"style_distance": float((mean_diff + std_diff).mean()), "mean_diff": float(mean_diff.mean()),
-            "std_diff": float(std_diff.mean())}
-
-
-def generate_faces(model: TalkingHeadModel, clips: list[Clip], style: str | None, seed: int = 0,
-                   **sampling) -> list[np.ndarray]:
-    """One take per clip on the model grid (seed + clip index); `sampling` overrides the
-    sampler's defaults (SampleSettings fields: steps, guidance, ...)."""
-    from .pipeline import GenerationJob, GenerationRequest, run
-    from .sampling import SampleSettings
-
-    faces = []
-    for i, clip in enumerate(clips):
-        settings = SampleSettings(seed=seed + i, style=style, **sampling)
-        faces.append(run(GenerationJob(model, GenerationRequest(clip.samples, MODEL_FPS, clip.n_frames, settings)))[0].face)
-    return faces
-
-
-def measure(model: TalkingHeadModel, clips: list[Clip], style: str | None, aperture=None, **sampling) -> dict:
-    """Style distance and (when `aperture` maps faces (T, F) to lip opening in mm) lip-sync DTW
-    of generated takes against held-out clips of the speaker."""
-    from .metrics import lip_sync_dtw
-
-    faces = generate_faces(model, clips, style, **sampling)
-    out = style_distance(faces, [c.face for c in clips])
-    if aperture is not None:
-        pred = [np.asarray(aperture(f), np.float64) for f in faces]
-        gt = [np.asarray(aperture(c.face), np.float64) for c in clips]
-        out["lip_dtw_mm"] = float(np.mean([lip_sync_dtw(g, q) for g, q in zip(gt, pred)]))
-        out["aperture_mm"] = {"mean": float(np.concatenate(pred).mean()), "std": float(np.concatenate(pred).std()),
-                              "gt_mean": float(np.concatenate(gt).mean()), "gt_std": float(np.concatenate(gt).std())}
-    return out
-
-
-def default_aperture(model: TalkingHeadModel):
-    """The engine's lip-aperture proxy (mm) for ARKit models; None for other layouts."""
-    if model.layout.kind != "arkit":
-        return None
-    from .phonemes import lip_aperture_proxy
-
-    return lambda face: lip_aperture_proxy(face, model.layout.face)
-
-
 # --- saving ---------------------------------------------------------------------------------------
 
 def save_personalised(result: PersonaliseResult, folder: str | os.PathLike, base_folder: str | os.PathLike | None,
@@ -517,33 +456,3 @@ def save_personalised(result: PersonaliseResult, folder: str | os.PathLike, base
     if "sampler" in base.card:
         card["sampler"] = base.card["sampler"]  # the base's measured sampler defaults still apply
     return save_model(result.model, folder, card)
-
-
-def personalise_folder(base_dir: str | os.PathLike, data_dir: str | os.PathLike, out_dir: str | os.PathLike,
-                       config: PersonaliseConfig, protocol: str | None = None, val_fraction: float = 0.2,
-                       progress=None) -> dict:
-    """The command line's personalisation: a pairs folder (engine/reference_data.py) in, a new model
-    folder out. With a protocol (e.g. "vocaset": 60 s train / 30 s val / 30 s test) the test part
-    is measured before (the base with the nearest existing style, or its default style after a
-    mean start) and after, and recorded in the card."""
-    from .checkpoint import load_model
-    from .reference_data import protocol_split, read_pairs, split_held_out
-
-    out_dir = Path(out_dir)
-    if (out_dir / "card.json").exists():
-        raise UserError(f"{out_dir} already holds a model; choose a new folder.")
-    base = load_model(base_dir)
-    clips, _names = read_pairs(data_dir, base.layout)
-    if protocol:
-        train, val, test = protocol_split(clips, protocol)
-    else:
-        (train, val), test = split_held_out(clips, val_fraction), []
-    result = personalise(base, train, val, config, progress)
-    metrics = None
-    if test:
-        aperture = default_aperture(base)
-        metrics = {"protocol": protocol, "test_s": round(seconds_of(test), 2),
-                   "before": measure(base, test, result.report["init"].get("style"), aperture),
-                   "after": measure(result.model, test, None, aperture)}
-    save_personalised(result, out_dir, base_dir, base, metrics=metrics)
-    return {"out": str(out_dir), **result.report, **({"metrics": metrics} if metrics else {})}

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from engine import personalise as P
+from engine import style_measures as S
 from engine.channels import ChannelLayout
 from engine.checkpoint import load_model, save_model
 from engine.cli import main
@@ -78,10 +79,10 @@ def test_personalising_moves_the_style_towards_the_reference_and_leaves_the_base
     train, val = reference
     before_weights = {k: v.clone() for k, v in base.face.state_dict().items()}
     test = [target_clip(2.0, 20), target_clip(2.0, 21)]
-    before = P.measure(base, test, "a", steps=4)
+    before = S.measure(base, test, "a", steps=4)
     result = P.personalise(base, train, val, P.PersonaliseConfig(style_name="target", params="decoder",
                                                                  init="nearest", **FAST))
-    after = P.measure(result.model, test, None, steps=4)
+    after = S.measure(result.model, test, None, steps=4)
     assert after["style_distance"] < 0.7 * before["style_distance"]
     assert result.report["val_loss"]["best"] < result.report["val_loss"]["before"]
     assert result.report["init"]["kind"] == "nearest" and result.report["init"]["style"] in ("a", "b")
@@ -120,10 +121,10 @@ def test_cancel_and_progress(base, reference):
 
 def test_style_distance_is_zero_for_the_same_style_and_counts_mean_and_spread():
     a = np.random.default_rng(0).random((200, 3))
-    assert P.style_distance([a], [a])["style_distance"] == pytest.approx(0.0)
-    shifted = P.style_distance([a + 0.1], [a])
+    assert S.style_distance([a], [a])["style_distance"] == pytest.approx(0.0)
+    shifted = S.style_distance([a + 0.1], [a])
     assert shifted["mean_diff"] == pytest.approx(0.1) and shifted["std_diff"] == pytest.approx(0.0)
-    scaled = P.style_distance([a * 2.0], [a])
+    scaled = S.style_distance([a * 2.0], [a])
     assert scaled["std_diff"] == pytest.approx(a.std(0).mean())
 
 
@@ -245,7 +246,7 @@ def test_vocaset_protocol_measures_the_test_part_and_records_it_in_the_card(base
     data.mkdir()
     for s in range(3):
         write_pair(data, f"sentence{s:02d}", target_clip(41.0, s), fps=30.0)
-    summary = P.personalise_folder(base_dir, data, tmp_path / "subject_model", P.PersonaliseConfig(steps=3, batch=8),
+    summary = S.personalise_folder(base_dir, data, tmp_path / "subject_model", P.PersonaliseConfig(steps=3, batch=8),
                                    protocol="vocaset")
     assert summary["reference_s"] == {"train": 60.0, "val": 30.0} and "warning" not in summary
     card = json.loads((tmp_path / "subject_model" / "card.json").read_text())
