@@ -18,7 +18,7 @@ from pathlib import Path
 
 import bpy
 
-from .engine.errors import UserError
+from .engine.core.errors import UserError
 
 ADDON_PACKAGE = __package__
 

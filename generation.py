@@ -32,11 +32,11 @@ from .bridge.binding import Binding, bind_character
 from .bridge.flame_rig import add_pose_drivers, read_basis
 from .bridge.read import read_constraints, scene_fps
 from .bridge.takes import TAKE_PROPERTY, activate_take, is_take, write_take
-from .engine.channels import ChannelLayout
-from .engine.errors import UserError
+from .engine.core.channels import ChannelLayout
+from .engine.core.errors import UserError
 from .engine.flame_drive import FlameDrive, drive_all
 from .engine.flame_fit import FlameFit
-from .engine.motion import Constraints
+from .engine.core.motion import Constraints
 from .stepped_session import SteppedSession
 
 GENERATE = "generate"

@@ -20,8 +20,8 @@ from pathlib import Path
 import bpy
 
 from . import preferences
-from .engine.channels import ChannelLayout
-from .engine.errors import UserError
+from .engine.core.channels import ChannelLayout
+from .engine.core.errors import UserError
 
 DEFAULT_MODEL_ID = "default"
 DEFAULT_MODEL_FOLDER = Path(__file__).resolve().parent / "assets" / "models" / "default"

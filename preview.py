@@ -18,7 +18,7 @@ import numpy as np
 
 from . import workflow
 from .bridge import audio_strip
-from .engine.errors import UserError
+from .engine.core.errors import UserError
 
 CONTACT_SHEET_NAME = "contact_sheet.png"
 VIDEO_NAME = "preview.mp4"

@@ -12,7 +12,7 @@ import os
 import bpy
 
 from . import models_registry, workflow
-from .engine.errors import UserError
+from .engine.core.errors import UserError
 from .engine.transcript_constraints import TranscriptSettings
 
 _MAX_SEED = 2**31 - 1

@@ -38,7 +38,7 @@ import bpy
 import numpy as np
 
 from . import workflow
-from .engine.motion import Constraints
+from .engine.core.motion import Constraints
 from .engine.transcript_constraints import TranscriptSettings, resolve_transcript
 
 FIELD_SOURCE = "the Transcript field"

@@ -27,8 +27,8 @@ from . import models_registry
 from .bridge import audio_strip
 from .bridge.binding import Binding, bind_character, binding_layout
 from .bridge.takes import TAKE_PROPERTY, activate_take, active_take, is_take, take_metadata
-from .engine.channels import ChannelLayout
-from .engine.errors import UserError
+from .engine.core.channels import ChannelLayout
+from .engine.core.errors import UserError
 
 _EPS = 1e-6
 

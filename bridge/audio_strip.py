@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import bpy
 
-from ..engine.errors import UserError
+from ..engine.core.errors import UserError
 
 
 @dataclass(frozen=True)

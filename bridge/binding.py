@@ -42,8 +42,8 @@ from dataclasses import dataclass, field
 
 import bpy
 
-from ..engine.channels import ChannelLayout
-from ..engine.errors import UserError
+from ..engine.core.channels import ChannelLayout
+from ..engine.core.errors import UserError
 from ..engine.flame_layout import JAW_CHANNELS, MAX_EXPRESSIONS, expression_name, flame_layout, jaw_columns
 from .flame_rig import undriven_pose_keys
 

@@ -21,7 +21,7 @@ import re
 import bpy
 import numpy as np
 
-from ..engine.errors import UserError
+from ..engine.core.errors import UserError
 from ..engine.flame import JAW, JOINT_NAMES
 from ..engine.flame_fit import JawExpressionBasis
 from ..engine.flame_layout import expression_columns

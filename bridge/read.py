@@ -20,8 +20,8 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from ..engine.errors import UserError
-from ..engine.motion import Constraints, Motion
+from ..engine.core.errors import UserError
+from ..engine.core.motion import Constraints, Motion
 from . import action_compat, fcurve_io, generated, rotations
 from .binding import Binding
 

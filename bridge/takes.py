@@ -34,8 +34,8 @@ from datetime import datetime, timezone
 import bpy
 import numpy as np
 
-from ..engine.errors import UserError
-from ..engine.motion import Motion
+from ..engine.core.errors import UserError
+from ..engine.core.motion import Motion
 from . import action_compat, fcurve_io, generated, rotations
 from .binding import Binding
 from .read import scene_fps

@@ -26,7 +26,7 @@ import sys
 import time
 from pathlib import Path
 
-from .errors import UserError
+from .core.errors import UserError
 from .recipes import DATASET_KINDS
 
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "assets" / "models" / "default"
@@ -38,7 +38,7 @@ def _generate(args) -> int:
     from .export import check_output_path, write_takes
     from .pipeline import GenerationJob, GenerationRequest, run
     from .sampling import SampleSettings
-    from .timing import frames_for_duration
+    from .core.timing import frames_for_duration
 
     # Mistakes in the command line are reported before minutes of work, not after.
     check_output_path(args.out)

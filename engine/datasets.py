@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from .audio import SAMPLE_RATE
-from .errors import UserError
+from .core.errors import UserError
 from .metrics import phone_frames
 from .phonemes import ARPABET_PHONES
-from .timing import MODEL_FPS
+from .core.timing import MODEL_FPS
 from .training import Clip
 
 _PHONE_IDS = {p: i for i, p in enumerate(ARPABET_PHONES)}

@@ -28,7 +28,7 @@ from safetensors import SafetensorError
 from torch import nn
 
 from .audio import SAMPLE_RATE
-from .errors import UserError
+from .core.errors import UserError
 
 MOTION_FPS = 30
 

@@ -32,11 +32,11 @@ import numpy as np
 
 from . import metrics
 from .audio import SAMPLE_RATE
-from .channels import ChannelLayout
-from .errors import UserError
+from .core.channels import ChannelLayout
+from .core.errors import UserError
 from .evaluation_data import EvalData, EvalSequence
-from .motion import Constraints, Motion
-from .timing import MODEL_FPS
+from .core.motion import Constraints, Motion
+from .core.timing import MODEL_FPS
 
 GUIDANCE_SCALES = (0.5, 1.0)
 EDIT_GUIDANCE = 0.5

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .channels import ARKIT_LAYOUT, ChannelLayout
-from .errors import UserError
+from .core.channels import ARKIT_LAYOUT, ChannelLayout
+from .core.errors import UserError
 from .recipes import DATASET_KINDS
 
 

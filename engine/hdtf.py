@@ -25,11 +25,11 @@ from pathlib import Path
 import numpy as np
 
 from .audio import load_audio
-from .errors import UserError
+from .core.errors import UserError
 from .flame_layout import MAX_EXPRESSIONS, flame_layout
 from .metrics import gaussian_smooth
-from .safe_pickle import load_pickle
-from .timing import MODEL_FPS, frames_for_duration, resample_frames
+from .core.safe_pickle import load_pickle
+from .core.timing import MODEL_FPS, frames_for_duration, resample_frames
 
 POSE_MEAN = np.array([-0.05855, -0.00283, -0.01964], np.float32)
 POSE_STD = np.array([0.11085, 0.10225, 0.08779], np.float32)

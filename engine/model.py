@@ -11,7 +11,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .channels import ChannelLayout
+from .core.channels import ChannelLayout
 from .encoders import AudioEncoder, build_encoder
 from .models.unet1d import ConvUNet1d, receptive_field
 

@@ -38,10 +38,10 @@ from torch import nn
 
 from .checkpoint import save_model
 from .diffusion import Schedule
-from .errors import UserError
+from .core.errors import UserError
 from .model import TalkingHeadModel
 from .pipeline import encode_window
-from .timing import MODEL_FPS
+from .core.timing import MODEL_FPS
 from .training import Clip, _masked_mse, _velocity
 
 PARAM_GROUPS = ("style_out", "decoder", "all")

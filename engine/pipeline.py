@@ -18,12 +18,12 @@ import numpy as np
 import torch
 
 from .audio import SAMPLE_RATE
-from .errors import UserError
+from .core.errors import UserError
 from .model import TalkingHeadModel
-from .motion import Constraints, Motion
+from .core.motion import Constraints, Motion
 from .seams import blend_seams
 from .sampling import Inpainting, Noise, Progress, SampleSettings, sample_motion
-from .timing import MODEL_FPS, constraints_to_grid, impose, resample_frames
+from .core.timing import MODEL_FPS, constraints_to_grid, impose, resample_frames
 
 MAX_STEPS = 1000
 MAX_TAKES = 16

@@ -16,7 +16,7 @@ import json
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from .errors import UserError
+from .core.errors import UserError
 
 DATASET_KINDS = ("vocaset", "hdtf", "corpus")
 SECTIONS = ("train", "model", "data")
@@ -113,7 +113,7 @@ def training_data(kind: str, folder: str | Path, part: str, data: dict | None = 
         sigma = data.get("smooth_sigma")
         return hdtf.training_clips(folder, part, max_clips, hdtf.SMOOTH_SIGMA if sigma is None else sigma, styles)
     if kind == "corpus":
-        from .channels import ARKIT_LAYOUT, ChannelLayout
+        from .core.channels import ARKIT_LAYOUT, ChannelLayout
         from .datasets import corpus_files, load_corpus
 
         manifest, _ = corpus_files(folder)

@@ -27,9 +27,9 @@ from pathlib import Path
 import numpy as np
 
 from .audio import SAMPLE_RATE, load_audio
-from .channels import ChannelLayout
-from .errors import UserError
-from .timing import MODEL_FPS, frames_for_duration, resample_frames
+from .core.channels import ChannelLayout
+from .core.errors import UserError
+from .core.timing import MODEL_FPS, frames_for_duration, resample_frames
 from .training import Clip
 
 AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".mp3")

@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import UserError
+from .core.errors import UserError
 from .model import TalkingHeadModel
 from .personalise import PersonaliseConfig, personalise, save_personalised, seconds_of
-from .timing import MODEL_FPS
+from .core.timing import MODEL_FPS
 from .training import Clip
 
 

@@ -31,7 +31,7 @@ from .checkpoint import load_model, save_model
 from .diffusion import Schedule
 from .model import Normaliser, TalkingHeadModel
 from .phonemes import ARPABET_PHONES, BILABIALS, OPEN_VOWELS
-from .timing import MODEL_FPS
+from .core.timing import MODEL_FPS
 
 SAMPLES_PER_FRAME = SAMPLE_RATE / MODEL_FPS
 

@@ -20,8 +20,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .errors import UserError
-from .motion import Constraints
+from .core.errors import UserError
+from .core.motion import Constraints
 from .phonemes import BILABIALS, LABIODENTALS, OPEN_VOWELS, viseme_target
 
 # The channels that shape the lip opening: pinned together, so a closure is not undone by an

@@ -30,9 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from .audio import SAMPLE_RATE, load_audio, prepare_samples
-from .channels import ChannelLayout
-from .errors import UserError
-from .safe_pickle import load_pickle
+from .core.channels import ChannelLayout
+from .core.errors import UserError
+from .core.safe_pickle import load_pickle
 
 N_VERTICES = 5023
 N_CHANNELS = 3 * N_VERTICES

@@ -3,7 +3,7 @@ import bpy
 
 from .. import workflow
 from ..bridge import audio_strip
-from ..engine.errors import UserError
+from ..engine.core.errors import UserError
 
 
 class THREEDIFACE_OT_add_sound_strip(bpy.types.Operator):

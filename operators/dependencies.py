@@ -2,7 +2,7 @@
 import bpy
 
 from .. import dependencies
-from ..engine.errors import UserError
+from ..engine.core.errors import UserError
 from ..preferences import addon_preferences
 
 

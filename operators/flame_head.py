@@ -3,7 +3,7 @@ import bpy
 from bpy_extras.io_utils import ImportHelper
 
 from ..character.flame_head import build_flame_head, head_name_for
-from ..engine.errors import UserError
+from ..engine.core.errors import UserError
 from ..engine.flame import load_flame
 from ..engine.flame_layout import MAX_EXPRESSIONS
 from .added_head import select_added_head

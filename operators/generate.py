@@ -7,7 +7,7 @@ cancelled run has written nothing.
 import bpy
 
 from .. import generation, transcript_workflow
-from ..engine.errors import UserError
+from ..engine.core.errors import UserError
 from .modal_session import FrameRangeMixin, ModalSessionMixin, run_state
 
 

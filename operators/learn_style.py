@@ -26,7 +26,7 @@ import numpy as np
 
 from .. import models_registry, workflow
 from ..bridge.read import face_curves, read_motion, scene_fps
-from ..engine.errors import UserError
+from ..engine.core.errors import UserError
 from ..stepped_session import SteppedSession
 from .modal_session import FrameRangeMixin, ModalSessionMixin
 
@@ -71,7 +71,7 @@ def make_plan(context: bpy.types.Context, style_name: str = "", params: str = "D
     """Everything a run needs, read from the scene now; UserError for too little data, channels
     that do not match, or no audio."""
     from ..engine.audio import SAMPLE_RATE, load_audio
-    from ..engine.timing import MODEL_FPS, frames_for_duration, resample_frames
+    from ..engine.core.timing import MODEL_FPS, frames_for_duration, resample_frames
 
     scene = context.scene
     model = workflow.chosen_model(scene)

@@ -8,7 +8,7 @@ it finishes or ESC / the Cancel button stops it. Both end in the same _finish().
 """
 import bpy
 
-from ..engine.errors import UserError
+from ..engine.core.errors import UserError
 
 _TIMER_SECONDS = 0.05
 _STEP_BUDGET_SECONDS = 0.1  # engine work per timer tick: the UI stays responsive between ticks

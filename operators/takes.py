@@ -3,7 +3,7 @@ import bpy
 
 from .. import workflow
 from ..bridge.takes import delete_take, rename_take
-from ..engine.errors import UserError
+from ..engine.core.errors import UserError
 
 _TAKE_DESCRIPTION = "Name of the take (action); empty: the character's active take"
 

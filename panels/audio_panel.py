@@ -2,7 +2,7 @@
 import bpy
 
 from .. import workflow
-from ..engine.errors import UserError
+from ..engine.core.errors import UserError
 from .sidebar import SidebarSection
 
 

@@ -2,7 +2,7 @@
 import bpy
 
 from .. import models_registry, workflow
-from ..engine.errors import UserError
+from ..engine.core.errors import UserError
 from ..operators.learn_style import MIN_SECONDS
 from .sidebar import SidebarSection
 

@@ -5,7 +5,7 @@ import bpy
 
 from .. import transcript_workflow, workflow
 from ..bridge.takes import take_metadata
-from ..engine.errors import UserError
+from ..engine.core.errors import UserError
 from .sidebar import SidebarSection
 
 

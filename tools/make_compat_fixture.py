@@ -42,7 +42,7 @@ head = bpy.data.objects.new("CompatHead", mesh)
 scene.collection.objects.link(head)
 head.shape_key_add(name="Basis")
 rng = np.random.default_rng(3)
-for name in addon.engine.channels.ARKIT_SPEECH_CHANNELS:
+for name in addon.engine.core.channels.ARKIT_SPEECH_CHANNELS:
     block = head.shape_key_add(name=name, from_mix=False)
     offsets = np.zeros((len(mesh.vertices), 3), np.float32)
     moved = rng.choice(len(mesh.vertices), 6, replace=False)

@@ -212,7 +212,7 @@ def procedural_target(samples: np.ndarray, phones, text: str, style, channels) -
     """(face in `channels` order, head) the synthetic corpus would pair with this audio and these
     phones: tools.corpus.utterance.animate, the corpus's own target builder."""
     from engine.audio import SAMPLE_RATE
-    from engine.channels import ARKIT_SPEECH_CHANNELS
+    from engine.core.channels import ARKIT_SPEECH_CHANNELS
     from tools.corpus.synthesis import Phone, Synthesis
     from tools.corpus.utterance import animate
 
@@ -250,7 +250,7 @@ def aligned_real_clips(list_file: Path, model) -> tuple[list[RealRecording], lis
     from engine.alignment import shared_aligner
     from engine.audio import SAMPLE_RATE, load_audio
     from engine.datasets import Utterance
-    from engine.timing import frames_for_duration
+    from engine.core.timing import frames_for_duration
     from engine.transcript_constraints import TranscriptSettings, transcript_constraints
     from tools.real_speech import read_manifest
 

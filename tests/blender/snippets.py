@@ -22,7 +22,7 @@ def save_tiny_model(folder: Path, layout=None, styles=("voiceA",), seed: int = 0
     differ from each other and from the targets."""
     import torch
 
-    from engine.channels import ARKIT_LAYOUT
+    from engine.core.channels import ARKIT_LAYOUT
     from engine.checkpoint import save_model
     from engine.model import TalkingHeadModel
 

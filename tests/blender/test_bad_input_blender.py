@@ -35,7 +35,7 @@ def assert_one_sentence(label: str, message: str) -> None:
 @pytest.fixture(scope="module")
 def models(tmp_path_factory):
     """The tiny model and damaged or unsuitable copies of it, by installed name."""
-    from engine.channels import ChannelLayout
+    from engine.core.channels import ChannelLayout
 
     root = tmp_path_factory.mktemp("models")
     tiny = save_tiny_model(root / "tiny")

@@ -30,9 +30,9 @@ from threediface.bridge.takes import (  # noqa: E402
     take_metadata,
     write_take,
 )
-from threediface.engine.channels import ARKIT_LAYOUT, ARKIT_SPEECH_CHANNELS  # noqa: E402
-from threediface.engine.errors import UserError  # noqa: E402
-from threediface.engine.motion import Motion  # noqa: E402
+from threediface.engine.core.channels import ARKIT_LAYOUT, ARKIT_SPEECH_CHANNELS  # noqa: E402
+from threediface.engine.core.errors import UserError  # noqa: E402
+from threediface.engine.core.motion import Motion  # noqa: E402
 
 JAW = ARKIT_SPEECH_CHANNELS.index("jawOpen")
 SMILE_L = ARKIT_SPEECH_CHANNELS.index("mouthSmile_L")

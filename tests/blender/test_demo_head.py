@@ -18,7 +18,7 @@ import in_process  # noqa: E402,F401  (the repository root as the package `three
 
 from threediface.character import demo_head_geometry  # noqa: E402
 from threediface.character.demo_head import build_demo_head, lip_aperture_mm  # noqa: E402
-from threediface.engine.channels import ARKIT_SPEECH_CHANNELS  # noqa: E402
+from threediface.engine.core.channels import ARKIT_SPEECH_CHANNELS  # noqa: E402
 from threediface.operators.demo_head import THREEDIFACE_OT_add_demo_head  # noqa: E402
 
 MOVED = 1e-4  # metres: a vertex moved by a key if it moved more than 0.1 mm

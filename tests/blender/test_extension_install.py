@@ -23,7 +23,7 @@ def test_zip_holds_the_extension_and_leaves_development_files_out():
     names = zipfile.ZipFile(extension_zip()).namelist()
     for required in ("blender_manifest.toml", "__init__.py", "dependencies.py", "preferences.py",
                      "cli.py", "operators/__init__.py", "panels/main_panel.py",
-                     "engine/__init__.py", "engine/channels.py"):
+                     "engine/__init__.py", "engine/core/channels.py"):
         assert required in names
     top_level = {name.split("/")[0] for name in names}
     assert not top_level & {"tests", "tools", "requirements", ".ci", ".git", ".venv", ".venv45",
@@ -159,7 +159,7 @@ outcome["tracked"] = deps.running_install() is run
 try:
     deps.start_install(["threediface_probe==1.0"], wheel_dir=WHEELS)
     outcome["second_refused"] = False
-except addon.engine.errors.UserError:
+except addon.engine.core.errors.UserError:
     outcome["second_refused"] = True
 layout = RecordingLayout()
 addon.panels.main_panel.THREEDIFACE_PT_main.draw(SimpleNamespace(layout=layout), bpy.context)

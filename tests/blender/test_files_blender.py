@@ -193,7 +193,7 @@ phase[0] = "installer, online access off"
 refused = ""
 try:
     addon.dependencies.start_install(["threediface-probe==1.0"])
-except addon.engine.errors.UserError as error:
+except addon.engine.core.errors.UserError as error:
     refused = str(error)
 phase[0] = "installer, online access on"
 bpy.context.preferences.system.use_online_access = True

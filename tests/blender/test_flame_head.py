@@ -21,11 +21,11 @@ from threediface.bridge.read import read_constraints, read_motion  # noqa: E402
 from threediface.bridge.takes import write_take  # noqa: E402
 from threediface.bridge.flame_rig import add_pose_drivers, pose_key_name, undriven_pose_keys  # noqa: E402
 from threediface.character.flame_head import build_flame_head  # noqa: E402
-from threediface.engine.channels import ChannelLayout  # noqa: E402
-from threediface.engine.errors import UserError  # noqa: E402
+from threediface.engine.core.channels import ChannelLayout  # noqa: E402
+from threediface.engine.core.errors import UserError  # noqa: E402
 from threediface.engine.flame import JOINT_NAMES, decode, load_flame, regressed_joints  # noqa: E402
 from threediface.engine.flame_layout import flame_layout, split_face  # noqa: E402
-from threediface.engine.motion import Motion  # noqa: E402
+from threediface.engine.core.motion import Motion  # noqa: E402
 from threediface.operators.flame_head import THREEDIFACE_OT_add_flame_head  # noqa: E402
 from tests.synthetic_flame import synthetic_flame, write_2020_pickle, write_2023_pickle  # noqa: E402
 

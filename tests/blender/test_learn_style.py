@@ -61,7 +61,7 @@ t = np.arange(816) / 24.0
 face = np.zeros((816, len(layout.face)), np.float32)
 face[:, layout.face.index("jawOpen")] = 0.7 * (np.sin(2 * np.pi * 2.0 * t) > 0)
 face[:, layout.face.index("mouthSmile_L")] = face[:, layout.face.index("mouthSmile_R")] = 0.5
-motion = addon.engine.motion.Motion(24.0, face, np.zeros((816, 3), np.float32))
+motion = addon.engine.core.motion.Motion(24.0, face, np.zeros((816, 3), np.float32))
 addon.bridge.takes.write_take(binding, motion, 1, "Animator take", {})
 
 scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 1, 240

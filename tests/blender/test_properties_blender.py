@@ -27,7 +27,7 @@ import soundfile
 from hypothesis import HealthCheck, Phase, given, note, settings, strategies as st
 
 gen = addon.generation
-ARKIT = list(addon.engine.channels.ARKIT_SPEECH_CHANNELS)
+ARKIT = list(addon.engine.core.channels.ARKIT_SPEECH_CHANNELS)
 ROTATION = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
 BASE = FOLDER + "/base.blend"
 

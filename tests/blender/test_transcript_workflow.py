@@ -53,7 +53,7 @@ def bilabial_frames(alignment, audio_start: float, fps: float) -> list[tuple[str
 
 def target(label: str, strength: float = 1.0) -> dict[str, float]:
     """The closure the transcript pins: the viseme target, its lip-closing channels scaled."""
-    from engine.channels import ARKIT_LAYOUT
+    from engine.core.channels import ARKIT_LAYOUT
     from engine.phonemes import viseme_target
 
     values = dict(zip(ARKIT_LAYOUT.face, viseme_target(label, ARKIT_LAYOUT.face)))

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from engine.channels import ChannelLayout
+from engine.core.channels import ChannelLayout
 from engine.model import TalkingHeadModel
 from engine.training import Clip
 

@@ -7,7 +7,7 @@ import pytest
 import soundfile
 
 from engine.audio import SAMPLE_RATE, audio_duration_s, frame_count, load_audio, prepare_samples
-from engine.errors import UserError
+from engine.core.errors import UserError
 
 
 def sine(freq_hz, sample_rate, seconds, amplitude=0.5):

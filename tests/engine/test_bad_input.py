@@ -23,13 +23,13 @@ import torch
 from engine import cli
 from engine.audio import SAMPLE_RATE, load_audio
 from engine.checkpoint import save_model
-from engine.errors import UserError
+from engine.core.errors import UserError
 from engine.pipeline import GenerationJob, GenerationRequest, run
 from engine.sampling import SampleSettings
-from engine.timing import frames_for_duration
+from engine.core.timing import frames_for_duration
 from model_tampering import RunsCode, edit_card, rewrite_weights
 
-from engine.channels import ChannelLayout
+from engine.core.channels import ChannelLayout
 from engine.model import TalkingHeadModel
 
 REPO_ROOT = Path(__file__).resolve().parents[2]

@@ -5,7 +5,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from engine.checkpoint import load_model, save_model
-from engine.errors import UserError
+from engine.core.errors import UserError
 
 
 @pytest.fixture

@@ -5,7 +5,7 @@ import shutil
 import numpy as np
 import pytest
 
-from engine.channels import ARKIT_SPEECH_CHANNELS
+from engine.core.channels import ARKIT_SPEECH_CHANNELS
 from engine.phonemes import SILENCE, lip_aperture_proxy
 from tools.corpus import natural_motion, prosody, sentences
 from tools.corpus.build import SMALL_UTTERANCES, corpus_sentences, make_plan, process_chunk

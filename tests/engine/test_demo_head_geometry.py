@@ -7,7 +7,7 @@ import pytest
 
 from character import demo_head_geometry
 from character.demo_head_geometry import build_geometry, lip_aperture_from_weights
-from engine.channels import ARKIT_SPEECH_CHANNELS
+from engine.core.channels import ARKIT_SPEECH_CHANNELS
 
 
 @pytest.fixture(scope="module")

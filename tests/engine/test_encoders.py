@@ -11,7 +11,7 @@ import torch
 
 from engine.audio import SAMPLE_RATE
 from engine.encoders import AudioEncoder, MelEncoder, Wav2Vec2Encoder, build_encoder
-from engine.errors import UserError
+from engine.core.errors import UserError
 
 torch.set_num_threads(1)
 

@@ -9,9 +9,9 @@ import torch
 
 from engine import cli, evaluation
 from engine.evaluation_data import EvalSequence, detect_dataset
-from engine.channels import ChannelLayout
-from engine.errors import UserError
-from engine.motion import Motion
+from engine.core.channels import ChannelLayout
+from engine.core.errors import UserError
+from engine.core.motion import Motion
 from engine.vocaset import LipRegions
 
 CHANNELS = ("jawOpen", "mouthClose", "mouthSmile_L")

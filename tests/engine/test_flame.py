@@ -13,14 +13,14 @@ import pytest
 import scipy.sparse
 from scipy.spatial.transform import Rotation
 
-from engine.channels import ChannelLayout
-from engine.errors import UserError
+from engine.core.channels import ChannelLayout
+from engine.core.errors import UserError
 from engine.flame import decode, load_flame, rest_vertices, rodrigues, save_npz
 from engine.flame_drive import FlameDrive
 from engine.flame_fit import JawExpressionBasis, fit_basis, fit_expression_jaw, fit_frames
 from engine.flame_layout import JAW_CHANNELS, flame_layout, jaw_columns, join_face, split_face
-from engine.motion import Constraints, Motion
-from engine.safe_pickle import ChumpyArray, load_pickle
+from engine.core.motion import Constraints, Motion
+from engine.core.safe_pickle import ChumpyArray, load_pickle
 from tests.synthetic_flame import synthetic_flame, write_2020_pickle, write_2023_pickle, write_npz
 
 

@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 import torch
 
-from engine.errors import UserError
+from engine.core.errors import UserError
 from engine.model import TalkingHeadModel
-from engine.motion import Constraints
+from engine.core.motion import Constraints
 from engine.pipeline import HEAD_CONTEXT_FRAMES, GenerationJob, GenerationRequest, run
 from engine.sampling import SampleSettings
 from tools.bench.regeneration import RecordedNoise, ReplayedNoise, range_constraints

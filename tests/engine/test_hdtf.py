@@ -10,7 +10,7 @@ import torch
 
 from engine import cli, hdtf
 from engine.checkpoint import load_model, save_model
-from engine.errors import UserError
+from engine.core.errors import UserError
 from engine.metrics import gaussian_smooth
 from engine.model import TalkingHeadModel
 
@@ -117,7 +117,7 @@ def test_head_recipe_trains_with_paper_standardisation_and_evaluates(tmp_path, c
     assert cli.main(["train", "--config", "configs/head_hdtf.json", "--small", "--data", str(folder),
                      "--out", str(out)]) == 2
     assert "Train the face model" in capsys.readouterr().err
-    from engine.channels import ChannelLayout
+    from engine.core.channels import ChannelLayout
 
     tiny = TalkingHeadModel.create(ChannelLayout("arkit", ("jawOpen", "mouthClose")), ["a"],
                                    encoder_config={"kind": "mel", "channels": 16, "out_dim": 16},

@@ -8,13 +8,13 @@ import torch
 
 from engine import personalise as P
 from engine import style_measures as S
-from engine.channels import ChannelLayout
+from engine.core.channels import ChannelLayout
 from engine.checkpoint import load_model, save_model
 from engine.cli import main
-from engine.errors import UserError
+from engine.core.errors import UserError
 from engine.export import write_takes
 from engine.model import Normaliser
-from engine.motion import Motion
+from engine.core.motion import Motion
 from engine.pipeline import GenerationJob, GenerationRequest, run
 from engine.reference_data import protocol_split, read_pairs, split_by_seconds, split_held_out
 from engine.sampling import SampleSettings
@@ -175,7 +175,7 @@ def test_bad_references_give_clear_errors(base, reference, target_clip):
 def write_pair(folder, name, clip, fps=24.0, suffix=".npz", channels=LAYOUT.face):
     import soundfile
 
-    from engine.timing import resample_frames
+    from engine.core.timing import resample_frames
 
     n = int(round((clip.n_frames - 1) * fps / 30.0)) + 1
     face = resample_frames(clip.face, 30.0, fps, n)

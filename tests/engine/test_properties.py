@@ -16,9 +16,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from engine.audio import SAMPLE_RATE, prepare_samples
-from engine.channels import ChannelLayout
+from engine.core.channels import ChannelLayout
 from engine.model import TalkingHeadModel
-from engine.motion import Constraints
+from engine.core.motion import Constraints
 from engine.pipeline import GenerationJob, GenerationRequest, run
 from engine.sampling import SampleSettings
 

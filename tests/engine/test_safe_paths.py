@@ -3,8 +3,8 @@ import os
 
 import pytest
 
-from engine.errors import UserError
-from engine.safe_paths import check_folder_name, regular_file, resolve_inside
+from engine.core.errors import UserError
+from engine.core.safe_paths import check_folder_name, regular_file, resolve_inside
 
 
 @pytest.fixture

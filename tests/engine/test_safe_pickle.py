@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import scipy.sparse
 
-from engine.errors import UserError
-from engine.safe_pickle import ChumpyArray, load_pickle
+from engine.core.errors import UserError
+from engine.core.safe_pickle import ChumpyArray, load_pickle
 
 
 def test_numpy_and_sparse_content_loads(tmp_path):

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from engine.motion import Constraints, Motion
-from engine.timing import constraints_to_grid, impose, resample_frames, resample_motion
+from engine.core.motion import Constraints, Motion
+from engine.core.timing import constraints_to_grid, impose, resample_frames, resample_motion
 
 
 @pytest.mark.parametrize("fps", [24.0, 25.0, 30000 / 1001, 50.0, 60.0])

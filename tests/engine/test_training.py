@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import torch
 
-from engine.channels import ARKIT_LAYOUT
+from engine.core.channels import ARKIT_LAYOUT
 from engine.checkpoint import load_model
-from engine.motion import Constraints
+from engine.core.motion import Constraints
 from engine.phonemes import ARPABET_PHONES, lip_aperture_proxy
 from engine.pipeline import GenerationJob, GenerationRequest, run
 from engine.sampling import SampleSettings

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from engine.alignment import AlignedPhone, AlignedWord, Alignment, AlignmentError
-from engine.channels import ARKIT_SPEECH_CHANNELS
-from engine.errors import UserError
-from engine.motion import Constraints
+from engine.core.channels import ARKIT_SPEECH_CHANNELS
+from engine.core.errors import UserError
+from engine.core.motion import Constraints
 from engine.phonemes import viseme_target
 from engine.pipeline import GenerationJob, GenerationRequest, run
 from engine.sampling import SampleSettings

@@ -10,7 +10,7 @@ import torch
 
 from engine import cli, vocaset
 from engine.checkpoint import load_model
-from engine.errors import UserError
+from engine.core.errors import UserError
 
 AUDIO_RATE = 22000  # VOCASET's raw audio rate
 UPPER, LOWER = 3000, 3001  # the fixture's inner-lip midpoints

@@ -13,7 +13,7 @@ import warnings
 
 import numpy as np
 
-from engine.motion import Constraints
+from engine.core.motion import Constraints
 from engine.pipeline import GenerationJob, GenerationRequest, run
 
 from .settings import default_settings, paper_settings

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from engine.motion import Constraints, Motion
+from engine.core.motion import Constraints, Motion
 from engine.pipeline import HEAD_CONTEXT_FRAMES, GenerationJob, GenerationRequest, context_window, run
 from engine.sampling import Noise
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.channels import ARKIT_SPEECH_CHANNELS, HEAD_CHANNELS
+from engine.core.channels import ARKIT_SPEECH_CHANNELS, HEAD_CHANNELS
 
 from . import sentences as sentence_source
 from .audio_fx import pad_with_silence, tempo_and_pitch, to_corpus_audio

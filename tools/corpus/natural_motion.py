@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from engine.channels import ARKIT_SPEECH_CHANNELS
+from engine.core.channels import ARKIT_SPEECH_CHANNELS
 
 from .voices import SpeakerStyle
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from engine.channels import ARKIT_SPEECH_CHANNELS
+from engine.core.channels import ARKIT_SPEECH_CHANNELS
 from engine.phonemes import (
     BILABIALS, CONTROLS, DIPHTHONG_OFFGLIDE, LABIODENTALS, LIP_HEAVY, OPEN_VOWELS, SIBILANTS, SILENCE,
     TONGUE_ONLY, VOWELS, controls_to_channels, viseme_controls,

@@ -5,7 +5,7 @@ import json
 
 import numpy as np
 
-from engine.channels import ARKIT_SPEECH_CHANNELS, HEAD_CHANNELS
+from engine.core.channels import ARKIT_SPEECH_CHANNELS, HEAD_CHANNELS
 from engine.phonemes import SILENCE
 
 from . import natural_motion, prosody

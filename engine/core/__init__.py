@@ -1,0 +1,1 @@
+"""Core types and file safety: errors, channel layouts, motion arrays, frame timing, safe paths and pickles."""
