@@ -104,7 +104,7 @@ def _apply_settings(args) -> None:
 
 def _transcript_text(scene: bpy.types.Scene, value: str) -> str:
     """--transcript's text (a file's content for a file), empty when it cannot be read (a warning says why)."""
-    from .engine.transcript_constraints import resolve_transcript
+    from .engine.speech.transcript_constraints import resolve_transcript
 
     try:
         audio_path = workflow.audio_placement(scene).path

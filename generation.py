@@ -89,7 +89,7 @@ def engine_imports():
 def make_plan(context: bpy.types.Context, mode: str, frame_range: tuple[int, int] | None = None) -> Plan:
     """Everything a run needs, read from the scene now. `frame_range` overrides the scene's ranges."""
     with engine_imports():
-        from .engine.audio import SAMPLE_RATE, load_audio  # soundfile and soxr, no torch
+        from .engine.speech.audio import SAMPLE_RATE, load_audio  # soundfile and soxr, no torch
 
     scene = context.scene
     settings = workflow.settings_of(scene)

@@ -25,7 +25,7 @@ from .engine.core.errors import UserError
 
 DEFAULT_MODEL_ID = "default"
 DEFAULT_MODEL_FOLDER = Path(__file__).resolve().parent / "assets" / "models" / "default"
-CARD_NAME = "card.json"  # engine.checkpoint.CARD_NAME, repeated here so listing stays torch-free
+CARD_NAME = "card.json"  # engine.models.checkpoint.CARD_NAME, repeated here so listing stays torch-free
 WEIGHTS_NAME = "weights.safetensors"
 
 
@@ -111,7 +111,7 @@ def load(model: InstalledModel):
     Sets torch's CPU thread count from the preferences first (every job loads its model here)."""
     import torch  # only when a model is really needed: never at Blender start
 
-    from .engine.checkpoint import load_model
+    from .engine.models.checkpoint import load_model
 
     if threads := preferences.cpu_threads():
         torch.set_num_threads(threads)

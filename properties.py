@@ -13,7 +13,7 @@ import bpy
 
 from . import models_registry, workflow
 from .engine.core.errors import UserError
-from .engine.transcript_constraints import TranscriptSettings
+from .engine.speech.transcript_constraints import TranscriptSettings
 
 _MAX_SEED = 2**31 - 1
 

@@ -39,7 +39,7 @@ import numpy as np
 
 from . import workflow
 from .engine.core.motion import Constraints
-from .engine.transcript_constraints import TranscriptSettings, resolve_transcript
+from .engine.speech.transcript_constraints import TranscriptSettings, resolve_transcript
 
 FIELD_SOURCE = "the Transcript field"
 
@@ -127,7 +127,7 @@ def _shifted(alignment, seconds: float):
 
 def _align(plan: TranscriptPlan):
     """(Alignment or None, message). Never raises: the transcript must not stop a run."""
-    from .engine.alignment import FALLBACK, align_transcript
+    from .engine.speech.alignment import FALLBACK, align_transcript
 
     try:
         outcome = align_transcript(plan.samples, plan.text)
@@ -141,8 +141,8 @@ def transcript_outcome(plan: TranscriptPlan, channels: tuple[str, ...], fps: flo
                        edit_range: tuple[int, int] | None = None) -> TranscriptOutcome:
     """Align the transcript and merge its lip constraints (clip frames clip_first.. on `channels`)
     into `existing` (the animator's), inside `edit_range` only when one is given."""
-    from .engine.alignment import FALLBACK
-    from .engine.transcript_constraints import has_lip_channels, lip_constraints, merge_constraints, word_markers
+    from .engine.speech.alignment import FALLBACK
+    from .engine.speech.transcript_constraints import has_lip_channels, lip_constraints, merge_constraints, word_markers
 
     if plan.text is None:
         return TranscriptOutcome(existing, False, plan.message, plan.source)

@@ -33,8 +33,8 @@ DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "assets" / "models" / "
 
 
 def _generate(args) -> int:
-    from .audio import SAMPLE_RATE, load_audio
-    from .checkpoint import load_model
+    from .speech.audio import SAMPLE_RATE, load_audio
+    from .models.checkpoint import load_model
     from .export import check_output_path, write_takes
     from .pipeline import GenerationJob, GenerationRequest, run
     from .sampling import SampleSettings
@@ -69,7 +69,7 @@ def _generate(args) -> int:
 
 def _transcript_constraints(args, samples, channels, n_frames):
     """Lip constraints from --transcript (None without one) and what to report about it."""
-    from .transcript_constraints import TranscriptSettings, resolve_transcript, transcript_constraints
+    from .speech.transcript_constraints import TranscriptSettings, resolve_transcript, transcript_constraints
 
     if args.transcript is None:
         return None, {}
@@ -139,13 +139,13 @@ def _flame(args):
 
 def _existing_model(out: Path):
     """The model being continued in `out` (the head trains on the face model's encoder), if any."""
-    from .checkpoint import CARD_NAME, load_model
+    from .models.checkpoint import CARD_NAME, load_model
 
     return load_model(out) if (out / CARD_NAME).is_file() else None
 
 
 def _new_model(args, part: str, styles: list[str], layout, recipe_model: dict):
-    from .model import TalkingHeadModel
+    from .models.model import TalkingHeadModel
 
     if part == "head":
         raise UserError(f"Train the face model into {args.out} first: the head model uses its audio encoder.")
@@ -160,7 +160,7 @@ def _new_model(args, part: str, styles: list[str], layout, recipe_model: dict):
 
 
 def _evaluate(args) -> int:
-    from .checkpoint import load_model
+    from .models.checkpoint import load_model
     from .evaluation import evaluate, format_report, write_json
     from .evaluation_data import detect_dataset, load_eval_data
 

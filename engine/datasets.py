@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .audio import SAMPLE_RATE
+from .speech.audio import SAMPLE_RATE
 from .core.errors import UserError
 from .metrics import phone_frames
-from .phonemes import ARPABET_PHONES
+from .speech.phonemes import ARPABET_PHONES
 from .core.timing import MODEL_FPS
 from .training import Clip
 

@@ -14,7 +14,7 @@ whole protocol runs in CI). Lip aperture per layout:
   (vocaset.load_lip_regions), mm; LVE/FDD/Div^L need its lip and upper-face vertices;
 - flame: the same after decoding expression + jaw with the user's FLAME model (engine.flame);
   without one, no lip metrics (the table says n/a or —);
-- arkit: engine.phonemes.lip_aperture_proxy (mm from channel values; chosen over the demo
+- arkit: engine.speech.phonemes.lip_aperture_proxy (mm from channel values; chosen over the demo
   head's mesh in tools/quality.py because it lives in the engine and needs no geometry), with
   Div^L on the aperture.
 Every number is a mean over sequences (fidelity metrics also over the K samples). Test subjects
@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics
-from .audio import SAMPLE_RATE
+from .speech.audio import SAMPLE_RATE
 from .core.channels import ChannelLayout
 from .core.errors import UserError
 from .evaluation_data import EvalData, EvalSequence
@@ -102,7 +102,7 @@ class LipGeometry:
     def view(self, seq: EvalSequence, face: np.ndarray | None = None) -> FaceView:
         """The view of `face`, or of the ground truth when face is None."""
         if self.layout.kind == "arkit":
-            from .phonemes import lip_aperture_proxy
+            from .speech.phonemes import lip_aperture_proxy
 
             values = seq.face if face is None else face
             return FaceView(aperture=lip_aperture_proxy(values, self.layout.face).astype(np.float64))

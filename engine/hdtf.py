@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .audio import load_audio
+from .speech.audio import load_audio
 from .core.errors import UserError
 from .flame_layout import MAX_EXPRESSIONS, flame_layout
 from .metrics import gaussian_smooth
@@ -59,7 +59,7 @@ def standardise_pose(pose: np.ndarray) -> np.ndarray:
 
 def paper_pose_normaliser():
     """The head model's Normaliser with the paper's fixed HDTF statistics."""
-    from .model import Normaliser
+    from .models.model import Normaliser
 
     return Normaliser(POSE_MEAN.copy(), POSE_STD.copy())
 

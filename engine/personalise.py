@@ -36,10 +36,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from .checkpoint import save_model
+from .models.checkpoint import save_model
 from .diffusion import Schedule
 from .core.errors import UserError
-from .model import TalkingHeadModel
+from .models.model import TalkingHeadModel
 from .pipeline import encode_window
 from .core.timing import MODEL_FPS
 from .training import Clip, _masked_mse, _velocity
@@ -165,7 +165,7 @@ def _prepare(model: TalkingHeadModel, clips: list[Clip], closure_weight: float) 
             weight = torch.ones(n)
             if closure_weight and model.layout.kind == "arkit":
                 # As in training (engine/training.py): shut-lip frames weigh more, so closures stay.
-                from .phonemes import lip_aperture_proxy
+                from .speech.phonemes import lip_aperture_proxy
 
                 shut = lip_aperture_proxy(clip.face, model.layout.face) < 0.5
                 weight += closure_weight * torch.from_numpy(shut.astype(np.float32))

@@ -17,9 +17,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from .audio import SAMPLE_RATE
+from .speech.audio import SAMPLE_RATE
 from .core.errors import UserError
-from .model import TalkingHeadModel
+from .models.model import TalkingHeadModel
 from .core.motion import Constraints, Motion
 from .seams import blend_seams
 from .sampling import Inpainting, Noise, Progress, SampleSettings, sample_motion
@@ -39,7 +39,7 @@ HEAD_CONTEXT_TOLERANCE_RAD = 1e-3
 
 @dataclass
 class GenerationRequest:
-    samples: np.ndarray  # mono float32 at SAMPLE_RATE (engine.audio.prepare_samples)
+    samples: np.ndarray  # mono float32 at SAMPLE_RATE (engine.speech.audio.prepare_samples)
     fps: float  # the scene frame rate
     n_frames: int  # scene frames, frame 0 at audio time 0
     settings: SampleSettings = field(default_factory=SampleSettings)

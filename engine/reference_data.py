@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .audio import SAMPLE_RATE, load_audio
+from .speech.audio import SAMPLE_RATE, load_audio
 from .core.channels import ChannelLayout
 from .core.errors import UserError
 from .core.timing import MODEL_FPS, frames_for_duration, resample_frames

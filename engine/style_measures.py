@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from .core.errors import UserError
-from .model import TalkingHeadModel
+from .models.model import TalkingHeadModel
 from .personalise import PersonaliseConfig, personalise, save_personalised, seconds_of
 from .core.timing import MODEL_FPS
 from .training import Clip
@@ -71,7 +71,7 @@ def default_aperture(model: TalkingHeadModel):
     """The engine's lip-aperture proxy (mm) for ARKit models; None for other layouts."""
     if model.layout.kind != "arkit":
         return None
-    from .phonemes import lip_aperture_proxy
+    from .speech.phonemes import lip_aperture_proxy
 
     return lambda face: lip_aperture_proxy(face, model.layout.face)
 
@@ -83,7 +83,7 @@ def personalise_folder(base_dir: str | os.PathLike, data_dir: str | os.PathLike,
     folder out. With a protocol (e.g. "vocaset": 60 s train / 30 s val / 30 s test) the test part
     is measured before (the base with the nearest existing style, or its default style after a
     mean start) and after, and recorded in the card."""
-    from .checkpoint import load_model
+    from .models.checkpoint import load_model
     from .reference_data import protocol_split, read_pairs, split_held_out
 
     out_dir = Path(out_dir)

@@ -26,11 +26,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .audio import SAMPLE_RATE
-from .checkpoint import load_model, save_model
+from .speech.audio import SAMPLE_RATE
+from .models.checkpoint import load_model, save_model
 from .diffusion import Schedule
-from .model import Normaliser, TalkingHeadModel
-from .phonemes import ARPABET_PHONES, BILABIALS, OPEN_VOWELS
+from .models.model import Normaliser, TalkingHeadModel
+from .speech.phonemes import ARPABET_PHONES, BILABIALS, OPEN_VOWELS
 from .core.timing import MODEL_FPS
 
 SAMPLES_PER_FRAME = SAMPLE_RATE / MODEL_FPS
@@ -77,7 +77,7 @@ class TrainConfig:
     open_aperture_weight: float = 0.0  # ARKit face only: the same on open-vowel frames (phone-labelled)
     # The lip geometry the aperture losses measure: {"rest": [x, y, z], "deltas": {channel: [x, y, z]}},
     # the inner-lip gap vector (upper minus lower midpoint, mm) at rest and per unit of each shape
-    # key. Empty: engine.phonemes.lip_aperture_proxy.
+    # key. Empty: engine.speech.phonemes.lip_aperture_proxy.
     lip_gap: dict = field(default_factory=dict)
     seed: int = 0
     log_every: int = 50
@@ -185,8 +185,8 @@ def _velocity(x: torch.Tensor) -> torch.Tensor:
 
 
 def lip_aperture_mm(face: torch.Tensor, channels) -> torch.Tensor:
-    """engine.phonemes.lip_aperture_proxy on torch tensors, differentiable: (B, T, F) -> (B, T)."""
-    from .phonemes import aperture_formula
+    """engine.speech.phonemes.lip_aperture_proxy on torch tensors, differentiable: (B, T, F) -> (B, T)."""
+    from .speech.phonemes import aperture_formula
 
     index = {name: i for i, name in enumerate(channels)}
     zero = torch.zeros_like(face[..., 0])

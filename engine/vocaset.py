@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .audio import SAMPLE_RATE, load_audio, prepare_samples
+from .speech.audio import SAMPLE_RATE, load_audio, prepare_samples
 from .core.channels import ChannelLayout
 from .core.errors import UserError
 from .core.safe_pickle import load_pickle

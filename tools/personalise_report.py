@@ -169,7 +169,7 @@ def print_report(report: dict) -> None:
 def main(argv=None) -> int:
     import torch
 
-    from engine.checkpoint import load_model
+    from engine.models.checkpoint import load_model
 
     from .quality import DemoHeadAperture
 

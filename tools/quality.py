@@ -81,7 +81,7 @@ def evaluate(model_dir: Path, corpus: Path, n_clips: int, n_div_clips: int, step
     import torch
 
     from engine import metrics
-    from engine.checkpoint import load_model
+    from engine.models.checkpoint import load_model
     from engine.datasets import load_split
     from engine.pipeline import GenerationJob, GenerationRequest, run
     from engine.sampling import SampleSettings
@@ -150,7 +150,7 @@ def flat(q: dict) -> dict:
 
 def real_speech_table(model_dir: Path, manifest: Path, takes: int, steps: int) -> dict | None:
     """The real-speech figures (printed), when `make real-speech` has fetched the recordings."""
-    from engine.alignment import pocketsphinx_available
+    from engine.speech.alignment import pocketsphinx_available
 
     if not manifest.is_file():
         return None

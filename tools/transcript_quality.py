@@ -6,7 +6,7 @@
 
 1. Held-out synthetic split (the quality table's clips; their transcripts are the corpus 'text'):
    bilabial-closure share, open-vowel share and lip DTW (mm; on the demo head and with the
-   channel proxy of engine.phonemes) of K takes per clip generated from the audio alone and with
+   channel proxy of engine.speech.phonemes) of K takes per clip generated from the audio alone and with
    the transcript's lip constraints (same seeds), plus
    the aligner's phone-onset error against the corpus's exact phone timings.
 2. Alignment timing per voice on the other splits (every synthetic voice of the corpus), cheap.
@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.phonemes import SILENCE
+from engine.speech.phonemes import SILENCE
 
 ROOT = Path(__file__).resolve().parents[1]
 # The dictionary has no schwa symbol: its AH is the corpus's AH or AX.
@@ -87,13 +87,13 @@ def held_out(model_dir: Path, corpus: Path, n_clips: int, steps: int, guidance: 
              transcript, log=print) -> dict:
     import torch
 
-    from engine.alignment import shared_aligner
-    from engine.checkpoint import load_model
+    from engine.speech.alignment import shared_aligner
+    from engine.models.checkpoint import load_model
     from engine.datasets import load_split
-    from engine.phonemes import lip_aperture_proxy
+    from engine.speech.phonemes import lip_aperture_proxy
     from engine.pipeline import GenerationJob, GenerationRequest, run
     from engine.sampling import SampleSettings
-    from engine.transcript_constraints import transcript_constraints
+    from engine.speech.transcript_constraints import transcript_constraints
     from tools.quality import DemoHeadAperture, lip_sync_scores
 
     torch.set_num_threads(1)
@@ -138,7 +138,7 @@ def held_out(model_dir: Path, corpus: Path, n_clips: int, steps: int, guidance: 
 
 def timing_per_voice(corpus: Path, per_voice: int) -> dict:
     """Alignment acceptance and onset error for `per_voice` utterances of every voice (val + train)."""
-    from engine.alignment import AlignmentError, shared_aligner
+    from engine.speech.alignment import AlignmentError, shared_aligner
     from engine.datasets import load_split
 
     aligner = shared_aligner()
@@ -166,7 +166,7 @@ def timing_per_voice(corpus: Path, per_voice: int) -> dict:
 
 
 REAL_REFERENCE = ("reference phone timings: pocketsphinx forced alignment of the true transcript "
-                  "(engine/alignment.py), not a human labelling")
+                  "(engine/speech/alignment.py), not a human labelling")
 
 
 # A sentence none of the recordings says: the "wrong transcript" check.
@@ -177,14 +177,14 @@ def real_speech(list_file: Path) -> dict:
     """Own transcript accepted? An unrelated sentence and every other recording's transcript
     rejected, with the message the user sees? (Another recording may share most of the words,
     as the card names do: its acceptance is listed.)"""
-    from engine.alignment import align_transcript, shared_aligner
-    from engine.audio import load_audio
+    from engine.speech.alignment import align_transcript, shared_aligner
+    from engine.speech.audio import load_audio
     from tools.real_speech import read_manifest
 
     recordings = [(path, text, load_audio(path)) for path, text in read_manifest(list_file)]
     own, wrong, details, messages, accepted_wrong, unrelated = [], [], [], defaultdict(int), [], []
     for path, text, samples in recordings:
-        aligner = shared_aligner()  # each alignment starts afresh (engine/alignment.py resets the front end)
+        aligner = shared_aligner()  # each alignment starts afresh (engine/speech/alignment.py resets the front end)
         for other_path, other_text in [(path, text)] + [(p, t) for p, t, _ in recordings if p != path]:
             outcome = align_transcript(samples, other_text, aligner)
             if other_path == path:
@@ -211,7 +211,7 @@ def real_speech(list_file: Path) -> dict:
 def procedural_target(samples: np.ndarray, phones, text: str, style, channels) -> tuple[np.ndarray, np.ndarray]:
     """(face in `channels` order, head) the synthetic corpus would pair with this audio and these
     phones: tools.corpus.utterance.animate, the corpus's own target builder."""
-    from engine.audio import SAMPLE_RATE
+    from engine.speech.audio import SAMPLE_RATE
     from engine.core.channels import ARKIT_SPEECH_CHANNELS
     from tools.corpus.synthesis import Phone, Synthesis
     from tools.corpus.utterance import animate
@@ -241,17 +241,17 @@ def target_style(model):
 @dataclass
 class RealRecording:
     clip: object  # engine.datasets.Utterance: phones from the alignment, face = the procedural target
-    alignment: object  # engine.alignment.Alignment of its own transcript
-    transcript: object  # engine.transcript_constraints.TranscriptConstraints at the CLI's defaults
+    alignment: object  # engine.speech.alignment.Alignment of its own transcript
+    transcript: object  # engine.speech.transcript_constraints.TranscriptConstraints at the CLI's defaults
 
 
 def aligned_real_clips(list_file: Path, model) -> tuple[list[RealRecording], list[dict]]:
     """The listed recordings whose own transcript aligns; and those that did not, with the message."""
-    from engine.alignment import shared_aligner
-    from engine.audio import SAMPLE_RATE, load_audio
+    from engine.speech.alignment import shared_aligner
+    from engine.speech.audio import SAMPLE_RATE, load_audio
     from engine.datasets import Utterance
     from engine.core.timing import frames_for_duration
-    from engine.transcript_constraints import TranscriptSettings, transcript_constraints
+    from engine.speech.transcript_constraints import TranscriptSettings, transcript_constraints
     from tools.real_speech import read_manifest
 
     style = target_style(model)
@@ -280,7 +280,7 @@ def _phone_words(alignment) -> dict[tuple[str, float], str]:
 def missed_bilabials(aperture, recordings, faces, takes: int) -> list[dict]:
     """Every bilabial that at least one take leaves open: clip, word, time, share of takes closed."""
     from engine import metrics
-    from engine.phonemes import BILABIALS
+    from engine.speech.phonemes import BILABIALS
 
     out = []
     for k, r in enumerate(recordings):
@@ -316,8 +316,8 @@ def real_speech_quality(model_dir: Path, list_file: Path, takes: int = 5, steps:
     import torch
 
     from engine import metrics
-    from engine.checkpoint import load_model
-    from engine.phonemes import BILABIALS, OPEN_VOWELS
+    from engine.models.checkpoint import load_model
+    from engine.speech.phonemes import BILABIALS, OPEN_VOWELS
     from engine.pipeline import GenerationJob, GenerationRequest, run
     from engine.sampling import SampleSettings
     from tools.quality import DemoHeadAperture, lip_sync_scores, loudness_baseline
@@ -462,7 +462,7 @@ def main(argv=None) -> int:
 
         card = json.loads((args.model / "card.json").read_text())
         steps = args.steps or card.get("sampler", {}).get("steps", DEFAULT_STEPS)
-        from engine.transcript_constraints import TranscriptSettings
+        from engine.speech.transcript_constraints import TranscriptSettings
 
         transcript = TranscriptSettings(strength=args.strength, rounding=args.rounding,
                                         **({"span_s": args.span} if args.span else {}))

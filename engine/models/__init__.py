@@ -1,1 +1,1 @@
-"""Denoising networks: one fully convolutional 1-D U-Net, configured as face and head models."""
+"""Models: the audio encoders, the 1-D U-Net, the talking-head model and its checkpoints."""

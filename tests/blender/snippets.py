@@ -23,8 +23,8 @@ def save_tiny_model(folder: Path, layout=None, styles=("voiceA",), seed: int = 0
     import torch
 
     from engine.core.channels import ARKIT_LAYOUT
-    from engine.checkpoint import save_model
-    from engine.model import TalkingHeadModel
+    from engine.models.checkpoint import save_model
+    from engine.models.model import TalkingHeadModel
 
     torch.manual_seed(seed)
     model = TalkingHeadModel.create(layout or ARKIT_LAYOUT, list(styles), face_config={"ch": 16, "mults": [1, 2]},

@@ -279,7 +279,7 @@ def flame_clip(layout, seconds, seed):
 
 def test_a_flame_model_generates_and_regenerates_on_a_flame_head(model, tmp_path):
     import torch
-    from threediface.engine.model import TalkingHeadModel
+    from threediface.engine.models.model import TalkingHeadModel
     from threediface.engine.pipeline import GenerationJob, GenerationRequest, run
     from threediface.engine.sampling import SampleSettings
     from threediface.engine.training import TrainConfig, Trainer
@@ -338,9 +338,9 @@ def vertex_model(model, tmp_path_factory):
     """A tiny vertex-space model (the paper's representation) trained on FLAME-decoded clips of
     the synthetic model's mesh, saved as an installable model folder."""
     import torch
-    from threediface.engine.checkpoint import save_model
+    from threediface.engine.models.checkpoint import save_model
     from threediface.engine.flame_fit import JawExpressionBasis
-    from threediface.engine.model import TalkingHeadModel
+    from threediface.engine.models.model import TalkingHeadModel
     from threediface.engine.training import Clip, TrainConfig, Trainer
     from threediface.engine.vocaset import vertex_channel_names
 

@@ -32,8 +32,8 @@ def tiny_model(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def alignment():
     pytest.importorskip("pocketsphinx")
-    from engine.alignment import align_transcript
-    from engine.audio import load_audio
+    from engine.speech.alignment import align_transcript
+    from engine.speech.audio import load_audio
 
     result = align_transcript(load_audio(DEMO_CLIP), TEXT)
     assert result.alignment is not None, result.message
@@ -45,7 +45,7 @@ def nearest_frame(audio_start: float, seconds: float, fps: float) -> int:
 
 
 def bilabial_frames(alignment, audio_start: float, fps: float) -> list[tuple[str, int]]:
-    from engine.phonemes import BILABIALS
+    from engine.speech.phonemes import BILABIALS
 
     return [(p.label, nearest_frame(audio_start, 0.5 * (p.start + p.end), fps))
             for p in alignment.phones if p.label in BILABIALS]
@@ -54,7 +54,7 @@ def bilabial_frames(alignment, audio_start: float, fps: float) -> list[tuple[str
 def target(label: str, strength: float = 1.0) -> dict[str, float]:
     """The closure the transcript pins: the viseme target, its lip-closing channels scaled."""
     from engine.core.channels import ARKIT_LAYOUT
-    from engine.phonemes import viseme_target
+    from engine.speech.phonemes import viseme_target
 
     values = dict(zip(ARKIT_LAYOUT.face, viseme_target(label, ARKIT_LAYOUT.face)))
     return {name: float(np.float32(values[name] * (1.0 if name == "jawOpen" else strength)))
@@ -246,7 +246,7 @@ addon.panels.transcript_panel.THREEDIFACE_PT_transcript.draw(SimpleNamespace(lay
 out["panel_without_pocketsphinx"] = layout.texts
 sys.modules["pocketsphinx"] = installed
 # The aligner itself failing in a way nobody foresaw.
-aligner_class = addon.engine.alignment.ForcedAligner
+aligner_class = addon.engine.speech.alignment.ForcedAligner
 original_align = aligner_class.align
 def broken(self, samples, transcript):
     raise TypeError("decoder exploded")

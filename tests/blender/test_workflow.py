@@ -252,7 +252,7 @@ def test_takes_and_settings_survive_reopening_in_a_new_blender(main_flow, tiny_m
 
 _FRAME_RATES = r"""
 import importlib
-engine_audio = importlib.import_module(ADDON_MODULE + ".engine.audio")
+engine_audio = importlib.import_module(ADDON_MODULE + ".engine.speech.audio")
 SAMPLE_RATE, samples = engine_audio.SAMPLE_RATE, engine_audio.load_audio(CLIP)
 out = {}
 for fps in (24, 25, 29.97, 30, 60):

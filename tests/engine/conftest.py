@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from engine.core.channels import ChannelLayout
-from engine.model import TalkingHeadModel
+from engine.models.model import TalkingHeadModel
 from engine.training import Clip
 
 LAYOUT = ChannelLayout("arkit", ("jawOpen", "mouthClose", "mouthSmile_L"))

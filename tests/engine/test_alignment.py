@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from engine import alignment as alignment_module
+from engine.speech import alignment as alignment_module
 from engine import cli
-from engine.alignment import ForcedAligner, align_transcript
-from engine.audio import prepare_samples
-from engine.letter_to_sound import latin_letter_share, letter_to_sound, number_words, transcript_words
+from engine.speech.alignment import ForcedAligner, align_transcript
+from engine.speech.audio import prepare_samples
+from engine.speech.letter_to_sound import latin_letter_share, letter_to_sound, number_words, transcript_words
 from tools.transcript_quality import matched_phones, onset_errors
 
 REPO = Path(__file__).resolve().parents[2]
@@ -240,7 +240,7 @@ def test_letter_to_sound_against_the_dictionary():
 
 
 def _saved_tiny_model(folder: Path, tiny_model) -> Path:
-    from engine.checkpoint import save_model
+    from engine.models.checkpoint import save_model
 
     save_model(tiny_model(), folder)
     return folder

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import soundfile
 
-from engine.audio import SAMPLE_RATE, audio_duration_s, frame_count, load_audio, prepare_samples
+from engine.speech.audio import SAMPLE_RATE, audio_duration_s, frame_count, load_audio, prepare_samples
 from engine.core.errors import UserError
 
 

@@ -21,8 +21,8 @@ import soundfile
 import torch
 
 from engine import cli
-from engine.audio import SAMPLE_RATE, load_audio
-from engine.checkpoint import save_model
+from engine.speech.audio import SAMPLE_RATE, load_audio
+from engine.models.checkpoint import save_model
 from engine.core.errors import UserError
 from engine.pipeline import GenerationJob, GenerationRequest, run
 from engine.sampling import SampleSettings
@@ -30,7 +30,7 @@ from engine.core.timing import frames_for_duration
 from model_tampering import RunsCode, edit_card, rewrite_weights
 
 from engine.core.channels import ChannelLayout
-from engine.model import TalkingHeadModel
+from engine.models.model import TalkingHeadModel
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
@@ -320,9 +320,9 @@ def test_impossible_settings_are_refused_before_any_work(capsys, tmp_path, model
 ])
 def test_a_bad_output_path_is_refused_before_the_model_loads(capsys, tmp_path, model_folder, monkeypatch,
                                                              out_name, fragment):
-    import engine.checkpoint
+    import engine.models.checkpoint
 
-    monkeypatch.setattr(engine.checkpoint, "load_model", lambda folder: pytest.fail("the model was loaded"))
+    monkeypatch.setattr(engine.models.checkpoint, "load_model", lambda folder: pytest.fail("the model was loaded"))
     audio = tmp_path / "speech.wav"
     soundfile.write(audio, _speech(1.0, SAMPLE_RATE), SAMPLE_RATE)
     assert_refused(generate(capsys, audio, tmp_path / out_name, model=model_folder), tmp_path / out_name, fragment)

@@ -4,7 +4,7 @@ import pytest
 import torch
 from safetensors.torch import load_file, save_file
 
-from engine.checkpoint import load_model, save_model
+from engine.models.checkpoint import load_model, save_model
 from engine.core.errors import UserError
 
 

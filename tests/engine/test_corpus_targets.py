@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from engine.core.channels import ARKIT_SPEECH_CHANNELS
-from engine.phonemes import SILENCE, lip_aperture_proxy
+from engine.speech.phonemes import SILENCE, lip_aperture_proxy
 from tools.corpus import natural_motion, prosody, sentences
 from tools.corpus.build import SMALL_UTTERANCES, corpus_sentences, make_plan, process_chunk
 from tools.corpus.synthesis import Phone, close_to_duration, phones_from_ends, split_phone

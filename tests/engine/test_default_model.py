@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from engine.checkpoint import load_model
+from engine.models.checkpoint import load_model
 from engine.datasets import load_split
 from engine.sampling import SampleSettings
 from tools.quality import DemoHeadAperture, generate_faces, lip_sync_scores

@@ -82,7 +82,7 @@ def test_lips_rest_nearly_closed_and_jaw_open_opens_them():
     assert 15.0 <= lip_aperture_from_weights({"jawOpen": 1.0}) <= 25.0
     partly = lip_aperture_from_weights({"jawOpen": 0.3})
     assert lip_aperture_from_weights({"jawOpen": 0.3, "mouthClose": 0.3}) < min(2.0, partly - 3.0)
-    # Closure as the corpus shapes it (engine.phonemes: P/B/M): jaw a little open, lips shut and pressed.
+    # Closure as the corpus shapes it (engine.speech.phonemes: P/B/M): jaw a little open, lips shut and pressed.
     closure = {"jawOpen": 0.06, "mouthClose": 0.06, "mouthPress_L": 0.35, "mouthPress_R": 0.35}
     assert lip_aperture_from_weights(closure) < 0.8
     assert lip_aperture_from_weights({"mouthFunnel": 1.0}) > lip_aperture_from_weights({"mouthPucker": 1.0})

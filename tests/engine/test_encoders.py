@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from engine.audio import SAMPLE_RATE
-from engine.encoders import AudioEncoder, MelEncoder, Wav2Vec2Encoder, build_encoder
+from engine.speech.audio import SAMPLE_RATE
+from engine.models.encoders import AudioEncoder, MelEncoder, Wav2Vec2Encoder, build_encoder
 from engine.core.errors import UserError
 
 torch.set_num_threads(1)
@@ -198,7 +198,7 @@ def test_invalid_ranges_are_rejected(mel_encoder):
 
 
 def test_importing_encoders_does_not_import_transformers():
-    code = "import engine.encoders, sys; print('transformers' in sys.modules)"
+    code = "import engine.models.encoders, sys; print('transformers' in sys.modules)"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                             cwd=str(__import__("pathlib").Path(__file__).resolve().parents[2]))
     assert result.stdout.strip() == "False"

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from engine.core.errors import UserError
-from engine.model import TalkingHeadModel
+from engine.models.model import TalkingHeadModel
 from engine.core.motion import Constraints
 from engine.pipeline import HEAD_CONTEXT_FRAMES, GenerationJob, GenerationRequest, run
 from engine.sampling import SampleSettings

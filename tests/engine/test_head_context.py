@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from engine.checkpoint import load_model
+from engine.models.checkpoint import load_model
 from engine.datasets import load_split
 from engine.pipeline import HEAD_CONTEXT_FRAMES, HEAD_CONTEXT_TOLERANCE_RAD, GenerationJob, GenerationRequest, run
 from tools.bench.regeneration import head_context_error

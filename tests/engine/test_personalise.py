@@ -9,11 +9,11 @@ import torch
 from engine import personalise as P
 from engine import style_measures as S
 from engine.core.channels import ChannelLayout
-from engine.checkpoint import load_model, save_model
+from engine.models.checkpoint import load_model, save_model
 from engine.cli import main
 from engine.core.errors import UserError
 from engine.export import write_takes
-from engine.model import Normaliser
+from engine.models.model import Normaliser
 from engine.core.motion import Motion
 from engine.pipeline import GenerationJob, GenerationRequest, run
 from engine.reference_data import protocol_split, read_pairs, split_by_seconds, split_held_out

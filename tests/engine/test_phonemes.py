@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from engine.core.channels import ARKIT_SPEECH_CHANNELS
-from engine.phonemes import (
+from engine.speech.phonemes import (
     ARPABET_PHONES, BILABIALS, CONSONANTS, LABIODENTALS, OPEN_VOWELS, ROUNDED, SILENCE, VOWELS,
     espeak_to_arpabet, festival_to_arpabet, lip_aperture_proxy, piper_to_arpabet, viseme_target,
 )

@@ -15,9 +15,9 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from engine.audio import SAMPLE_RATE, prepare_samples
+from engine.speech.audio import SAMPLE_RATE, prepare_samples
 from engine.core.channels import ChannelLayout
-from engine.model import TalkingHeadModel
+from engine.models.model import TalkingHeadModel
 from engine.core.motion import Constraints
 from engine.pipeline import GenerationJob, GenerationRequest, run
 from engine.sampling import SampleSettings

@@ -198,7 +198,7 @@ def test_pooled_share_counts_every_bilabial_once():
     from types import SimpleNamespace
 
     from engine.metrics import bilabial_closure_share
-    from engine.phonemes import BILABIALS
+    from engine.speech.phonemes import BILABIALS
     from tools.transcript_quality import pooled_share
 
     open_mouth = np.full(30, 10.0)

@@ -6,9 +6,9 @@ import pytest
 import torch
 
 from engine.core.channels import ARKIT_LAYOUT
-from engine.checkpoint import load_model
+from engine.models.checkpoint import load_model
 from engine.core.motion import Constraints
-from engine.phonemes import ARPABET_PHONES, lip_aperture_proxy
+from engine.speech.phonemes import ARPABET_PHONES, lip_aperture_proxy
 from engine.pipeline import GenerationJob, GenerationRequest, run
 from engine.sampling import SampleSettings
 from engine.training import TrainConfig, Trainer, lip_aperture_mm, sgdiff_mask
@@ -164,7 +164,7 @@ def test_a_run_can_stop_partway_through_its_schedule(make_model, make_clip, tmp_
 
 def test_frame_phone_ids_follow_the_metrics_frames():
     from engine.datasets import frame_phone_ids
-    from engine.phonemes import ARPABET_PHONES
+    from engine.speech.phonemes import ARPABET_PHONES
 
     ids = frame_phone_ids([("SIL", 0.0, 0.1), ("M", 0.1, 0.2), ("AA1", 0.2, 0.4), ("??", 0.4, 0.5)], 16)
     name = {i: p for i, p in enumerate(ARPABET_PHONES)}

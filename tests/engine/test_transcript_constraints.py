@@ -4,14 +4,14 @@ alignments are given by hand or by a stand-in aligner."""
 import numpy as np
 import pytest
 
-from engine.alignment import AlignedPhone, AlignedWord, Alignment, AlignmentError
+from engine.speech.alignment import AlignedPhone, AlignedWord, Alignment, AlignmentError
 from engine.core.channels import ARKIT_SPEECH_CHANNELS
 from engine.core.errors import UserError
 from engine.core.motion import Constraints
-from engine.phonemes import viseme_target
+from engine.speech.phonemes import viseme_target
 from engine.pipeline import GenerationJob, GenerationRequest, run
 from engine.sampling import SampleSettings
-from engine.transcript_constraints import (LIP_SHAPE_CHANNELS, TranscriptSettings, lip_constraints,
+from engine.speech.transcript_constraints import (LIP_SHAPE_CHANNELS, TranscriptSettings, lip_constraints,
                                            merge_constraints, pinned_frames, resolve_transcript,
                                            transcript_constraints, word_markers)
 

@@ -9,7 +9,7 @@ import soundfile
 import torch
 
 from engine import cli, vocaset
-from engine.checkpoint import load_model
+from engine.models.checkpoint import load_model
 from engine.core.errors import UserError
 
 AUDIO_RATE = 22000  # VOCASET's raw audio rate

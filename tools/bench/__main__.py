@@ -33,7 +33,7 @@ def main(argv=None) -> int:
     p.add_argument("--quick", action="store_true", help="short lengths only (a smoke run)")
     p.add_argument("--json", type=Path, default=ROOT / "out" / "bench.json")
     args = p.parse_args(argv)
-    from engine.checkpoint import load_model
+    from engine.models.checkpoint import load_model
     from engine.datasets import load_split
 
     model = load_model(args.model)

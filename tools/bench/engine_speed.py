@@ -105,7 +105,7 @@ def peak_memory_long_audio(model, model_dir: Path, minutes: float = 10.0) -> dic
     """Peak resident memory of a fresh process generating `minutes` of audio (face + head)."""
     code = f"""
 import json, resource, time, numpy as np, torch
-from engine.checkpoint import load_model
+from engine.models.checkpoint import load_model
 from engine.pipeline import GenerationJob, GenerationRequest, run
 from engine.sampling import SampleSettings
 torch.set_num_threads(1)

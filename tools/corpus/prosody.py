@@ -9,7 +9,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 from scipy.signal import find_peaks
 
-from engine.phonemes import VOWELS
+from engine.speech.phonemes import VOWELS
 
 from .synthesis import Phone
 

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from engine.phonemes import SILENCE
+from engine.speech.phonemes import SILENCE
 
 
 @dataclass

@@ -23,7 +23,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from engine.core.channels import ARKIT_SPEECH_CHANNELS
-from engine.phonemes import (
+from engine.speech.phonemes import (
     BILABIALS, CONTROLS, DIPHTHONG_OFFGLIDE, LABIODENTALS, LIP_HEAVY, OPEN_VOWELS, SIBILANTS, SILENCE,
     TONGUE_ONLY, VOWELS, controls_to_channels, viseme_controls,
 )

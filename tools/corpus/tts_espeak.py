@@ -12,7 +12,7 @@ import ctypes
 
 import numpy as np
 
-from engine.phonemes import AFFRICATES, PLOSIVES, SILENCE, espeak_to_arpabet
+from engine.speech.phonemes import AFFRICATES, PLOSIVES, SILENCE, espeak_to_arpabet
 
 from .synthesis import Phone, Synthesis, close_to_duration, split_phone, tidy_phones
 

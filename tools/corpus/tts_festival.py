@@ -11,7 +11,7 @@ from pathlib import Path
 
 import soundfile as sf
 
-from engine.phonemes import festival_to_arpabet
+from engine.speech.phonemes import festival_to_arpabet
 
 from .synthesis import Synthesis, close_to_duration, phones_from_ends
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from engine.phonemes import SILENCE, piper_to_arpabet
+from engine.speech.phonemes import SILENCE, piper_to_arpabet
 
 from .synthesis import Phone, Synthesis, close_to_duration, tidy_phones
 

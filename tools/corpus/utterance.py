@@ -6,7 +6,7 @@ import json
 import numpy as np
 
 from engine.core.channels import ARKIT_SPEECH_CHANNELS, HEAD_CHANNELS
-from engine.phonemes import SILENCE
+from engine.speech.phonemes import SILENCE
 
 from . import natural_motion, prosody
 from .synthesis import Synthesis

@@ -6,7 +6,7 @@ with the audio?  Prints per-engine figures; with matplotlib installed, --plot wr
 Timing: where a vowel meets a voiceless stop, the level must drop near the labelled
 boundary (vowel_to_stop_gap_offset_ms: quartiles of audio drop minus label time).
 
-Measured on the target's lip aperture proxy (engine.phonemes.lip_aperture_proxy), with the
+Measured on the target's lip aperture proxy (engine.speech.phonemes.lip_aperture_proxy), with the
 shares defined as in the default-model issue: a P/B/M phone counts as closed when the aperture
 falls below 15 % of the clip's 95th-percentile aperture during it; an open vowel counts as
 open when the aperture rises above 40 % of it.
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.phonemes import BILABIALS, OPEN_VOWELS, SILENCE, VOWELS, lip_aperture_proxy
+from engine.speech.phonemes import BILABIALS, OPEN_VOWELS, SILENCE, VOWELS, lip_aperture_proxy
 
 from . import prosody
 

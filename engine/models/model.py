@@ -11,9 +11,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from .core.channels import ChannelLayout
+from ..core.channels import ChannelLayout
 from .encoders import AudioEncoder, build_encoder
-from .models.unet1d import ConvUNet1d, receptive_field
+from .unet1d import ConvUNet1d, receptive_field
 
 HEAD_DIM = 3
 

@@ -27,8 +27,8 @@ import torch.nn.functional as F
 from safetensors import SafetensorError
 from torch import nn
 
-from .audio import SAMPLE_RATE
-from .core.errors import UserError
+from ..speech.audio import SAMPLE_RATE
+from ..core.errors import UserError
 
 MOTION_FPS = 30
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .core.channels import ARKIT_SPEECH_CHANNELS
+from ..core.channels import ARKIT_SPEECH_CHANNELS
 
 SILENCE = "SIL"
 

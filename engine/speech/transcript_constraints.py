@@ -3,7 +3,7 @@
 Bilabials (P B M) pin the lips closed for a short span at the phone's middle, labiodentals (F V)
 pin the lower lip tucked, an open vowel right beside such a pin gets its jaw opening, and
 optionally UW OW W pin the rounding. The pinned values are the phone's viseme target from
-engine.phonemes on the lip channels the model has; all other channels and every other frame stay
+engine.speech.phonemes on the lip channels the model has; all other channels and every other frame stay
 free, so diffusion fills in the rest. Constraints live on
 the scene frame grid (frame k at audio time k / fps), like animator keys, and never replace an
 animator's own key: `merge_constraints` only fills entries the animator left unknown.
@@ -20,8 +20,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .core.errors import UserError
-from .core.motion import Constraints
+from ..core.errors import UserError
+from ..core.motion import Constraints
 from .phonemes import BILABIALS, LABIODENTALS, OPEN_VOWELS, viseme_target
 
 # The channels that shape the lip opening: pinned together, so a closure is not undone by an
@@ -190,7 +190,7 @@ def resolve_transcript(value: str | None, audio_path: str | Path | None = None) 
 @dataclass(frozen=True)
 class TranscriptConstraints:
     constraints: Constraints | None  # the merged constraints; None when the transcript adds nothing
-    alignment: object | None  # engine.alignment.Alignment when the transcript aligned
+    alignment: object | None  # engine.speech.alignment.Alignment when the transcript aligned
     message: str  # one sentence for the user; empty when everything went as asked
 
 

@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .core.channels import ChannelLayout
-from .core.errors import UserError
+from ..core.channels import ChannelLayout
+from ..core.errors import UserError
 from .model import Normaliser, TalkingHeadModel, face_unet, head_unet
 from .encoders import build_encoder
-from .core.timing import MODEL_FPS
+from ..core.timing import MODEL_FPS
 
 FORMAT = "3diface-model"
 FORMAT_VERSION = 1

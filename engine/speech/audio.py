@@ -14,7 +14,7 @@ import numpy as np
 import soundfile
 import soxr
 
-from .core.errors import UserError
+from ..core.errors import UserError
 
 SAMPLE_RATE = 16000
 
