@@ -164,8 +164,8 @@ class GenerationSession(SteppedSession):
             self.status = "Loading the model"
             yield
         with engine_imports():
-            from .engine.pipeline import GenerationJob, GenerationRequest  # torch, on the first step only
-            from .engine.sampling import SampleSettings
+            from .engine.generation.pipeline import GenerationJob, GenerationRequest  # torch, on the first step only
+            from .engine.generation.sampling import SampleSettings
 
             model = models_registry.load(plan.model)
         settings = SampleSettings(takes=plan.takes, seed=plan.seed, guidance=plan.guidance, steps=plan.steps)

@@ -36,8 +36,8 @@ def _generate(args) -> int:
     from .speech.audio import SAMPLE_RATE, load_audio
     from .models.checkpoint import load_model
     from .export import check_output_path, write_takes
-    from .pipeline import GenerationJob, GenerationRequest, run
-    from .sampling import SampleSettings
+    from .generation.pipeline import GenerationJob, GenerationRequest, run
+    from .generation.sampling import SampleSettings
     from .core.timing import frames_for_duration
 
     # Mistakes in the command line are reported before minutes of work, not after.

@@ -37,10 +37,10 @@ import torch
 from torch import nn
 
 from .models.checkpoint import save_model
-from .diffusion import Schedule
+from .generation.diffusion import Schedule
 from .core.errors import UserError
 from .models.model import TalkingHeadModel
-from .pipeline import encode_window
+from .generation.pipeline import encode_window
 from .core.timing import MODEL_FPS
 from .training import Clip, _masked_mse, _velocity
 

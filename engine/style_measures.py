@@ -41,8 +41,8 @@ def generate_faces(model: TalkingHeadModel, clips: list[Clip], style: str | None
                    **sampling) -> list[np.ndarray]:
     """One take per clip on the model grid (seed + clip index); `sampling` overrides the
     sampler's defaults (SampleSettings fields: steps, guidance, ...)."""
-    from .pipeline import GenerationJob, GenerationRequest, run
-    from .sampling import SampleSettings
+    from .generation.pipeline import GenerationJob, GenerationRequest, run
+    from .generation.sampling import SampleSettings
 
     faces = []
     for i, clip in enumerate(clips):

@@ -28,7 +28,7 @@ import torch.nn.functional as F
 
 from .speech.audio import SAMPLE_RATE
 from .models.checkpoint import load_model, save_model
-from .diffusion import Schedule
+from .generation.diffusion import Schedule
 from .models.model import Normaliser, TalkingHeadModel
 from .speech.phonemes import ARPABET_PHONES, BILABIALS, OPEN_VOWELS
 from .core.timing import MODEL_FPS

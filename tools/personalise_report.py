@@ -20,7 +20,7 @@ of reference, lip-sync DTW and style distance on their held-out speech before an
    the test part: what a perfect model of the speaker scores.
 Lip aperture in mm on the demo head (tools.quality.DemoHeadAperture); style distance as defined
 in engine.style_measures.style_distance. Two takes per test clip (seeds 0 and 1000) with the
-sampler's defaults (engine.sampling.SampleSettings).
+sampler's defaults (engine.generation.sampling.SampleSettings).
 """
 from __future__ import annotations
 

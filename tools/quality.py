@@ -70,7 +70,7 @@ def lip_sync_scores(aperture: DemoHeadAperture, clips, faces) -> dict:
 
 def generate_faces(model, clips, settings_for):
     """One take per clip; settings_for(i) gives the SampleSettings of clip i. Returns (faces, heads)."""
-    from engine.pipeline import GenerationJob, GenerationRequest, run
+    from engine.generation.pipeline import GenerationJob, GenerationRequest, run
 
     takes = [run(GenerationJob(model, GenerationRequest(u.samples, 30.0, u.face.shape[0], settings_for(i))))[0]
              for i, u in enumerate(clips)]
@@ -83,8 +83,8 @@ def evaluate(model_dir: Path, corpus: Path, n_clips: int, n_div_clips: int, step
     from engine import metrics
     from engine.models.checkpoint import load_model
     from engine.datasets import load_split
-    from engine.pipeline import GenerationJob, GenerationRequest, run
-    from engine.sampling import SampleSettings
+    from engine.generation.pipeline import GenerationJob, GenerationRequest, run
+    from engine.generation.sampling import SampleSettings
 
     torch.set_num_threads(1)
     model = load_model(model_dir)
@@ -177,7 +177,7 @@ def main(argv=None) -> int:
                    help="real recordings with known text (make real-speech); skipped when missing")
     p.add_argument("--real-takes", type=int, default=5, help="takes per real recording and predictor")
     args = p.parse_args(argv)
-    from engine.sampling import DEFAULT_STEPS
+    from engine.generation.sampling import DEFAULT_STEPS
 
     card_path = args.model / "card.json"
     steps = args.steps or json.loads(card_path.read_text()).get("sampler", {}).get("steps", DEFAULT_STEPS)

@@ -25,7 +25,7 @@ ASSET = ROOT / "assets" / "models" / "default"
 CLOSURE_RECIPE = ROOT / "configs" / "default_model" / "closure.json"
 DEFAULT_STYLE = "festival/slt_hts"  # the most natural training voice: a neutral default style
 # Chosen by measurement on the held-out split (README, "Quality"): 10 steps matched 20 and 50;
-# a scale other than 1 acts below 0.8 of the noise schedule (engine.sampling.SampleSettings).
+# a scale other than 1 acts below 0.8 of the noise schedule (engine.generation.sampling.SampleSettings).
 SAMPLER = {"steps": 10, "eta": 0.5, "guidance": 1.0, "guidance_limit": 0.8}
 # The face stage also learns to name each frame's phone from its audio features: denser supervision
 # that carries over to voices never heard (README, "The default model and its quality").

@@ -91,8 +91,8 @@ def held_out(model_dir: Path, corpus: Path, n_clips: int, steps: int, guidance: 
     from engine.models.checkpoint import load_model
     from engine.datasets import load_split
     from engine.speech.phonemes import lip_aperture_proxy
-    from engine.pipeline import GenerationJob, GenerationRequest, run
-    from engine.sampling import SampleSettings
+    from engine.generation.pipeline import GenerationJob, GenerationRequest, run
+    from engine.generation.sampling import SampleSettings
     from engine.speech.transcript_constraints import transcript_constraints
     from tools.quality import DemoHeadAperture, lip_sync_scores
 
@@ -318,8 +318,8 @@ def real_speech_quality(model_dir: Path, list_file: Path, takes: int = 5, steps:
     from engine import metrics
     from engine.models.checkpoint import load_model
     from engine.speech.phonemes import BILABIALS, OPEN_VOWELS
-    from engine.pipeline import GenerationJob, GenerationRequest, run
-    from engine.sampling import SampleSettings
+    from engine.generation.pipeline import GenerationJob, GenerationRequest, run
+    from engine.generation.sampling import SampleSettings
     from tools.quality import DemoHeadAperture, lip_sync_scores, loudness_baseline
 
     torch.set_num_threads(1)
@@ -458,7 +458,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     q: dict = {"model": str(args.model), "corpus": str(args.corpus)}
     if args.clips:
-        from engine.sampling import DEFAULT_STEPS
+        from engine.generation.sampling import DEFAULT_STEPS
 
         card = json.loads((args.model / "card.json").read_text())
         steps = args.steps or card.get("sampler", {}).get("steps", DEFAULT_STEPS)

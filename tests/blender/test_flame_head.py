@@ -280,8 +280,8 @@ def flame_clip(layout, seconds, seed):
 def test_a_flame_model_generates_and_regenerates_on_a_flame_head(model, tmp_path):
     import torch
     from threediface.engine.models.model import TalkingHeadModel
-    from threediface.engine.pipeline import GenerationJob, GenerationRequest, run
-    from threediface.engine.sampling import SampleSettings
+    from threediface.engine.generation.pipeline import GenerationJob, GenerationRequest, run
+    from threediface.engine.generation.sampling import SampleSettings
     from threediface.engine.training import TrainConfig, Trainer
 
     torch.set_num_threads(1)
@@ -413,8 +413,8 @@ def head_only_vertices(head, rig, frame):
 def test_a_vertex_model_generates_on_a_flame_head_through_the_fit(model, settings, made_by):
     from threediface import generation, models_registry
     from threediface.bridge.takes import take_metadata
-    from threediface.engine.pipeline import GenerationJob, GenerationRequest, run
-    from threediface.engine.sampling import SampleSettings
+    from threediface.engine.generation.pipeline import GenerationJob, GenerationRequest, run
+    from threediface.engine.generation.sampling import SampleSettings
 
     head, rig = build_flame_head(bpy.context, model, n_expression=4, n_shape=2) if made_by == "3diface" \
         else official_style_head(model, n_expression=4)

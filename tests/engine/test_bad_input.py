@@ -24,8 +24,8 @@ from engine import cli
 from engine.speech.audio import SAMPLE_RATE, load_audio
 from engine.models.checkpoint import save_model
 from engine.core.errors import UserError
-from engine.pipeline import GenerationJob, GenerationRequest, run
-from engine.sampling import SampleSettings
+from engine.generation.pipeline import GenerationJob, GenerationRequest, run
+from engine.generation.sampling import SampleSettings
 from engine.core.timing import frames_for_duration
 from model_tampering import RunsCode, edit_card, rewrite_weights
 
@@ -303,9 +303,9 @@ BAD_SETTINGS = {
 
 @pytest.mark.parametrize("kind", BAD_SETTINGS)
 def test_impossible_settings_are_refused_before_any_work(capsys, tmp_path, model_folder, monkeypatch, kind):
-    import engine.pipeline
+    import engine.generation.pipeline
 
-    monkeypatch.setattr(engine.pipeline, "sample_motion", lambda *a, **k: pytest.fail("sampling started"))
+    monkeypatch.setattr(engine.generation.pipeline, "sample_motion", lambda *a, **k: pytest.fail("sampling started"))
     audio = tmp_path / "speech.wav"
     soundfile.write(audio, _speech(1.0, SAMPLE_RATE), SAMPLE_RATE)
     out = tmp_path / "takes.npz"

@@ -2,7 +2,7 @@ import math
 
 import torch
 
-from engine.diffusion import Schedule
+from engine.generation.diffusion import Schedule
 
 
 def test_cosine_schedule_runs_from_clean_to_noise():

@@ -6,8 +6,8 @@ import torch
 from engine.core.errors import UserError
 from engine.models.model import TalkingHeadModel
 from engine.core.motion import Constraints
-from engine.pipeline import HEAD_CONTEXT_FRAMES, GenerationJob, GenerationRequest, run
-from engine.sampling import SampleSettings
+from engine.generation.pipeline import HEAD_CONTEXT_FRAMES, GenerationJob, GenerationRequest, run
+from engine.generation.sampling import SampleSettings
 from tools.bench.regeneration import RecordedNoise, ReplayedNoise, range_constraints
 
 
@@ -175,7 +175,7 @@ def test_unbatched_guidance_gives_the_same_samples(make_model):
 
 @pytest.mark.parametrize("limit, unguided", [(0.8, {999, 888}), (1.0, set())])
 def test_guidance_skips_the_noisiest_steps_below_the_limit(make_model, monkeypatch, limit, unguided):
-    import engine.sampling as sampling
+    import engine.generation.sampling as sampling
 
     model = _randomised(make_model())
     scales = {}

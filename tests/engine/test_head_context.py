@@ -13,7 +13,7 @@ import torch
 
 from engine.models.checkpoint import load_model
 from engine.datasets import load_split
-from engine.pipeline import HEAD_CONTEXT_FRAMES, HEAD_CONTEXT_TOLERANCE_RAD, GenerationJob, GenerationRequest, run
+from engine.generation.pipeline import HEAD_CONTEXT_FRAMES, HEAD_CONTEXT_TOLERANCE_RAD, GenerationJob, GenerationRequest, run
 from tools.bench.regeneration import head_context_error
 from tools.bench.settings import default_settings
 

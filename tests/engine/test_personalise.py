@@ -15,9 +15,9 @@ from engine.core.errors import UserError
 from engine.export import write_takes
 from engine.models.model import Normaliser
 from engine.core.motion import Motion
-from engine.pipeline import GenerationJob, GenerationRequest, run
+from engine.generation.pipeline import GenerationJob, GenerationRequest, run
 from engine.reference_data import protocol_split, read_pairs, split_by_seconds, split_held_out
-from engine.sampling import SampleSettings
+from engine.generation.sampling import SampleSettings
 
 FAST = dict(steps=40, batch=16, eval_every=10, patience=3, lr=1e-2)
 LAYOUT = ChannelLayout("arkit", ("jawOpen", "mouthClose", "mouthSmile_L"))  # tests/engine/conftest.py's

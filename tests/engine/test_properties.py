@@ -19,8 +19,8 @@ from engine.speech.audio import SAMPLE_RATE, prepare_samples
 from engine.core.channels import ChannelLayout
 from engine.models.model import TalkingHeadModel
 from engine.core.motion import Constraints
-from engine.pipeline import GenerationJob, GenerationRequest, run
-from engine.sampling import SampleSettings
+from engine.generation.pipeline import GenerationJob, GenerationRequest, run
+from engine.generation.sampling import SampleSettings
 
 N_FACE = 3
 COMMON_RATES = [23.976, 24.0, 25.0, 30000 / 1001, 30.0, 48.0, 50.0, 60.0]

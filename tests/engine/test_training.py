@@ -9,8 +9,8 @@ from engine.core.channels import ARKIT_LAYOUT
 from engine.models.checkpoint import load_model
 from engine.core.motion import Constraints
 from engine.speech.phonemes import ARPABET_PHONES, lip_aperture_proxy
-from engine.pipeline import GenerationJob, GenerationRequest, run
-from engine.sampling import SampleSettings
+from engine.generation.pipeline import GenerationJob, GenerationRequest, run
+from engine.generation.sampling import SampleSettings
 from engine.training import TrainConfig, Trainer, lip_aperture_mm, sgdiff_mask
 
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from engine.pipeline import GenerationJob, GenerationRequest, run
-from engine.sampling import SampleSettings
+from engine.generation.pipeline import GenerationJob, GenerationRequest, run
+from engine.generation.sampling import SampleSettings
 
 from .settings import card_sampler, default_settings, paper_settings
 
@@ -106,8 +106,8 @@ def peak_memory_long_audio(model, model_dir: Path, minutes: float = 10.0) -> dic
     code = f"""
 import json, resource, time, numpy as np, torch
 from engine.models.checkpoint import load_model
-from engine.pipeline import GenerationJob, GenerationRequest, run
-from engine.sampling import SampleSettings
+from engine.generation.pipeline import GenerationJob, GenerationRequest, run
+from engine.generation.sampling import SampleSettings
 torch.set_num_threads(1)
 m = load_model({str(model_dir)!r})
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

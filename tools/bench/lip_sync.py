@@ -14,7 +14,7 @@ import warnings
 import numpy as np
 
 from engine.core.motion import Constraints
-from engine.pipeline import GenerationJob, GenerationRequest, run
+from engine.generation.pipeline import GenerationJob, GenerationRequest, run
 
 from .settings import default_settings, paper_settings
 

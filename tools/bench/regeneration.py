@@ -13,8 +13,8 @@ import time
 import numpy as np
 
 from engine.core.motion import Constraints, Motion
-from engine.pipeline import HEAD_CONTEXT_FRAMES, GenerationJob, GenerationRequest, context_window, run
-from engine.sampling import Noise
+from engine.generation.pipeline import HEAD_CONTEXT_FRAMES, GenerationJob, GenerationRequest, context_window, run
+from engine.generation.sampling import Noise
 
 from .settings import default_settings
 

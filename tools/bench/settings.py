@@ -1,7 +1,7 @@
 """The two sampling procedures the bench compares, both at the model card's guidance scale."""
 from __future__ import annotations
 
-from engine.sampling import SampleSettings
+from engine.generation.sampling import SampleSettings
 
 
 def card_sampler(model) -> dict:

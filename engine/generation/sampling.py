@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import torch
 
 from .diffusion import Schedule
-from .models.model import TalkingHeadModel
+from ..models.model import TalkingHeadModel
 
 # Measured on the held-out split: 10 respaced steps match 20 and 50 (README, Quality).
 DEFAULT_STEPS = 10

@@ -1,0 +1,1 @@
+"""Generation: the sampler settings, diffusion schedule, guided in-painting sampler, seams, the pipeline."""
