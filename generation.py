@@ -12,7 +12,7 @@ The operators drive a session: execute() drains it at once (background mode, scr
 batch command) and modal() advances it on a window timer; both go through the same methods.
 Nothing in the file changes before finish(), so a cancelled or failed run leaves the scene
 exactly as it was.
-A vertex-space model on a FLAME head (plan.drive, engine/flame_drive.py): the animator's FLAME
+A vertex-space model on a FLAME head (plan.drive, engine/flame/drive.py): the animator's FLAME
 keys become vertex constraints before the engine runs, every take is fitted back to the head's
 Exp keys and jaw afterwards (a step per frame, so it can be cancelled too), and the fit error
 goes into each take's metadata and report_lines(). finish() also gives the Pose corrective keys
@@ -34,8 +34,8 @@ from .bridge.read import read_constraints, scene_fps
 from .bridge.takes import TAKE_PROPERTY, activate_take, is_take, write_take
 from .engine.core.channels import ChannelLayout
 from .engine.core.errors import UserError
-from .engine.flame_drive import FlameDrive, drive_all
-from .engine.flame_fit import FlameFit
+from .engine.flame.drive import FlameDrive, drive_all
+from .engine.flame.fit import FlameFit
 from .engine.core.motion import Constraints
 from .stepped_session import SteppedSession
 

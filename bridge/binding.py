@@ -20,7 +20,7 @@ parent when that is an armature. The neck bone is `neck_bone` when given, else t
 named (exactly, then ignoring case) one of NECK_BONE_NAMES, else the bone containing "neck"
 (any case) that is closest to the root of the hierarchy.
 
-FLAME layouts (engine.flame_layout) also carry the jaw rotation (jaw_rot_x/y/z): those channels
+FLAME layouts (engine.flame.layout) also carry the jaw rotation (jaw_rot_x/y/z): those channels
 bind to the armature's jaw bone (found like the neck bone, among JAW_BONE_NAMES / "jaw"), never
 to shape keys, and are written as that bone's rotation in its own rotation mode. FLAME heads
 built by character/flame_head.py and by the official FLAME add-on (mesh FLAME-<gender>,
@@ -28,7 +28,7 @@ Exp1..ExpK keys, parented to an armature with bones root, neck, jaw, left_eye, r
 this way with no settings; flame_head_mesh() finds the mesh when its armature is selected.
 A vertex-space model (layout kind "vertex") binds to a FLAME head through the head's own FLAME
 layout (binding_layout: Exp1..ExpK as far as the head has them, plus the jaw); generation fits
-its vertex motion to that layout (engine/flame_drive.py). The report of a FLAME binding says
+its vertex motion to that layout (engine/flame/drive.py). The report of a FLAME binding says
 when Pose corrective keys follow no bone yet (an official add-on head): Generate and Regenerate
 Range add the drivers when they write their takes (bridge/flame_rig.py).
 
@@ -44,7 +44,7 @@ import bpy
 
 from ..engine.core.channels import ChannelLayout
 from ..engine.core.errors import UserError
-from ..engine.flame_layout import JAW_CHANNELS, MAX_EXPRESSIONS, expression_name, flame_layout, jaw_columns
+from ..engine.flame.layout import JAW_CHANNELS, MAX_EXPRESSIONS, expression_name, flame_layout, jaw_columns
 from .flame_rig import undriven_pose_keys
 
 NECK_BONE_NAMES: tuple[str, ...] = (

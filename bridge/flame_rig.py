@@ -9,7 +9,7 @@ made by the official FLAME add-on set these keys by an operator instead (from th
 rotations), and add_pose_drivers gives them the same drivers, only on Pose keys that have
 neither a driver nor an f-curve (what the user made stays as it is).
 
-read_basis: the head's own arrays for engine.flame_fit (neutral with its identity Shape keys
+read_basis: the head's own arrays for engine.flame.fit (neutral with its identity Shape keys
 applied, Exp and jaw Pose keys, the jaw's share of the skinning weights as Blender's armature
 deform normalises them, the jaw bone's rest position and frame in the mesh's space), so a
 vertex-space model's displacements are fitted to the head exactly as Blender deforms it.
@@ -22,9 +22,9 @@ import bpy
 import numpy as np
 
 from ..engine.core.errors import UserError
-from ..engine.flame import JAW, JOINT_NAMES
-from ..engine.flame_fit import JawExpressionBasis
-from ..engine.flame_layout import expression_columns
+from ..engine.flame.model import JAW, JOINT_NAMES
+from ..engine.flame.fit import JawExpressionBasis
+from ..engine.flame.layout import expression_columns
 from . import action_compat, fcurve_io
 
 # (R - I)[a, b] of a unit quaternion (w, x, y, z), row-major: the pose-corrective drivers.

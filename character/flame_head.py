@@ -1,4 +1,4 @@
-"""A FLAME head in Blender, built from the user's FLAME model file (engine.flame.FlameModel).
+"""A FLAME head in Blender, built from the user's FLAME model file (engine.flame.model.FlameModel).
 
 Names follow the official FLAME Blender add-on, so one binding serves its heads and ours:
 - armature "<name>_Rig" with bones root, neck, jaw, left_eye, right_eye (FLAME's kinematic
@@ -15,7 +15,7 @@ Names follow the official FLAME Blender add-on, so one binding serves its heads 
   right_eye (FLAME's pose feature), each driven by its bone's local rotation
   (bridge/flame_rig.py; they update in the viewport and in background renders without Python).
 Known difference to FLAME: bones stay where they were built, while FLAME regresses its joints
-again from the mesh with expression (and identity) applied; engine.flame.decode with
+again from the mesh with expression (and identity) applied; engine.flame.model.decode with
 joints_follow_expression=False reproduces this head exactly. Uses API present in 4.5 and 5.x.
 """
 from __future__ import annotations
@@ -28,8 +28,8 @@ import numpy as np
 from mathutils import Vector
 
 from ..bridge.flame_rig import add_pose_drivers, pose_key_name
-from ..engine.flame import JOINT_NAMES, FlameModel, regressed_joints
-from ..engine.flame_layout import expression_name, shape_name
+from ..engine.flame.model import JOINT_NAMES, FlameModel, regressed_joints
+from ..engine.flame.layout import expression_name, shape_name
 
 RIG_SUFFIX = "_Rig"
 SLIDER_RANGE = 10.0  # Blender's largest shape-key slider range

@@ -132,7 +132,7 @@ def _flame(args):
     """The user's FLAME model when --flame names one (for FLAME-space VOCASET and its metrics)."""
     if args.flame is None:
         return None
-    from .flame import load_flame
+    from .flame.model import load_flame
 
     return load_flame(args.flame)
 

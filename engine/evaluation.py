@@ -12,7 +12,7 @@ Datasets (engine/evaluation_data.py): VOCASET, HDTF and the project's synthetic 
 whole protocol runs in CI). Lip aperture per layout:
 - vertex: the distance between the inner-lip midpoints of the user's lip region file
   (vocaset.load_lip_regions), mm; LVE/FDD/Div^L need its lip and upper-face vertices;
-- flame: the same after decoding expression + jaw with the user's FLAME model (engine.flame);
+- flame: the same after decoding expression + jaw with the user's FLAME model (engine.flame.model);
   without one, no lip metrics (the table says n/a or —);
 - arkit: engine.speech.phonemes.lip_aperture_proxy (mm from channel values; chosen over the demo
   head's mesh in tools/quality.py because it lives in the engine and needs no geometry), with
@@ -120,8 +120,8 @@ class LipGeometry:
     def _displacements(self, face: np.ndarray) -> np.ndarray:
         if self.layout.kind == "vertex":
             return _as_vertices(face)
-        from .flame import decode
-        from .flame_layout import split_face
+        from .flame.model import decode
+        from .flame.layout import split_face
 
         expression, jaw = split_face(self.layout, face)
         return decode(self.flame, expression, jaw=jaw) - self.flame.v_template[None]

@@ -41,7 +41,7 @@ class EvalData:
     editing: list[int]  # indices of the sequences Table 4 uses
     lips: object = None  # vocaset.LipRegions (FLAME topology) for vertex and FLAME data
     notes: list[str] = field(default_factory=list)
-    flame: object = None  # engine.flame.FlameModel decoding FLAME-space faces
+    flame: object = None  # engine.flame.model.FlameModel decoding FLAME-space faces
 
 
 def detect_dataset(folder: str | Path) -> str:
@@ -66,7 +66,7 @@ def load_eval_data(kind: str, folder: str | Path, limit: int | None = None, lips
                    face_layout: ChannelLayout | None = None) -> EvalData:
     """The test split of a dataset on the model grid.
 
-    `flame` (engine.flame.FlameModel) decodes FLAME-space faces for the vertex metrics; with a
+    `flame` (engine.flame.model.FlameModel) decodes FLAME-space faces for the vertex metrics; with a
     FLAME `face_layout`, VOCASET's recorded displacements are fitted into that layout (the
     ground truth of the lip metrics stays the recording). `lips_file` defaults to a
     lip_regions.json or FLAME_masks.pkl inside a VOCASET folder.
@@ -78,7 +78,7 @@ def load_eval_data(kind: str, folder: str | Path, limit: int | None = None, lips
             lips_file = next((folder / n for n in ("lip_regions.json", "FLAME_masks.pkl") if (folder / n).is_file()), None)
     elif kind == "hdtf":
         from . import hdtf
-        from .flame_layout import flame_layout
+        from .flame.layout import flame_layout
 
         seqs = hdtf.load_sequences(folder, "test", limit)
         if not seqs:

@@ -5,7 +5,7 @@ Two per-sequence variants, each beside a .wav of the same name (anywhere below t
   'global_pose' (T x 3 axis-angle head rotation, 30 fps). Read with the restricted unpickler.
 - DiffPoseTalk's: <name>.npz holding 'shape', 'exp' (T x K FLAME expression) and 'pose' (T x 6:
   global rotation, then jaw rotation) at 25 fps, resampled to 30 fps by time. Its expressions
-  and jaw make the face channels of a FLAME-space face model (engine.flame_layout).
+  and jaw make the face channels of a FLAME-space face model (engine.flame.layout).
 
 Head poses are smoothed with a Gaussian of sigma 2 frames, as 3DiFACE does before training, and
 the head model standardises them with the paper's fixed statistics (`paper_pose_normaliser`).
@@ -26,7 +26,7 @@ import numpy as np
 
 from .speech.audio import load_audio
 from .core.errors import UserError
-from .flame_layout import MAX_EXPRESSIONS, flame_layout
+from .flame.layout import MAX_EXPRESSIONS, flame_layout
 from .metrics import gaussian_smooth
 from .core.safe_pickle import load_pickle
 from .core.timing import MODEL_FPS, frames_for_duration, resample_frames

@@ -98,7 +98,7 @@ def training_data(kind: str, folder: str | Path, part: str, data: dict | None = 
         if part == "head":
             raise UserError("VOCASET has no head motion: train the head model on HDTF.")
         if data.get("space", "vertex") == "flame":
-            from .flame_layout import flame_layout
+            from .flame.layout import flame_layout
 
             if flame is None:
                 raise UserError("This recipe fits VOCASET into FLAME space: pass --flame FILE (your FLAME model).")

@@ -152,13 +152,13 @@ def training_clips(folder: str | Path, max_clips: int | None = None, styles: lis
 
 def flame_face(displacements: np.ndarray, flame, layout: ChannelLayout) -> np.ndarray:
     """Displacements (T, 15069) as FLAME-space face channels of `layout` (Exp1..ExpK + jaw), by
-    engine.flame_fit's per-frame least-squares fit.
+    engine.flame.fit's per-frame least-squares fit.
 
     VOCASET's displacements are taken from each subject's own template and fitted on FLAME's
     generic neutral head: identity and expression are nearly separable in FLAME, and this keeps
     one model for all subjects (the fit error of this approximation is what the fit reports)."""
-    from .flame_fit import fit_expression_jaw
-    from .flame_layout import expression_columns, join_face
+    from .flame.fit import fit_expression_jaw
+    from .flame.layout import expression_columns, join_face
 
     fit = fit_expression_jaw(flame, displacements, len(expression_columns(layout)))
     return join_face(layout, fit.expression, fit.jaw)

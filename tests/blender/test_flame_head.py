@@ -23,8 +23,8 @@ from threediface.bridge.flame_rig import add_pose_drivers, pose_key_name, undriv
 from threediface.character.flame_head import build_flame_head  # noqa: E402
 from threediface.engine.core.channels import ChannelLayout  # noqa: E402
 from threediface.engine.core.errors import UserError  # noqa: E402
-from threediface.engine.flame import JOINT_NAMES, decode, load_flame, regressed_joints  # noqa: E402
-from threediface.engine.flame_layout import flame_layout, split_face  # noqa: E402
+from threediface.engine.flame.model import JOINT_NAMES, decode, load_flame, regressed_joints  # noqa: E402
+from threediface.engine.flame.layout import flame_layout, split_face  # noqa: E402
 from threediface.engine.core.motion import Motion  # noqa: E402
 from threediface.operators.flame_head import THREEDIFACE_OT_add_flame_head  # noqa: E402
 from tests.synthetic_flame import synthetic_flame, write_2020_pickle, write_2023_pickle  # noqa: E402
@@ -339,7 +339,7 @@ def vertex_model(model, tmp_path_factory):
     the synthetic model's mesh, saved as an installable model folder."""
     import torch
     from threediface.engine.models.checkpoint import save_model
-    from threediface.engine.flame_fit import JawExpressionBasis
+    from threediface.engine.flame.fit import JawExpressionBasis
     from threediface.engine.models.model import TalkingHeadModel
     from threediface.engine.training import Clip, TrainConfig, Trainer
     from threediface.engine.vocaset import vertex_channel_names

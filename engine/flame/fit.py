@@ -19,7 +19,7 @@ the tests' frames). Its normal equations are formed in the K-dimensional express
 per frame for FLAME's 5023 vertices and K = 100 on one CPU thread. Steps that do not lower
 the error are halved. Each frame starts from the previous frame's jaw. The fit reports
 per-frame RMS and maximum vertex error, measured on the vertices the returned (float32)
-parameters give. engine/flame_drive.py uses it to drive FLAME heads with vertex-space models.
+parameters give. engine/flame/drive.py uses it to drive FLAME heads with vertex-space models.
 """
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .flame import JAW, FlameModel, rest_vertices, rodrigues
+from .model import JAW, FlameModel, rest_vertices, rodrigues
 
 _THETA_STEP = 1e-5  # central-difference step for the jaw Jacobian, radians
 _MAX_HALVINGS = 12

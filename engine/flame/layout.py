@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .core.channels import ChannelLayout
+from ..core.channels import ChannelLayout
 
 MAX_EXPRESSIONS = 100  # FLAME's expression space (the last 100 columns of shapedirs)
 JAW_CHANNELS: tuple[str, ...] = ("jaw_rot_x", "jaw_rot_y", "jaw_rot_z")
