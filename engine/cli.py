@@ -14,7 +14,7 @@
   python -m engine personalise --model BASE --data FOLDER --out NEW [--style-name NAME] [--steps N]
                                [--params style_out|decoder|all] [--lr X] [--protocol vocaset]
      learns a new speaking style from a folder of (audio, motion) pairs of one speaker (the folder
-     format: engine/reference_data.py); --protocol vocaset cuts it 60 s train / 30 s val / 30 s
+     format: engine/learning/reference_data.py); --protocol vocaset cuts it 60 s train / 30 s val / 30 s
      test and records the test metrics in the new model's card.
 """
 from __future__ import annotations
@@ -97,7 +97,7 @@ def _train(args) -> int:
 
     from .evaluation_data import detect_dataset
     from .recipes import Recipe, load_recipe, training_data
-    from .training import TrainConfig, Trainer, log_to, setup_distributed
+    from .learning.training import TrainConfig, Trainer, log_to, setup_distributed
 
     setup_distributed()
     recipe = load_recipe(args.config, args.small) if args.config else Recipe()
@@ -185,7 +185,7 @@ def _evaluate(args) -> int:
 
 
 def _personalise(args) -> int:
-    from .personalise import PersonaliseConfig
+    from .learning.personalise import PersonaliseConfig
     from .style_measures import personalise_folder
 
     if args.threads:
@@ -280,7 +280,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", type=Path, required=True, help="folder of NAME.wav + NAME.npz/.json/.csv pairs")
     p.add_argument("--out", type=Path, required=True, help="the new model folder (must not hold a model)")
     p.add_argument("--style-name", default=None, help="name of the new style; default: the --out folder's name")
-    # None = not given: engine.personalise.PersonaliseConfig's measured defaults apply.
+    # None = not given: engine.learning.personalise.PersonaliseConfig's measured defaults apply.
     p.add_argument("--params", choices=["style_out", "decoder", "all"], default=None,
                    help="what is fine-tuned: style row + output layer, + the U-Net decoder, or the whole face U-Net")
     p.add_argument("--steps", type=int, default=None, help="most steps; early stopping on the held-out part may end sooner")

@@ -17,7 +17,7 @@ from .core.errors import UserError
 from .metrics import phone_frames
 from .speech.phonemes import ARPABET_PHONES
 from .core.timing import MODEL_FPS
-from .training import Clip
+from .learning.training import Clip
 
 _PHONE_IDS = {p: i for i, p in enumerate(ARPABET_PHONES)}
 

@@ -165,7 +165,7 @@ def training_clips(folder: str | Path, part: str, max_clips: int | None = None, 
     DiffPoseTalk variant (FLAME expression + jaw) and trains one style ('hdtf', or the first of
     `styles` when a model is continued).
     """
-    from .training import Clip
+    from .learning.training import Clip
 
     with_face = part == "face"
     train = load_sequences(folder, "train", max_clips, smooth_sigma, with_face)

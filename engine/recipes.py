@@ -56,7 +56,7 @@ def _read(path: Path) -> dict:
 
 def load_recipe(path: str | Path, small: bool = False) -> Recipe:
     """Read and check a recipe; `small` merges its "small" section over it."""
-    from .training import TrainConfig
+    from .learning.training import TrainConfig
 
     path = Path(path)
     raw = _read(path)

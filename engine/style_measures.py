@@ -1,7 +1,7 @@
 """Measuring a speaking style, and personalising a reference folder from the command line.
 
 Research code: the engine's CLI (`python -m engine personalise`) and tools/personalise_report.py
-use it; the extension does not (it fine-tunes through engine/personalise.py directly).
+use it; the extension does not (it fine-tunes through engine/learning/personalise.py directly).
 """
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ import numpy as np
 
 from .core.errors import UserError
 from .models.model import TalkingHeadModel
-from .personalise import PersonaliseConfig, personalise, save_personalised, seconds_of
+from .learning.personalise import PersonaliseConfig, personalise, save_personalised, seconds_of
 from .core.timing import MODEL_FPS
-from .training import Clip
+from .learning.training import Clip
 
 
 def style_statistics(faces: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -79,12 +79,12 @@ def default_aperture(model: TalkingHeadModel):
 def personalise_folder(base_dir: str | os.PathLike, data_dir: str | os.PathLike, out_dir: str | os.PathLike,
                        config: PersonaliseConfig, protocol: str | None = None, val_fraction: float = 0.2,
                        progress=None) -> dict:
-    """The command line's personalisation: a pairs folder (engine/reference_data.py) in, a new model
+    """The command line's personalisation: a pairs folder (engine/learning/reference_data.py) in, a new model
     folder out. With a protocol (e.g. "vocaset": 60 s train / 30 s val / 30 s test) the test part
     is measured before (the base with the nearest existing style, or its default style after a
     mean start) and after, and recorded in the card."""
     from .models.checkpoint import load_model
-    from .reference_data import protocol_split, read_pairs, split_held_out
+    from .learning.reference_data import protocol_split, read_pairs, split_held_out
 
     out_dir = Path(out_dir)
     if (out_dir / "card.json").exists():

@@ -133,7 +133,7 @@ def training_clips(folder: str | Path, max_clips: int | None = None, styles: lis
     `styles` continues a model: its styles are kept and other subjects are left out.
     Validation subjects are unseen, so their clips use the first style. With `flame` (a
     FlameModel) and a FLAME `layout`, the faces are fitted into FLAME space (`flame_face`)."""
-    from .training import Clip
+    from .learning.training import Clip
 
     train = load_sequences(folder, "train", max_clips, subjects=tuple(styles) if styles is not None else None)
     if not train:

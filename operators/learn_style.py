@@ -3,7 +3,7 @@
 Learn Style reads the character's face animation (keys, mocap, an edited take: whatever its
 shape keys play) over the preview range, else the scene's frame range, where the audio plays,
 at least MIN_SECONDS long, with the scene's speech audio (the Audio panel's strip or file). It
-fine-tunes the chosen model on the CPU (engine/personalise.py; the last VAL_FRACTION of the
+fine-tunes the chosen model on the CPU (engine/learning/personalise.py; the last VAL_FRACTION of the
 range is held out for early stopping) and saves the result as a new model in the extension's
 user folder (models_registry), which then appears in the Model list and is selected.
 
@@ -33,7 +33,7 @@ from .modal_session import FrameRangeMixin, ModalSessionMixin
 MIN_SECONDS = 30.0  # issue 8 / paper Table 3: about 30 s is the least that gives a good style
 VAL_FRACTION = 0.2
 PARAM_ITEMS = (
-    ('DEFAULT', "Measured Default", "The setting that measured best (engine/personalise.py PersonaliseConfig)"),
+    ('DEFAULT', "Measured Default", "The setting that measured best (engine/learning/personalise.py PersonaliseConfig)"),
     ('style_out', "Style + Output", "Only the new style and the output layer, as the paper's authors do"),
     ('decoder', "Style + Decoder", "The new style, the output layer and the face network's decoder"),
     ('all', "Whole Face Network", "Every parameter of the face network (the audio encoder always stays as it is)"),
@@ -179,8 +179,8 @@ class LearnSession(SteppedSession):
         self._steps = self._run()
 
     def _run(self):
-        from ..engine.personalise import PersonaliseConfig, PersonaliseJob  # torch, on the first step only
-        from ..engine.reference_data import clip_from_arrays, split_held_out
+        from ..engine.learning.personalise import PersonaliseConfig, PersonaliseJob  # torch, on the first step only
+        from ..engine.learning.reference_data import clip_from_arrays, split_held_out
 
         plan = self.plan
         self._base = models_registry.load(plan.model)
@@ -203,7 +203,7 @@ class LearnSession(SteppedSession):
 
     def finish(self) -> tuple[str, dict]:
         """Save the personalised model as a new user model; returns (model id, report)."""
-        from ..engine.personalise import save_personalised
+        from ..engine.learning.personalise import save_personalised
 
         if not self.done:
             raise RuntimeError("finish() before fine-tuning is done")

@@ -8,7 +8,7 @@ of reference, lip-sync DTW and style distance on their held-out speech before an
    the reference pool (the first 100 s), a selection part (the next >= 30 s, whole utterances)
    and the test part (the last >= 55 s, whole utterances). A reference of B seconds is the
    first B s of the pool; its last 20 % is held out for early stopping
-   (engine.reference_data.split_held_out).
+   (engine.learning.reference_data.split_held_out).
 2. Sweep: parameter group x learning rate from the nearest style, then the mean start for the
    best of them, each at every budget, scored on the selection part and averaged over the
    budgets. Chosen: the lowest style distance among the settings whose lip DTW is no worse than
@@ -40,7 +40,7 @@ TAKE_SEEDS = (0, 1000)
 
 def _last_seconds(clips: list, seconds: float) -> int:
     """How many clips from the end hold at least `seconds`."""
-    from engine.personalise import seconds_of
+    from engine.learning.personalise import seconds_of
 
     n = 0
     while seconds_of(clips[len(clips) - n:]) < seconds:
@@ -51,8 +51,8 @@ def _last_seconds(clips: list, seconds: float) -> int:
 def speaker_parts(folder: Path) -> tuple[list, list, list]:
     """(reference pool, selection clips, test clips) of the synthetic speaker, built when missing."""
     from engine.datasets import read_utterance
-    from engine.reference_data import split_by_seconds
-    from engine.training import Clip
+    from engine.learning.reference_data import split_by_seconds
+    from engine.learning.training import Clip
 
     from .personalise_speaker import build_speaker
 
@@ -81,8 +81,8 @@ def measure(model, test, style, aperture) -> dict:
 
 def fine_tune(base, pool, seconds: float, evaluation: list, aperture, **config) -> dict:
     """Personalise on the first `seconds` of the pool; the run with its metrics on `evaluation`."""
-    from engine.personalise import PersonaliseConfig, personalise
-    from engine.reference_data import split_by_seconds, split_held_out
+    from engine.learning.personalise import PersonaliseConfig, personalise
+    from engine.learning.reference_data import split_by_seconds, split_held_out
 
     train, val = split_held_out(split_by_seconds(pool, [seconds])[0], VAL_FRACTION)
     result = personalise(base, train, val, PersonaliseConfig(**config))
@@ -99,7 +99,7 @@ def fine_tune(base, pool, seconds: float, evaluation: list, aperture, **config) 
 def sweep(base, pool, selection, aperture, budgets: list[float], steps: int) -> tuple[list[dict], dict, float]:
     """Every (group, lr) from the nearest style, then the mean start for the best of them, each at
     every budget and scored on the selection part; returns (rows, choice, the authors' best lr)."""
-    from engine.personalise import PARAM_GROUPS
+    from engine.learning.personalise import PARAM_GROUPS
 
     def setting(**config) -> dict:
         runs = [fine_tune(base, pool, seconds, selection, aperture, steps=steps, **config) for seconds in budgets]

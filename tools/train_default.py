@@ -56,7 +56,7 @@ def runs(work: Path) -> list[dict]:
 
 def _matches(run_config: dict, config: dict) -> bool:
     """Whether a recorded run used these settings (a setting older cards lack has its default)."""
-    from engine.training import TrainConfig
+    from engine.learning.training import TrainConfig
 
     defaults = asdict(TrainConfig())
     return all(run_config.get(name, defaults[name]) == value for name, value in config.items())

@@ -261,7 +261,7 @@ def test_non_flame_characters_are_not_taken_for_flame_heads(model):
 
 def flame_clip(layout, seconds, seed):
     """Audio bursts that open the jaw and push Exp1 negative: learnable and signed."""
-    from threediface.engine.training import Clip
+    from threediface.engine.learning.training import Clip
 
     rng = np.random.default_rng(seed)
     n = int(seconds * 30)
@@ -282,7 +282,7 @@ def test_a_flame_model_generates_and_regenerates_on_a_flame_head(model, tmp_path
     from threediface.engine.models.model import TalkingHeadModel
     from threediface.engine.generation.pipeline import GenerationJob, GenerationRequest, run
     from threediface.engine.generation.sampling import SampleSettings
-    from threediface.engine.training import TrainConfig, Trainer
+    from threediface.engine.learning.training import TrainConfig, Trainer
 
     torch.set_num_threads(1)
     layout = flame_layout(4)
@@ -341,7 +341,7 @@ def vertex_model(model, tmp_path_factory):
     from threediface.engine.models.checkpoint import save_model
     from threediface.engine.flame.fit import JawExpressionBasis
     from threediface.engine.models.model import TalkingHeadModel
-    from threediface.engine.training import Clip, TrainConfig, Trainer
+    from threediface.engine.learning.training import Clip, TrainConfig, Trainer
     from threediface.engine.vocaset import vertex_channel_names
 
     torch.set_num_threads(1)

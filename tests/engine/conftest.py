@@ -4,7 +4,7 @@ import pytest
 
 from engine.core.channels import ChannelLayout
 from engine.models.model import TalkingHeadModel
-from engine.training import Clip
+from engine.learning.training import Clip
 
 LAYOUT = ChannelLayout("arkit", ("jawOpen", "mouthClose", "mouthSmile_L"))
 TINY_FACE = {"ch": 16, "mults": [1, 2], "res_blocks": 1}

@@ -1,9 +1,9 @@
-"""Training-time audio augmentation (engine/augment.py)."""
+"""Training-time audio augmentation (engine/learning/augment.py)."""
 import numpy as np
 import pytest
 from scipy.signal import freqz
 
-from engine.augment import _biquad, augment_audio
+from engine.learning.augment import _biquad, augment_audio
 
 SR = 16000
 

@@ -14,7 +14,7 @@ sys.path[:0] = [{root!r}, {tests!r}]
 import torch
 torch.set_num_threads(1)
 from conftest import synthetic_clip, tiny_model
-from engine.training import TrainConfig, Trainer, setup_distributed
+from engine.learning.training import TrainConfig, Trainer, setup_distributed
 setup_distributed()
 rank = int(os.environ["RANK"])
 torch.manual_seed(100 + rank)  # each rank builds different initial weights

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from engine import personalise as P
+from engine.learning import personalise as P
 from engine import style_measures as S
 from engine.core.channels import ChannelLayout
 from engine.models.checkpoint import load_model, save_model
@@ -16,7 +16,7 @@ from engine.export import write_takes
 from engine.models.model import Normaliser
 from engine.core.motion import Motion
 from engine.generation.pipeline import GenerationJob, GenerationRequest, run
-from engine.reference_data import protocol_split, read_pairs, split_by_seconds, split_held_out
+from engine.learning.reference_data import protocol_split, read_pairs, split_by_seconds, split_held_out
 from engine.generation.sampling import SampleSettings
 
 FAST = dict(steps=40, batch=16, eval_every=10, patience=3, lr=1e-2)

@@ -6,7 +6,7 @@ import pytest
 
 from engine.core.errors import UserError
 from engine.recipes import load_recipe
-from engine.training import TrainConfig
+from engine.learning.training import TrainConfig
 
 CONFIGS = sorted((Path(__file__).resolve().parents[2] / "configs").glob("*.json"))
 

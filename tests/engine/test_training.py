@@ -11,7 +11,7 @@ from engine.core.motion import Constraints
 from engine.speech.phonemes import ARPABET_PHONES, lip_aperture_proxy
 from engine.generation.pipeline import GenerationJob, GenerationRequest, run
 from engine.generation.sampling import SampleSettings
-from engine.training import TrainConfig, Trainer, lip_aperture_mm, sgdiff_mask
+from engine.learning.training import TrainConfig, Trainer, lip_aperture_mm, sgdiff_mask
 
 
 def _train(model, clips, tmp_path, **cfg):

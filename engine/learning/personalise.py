@@ -36,12 +36,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from .models.checkpoint import save_model
-from .generation.diffusion import Schedule
-from .core.errors import UserError
-from .models.model import TalkingHeadModel
-from .generation.pipeline import encode_window
-from .core.timing import MODEL_FPS
+from ..models.checkpoint import save_model
+from ..generation.diffusion import Schedule
+from ..core.errors import UserError
+from ..models.model import TalkingHeadModel
+from ..generation.pipeline import encode_window
+from ..core.timing import MODEL_FPS
 from .training import Clip, _masked_mse, _velocity
 
 PARAM_GROUPS = ("style_out", "decoder", "all")
@@ -164,8 +164,8 @@ def _prepare(model: TalkingHeadModel, clips: list[Clip], closure_weight: float) 
             features = encode_window(model, clip.samples, n, 0, n)
             weight = torch.ones(n)
             if closure_weight and model.layout.kind == "arkit":
-                # As in training (engine/training.py): shut-lip frames weigh more, so closures stay.
-                from .speech.phonemes import lip_aperture_proxy
+                # As in training (engine/learning/training.py): shut-lip frames weigh more, so closures stay.
+                from ..speech.phonemes import lip_aperture_proxy
 
                 shut = lip_aperture_proxy(clip.face, model.layout.face) < 0.5
                 weight += closure_weight * torch.from_numpy(shut.astype(np.float32))

@@ -26,12 +26,12 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .speech.audio import SAMPLE_RATE
-from .models.checkpoint import load_model, save_model
-from .generation.diffusion import Schedule
-from .models.model import Normaliser, TalkingHeadModel
-from .speech.phonemes import ARPABET_PHONES, BILABIALS, OPEN_VOWELS
-from .core.timing import MODEL_FPS
+from ..speech.audio import SAMPLE_RATE
+from ..models.checkpoint import load_model, save_model
+from ..generation.diffusion import Schedule
+from ..models.model import Normaliser, TalkingHeadModel
+from ..speech.phonemes import ARPABET_PHONES, BILABIALS, OPEN_VOWELS
+from ..core.timing import MODEL_FPS
 
 SAMPLES_PER_FRAME = SAMPLE_RATE / MODEL_FPS
 
@@ -186,7 +186,7 @@ def _velocity(x: torch.Tensor) -> torch.Tensor:
 
 def lip_aperture_mm(face: torch.Tensor, channels) -> torch.Tensor:
     """engine.speech.phonemes.lip_aperture_proxy on torch tensors, differentiable: (B, T, F) -> (B, T)."""
-    from .speech.phonemes import aperture_formula
+    from ..speech.phonemes import aperture_formula
 
     index = {name: i for i, name in enumerate(channels)}
     zero = torch.zeros_like(face[..., 0])

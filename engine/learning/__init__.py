@@ -1,0 +1,1 @@
+"""Learning: training the models, audio augmentation, reference recordings, personalisation."""
