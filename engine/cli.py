@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 from .core.errors import UserError
-from .recipes import DATASET_KINDS
+from .research.recipes import DATASET_KINDS
 
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "assets" / "models" / "default"
 
@@ -95,8 +95,8 @@ _TRAIN_FLAGS = ("steps", "batch", "window", "lr", "seed", "closure_weight", "pho
 def _train(args) -> int:
     import torch
 
-    from .evaluation_data import detect_dataset
-    from .recipes import Recipe, load_recipe, training_data
+    from .research.evaluation_data import detect_dataset
+    from .research.recipes import Recipe, load_recipe, training_data
     from .learning.training import TrainConfig, Trainer, log_to, setup_distributed
 
     setup_distributed()
@@ -119,7 +119,7 @@ def _train(args) -> int:
         raise UserError(f"The model in {out} has other face channels than the {kind} data; train into a new folder.")
     trainer = Trainer(model, train_clips, val_clips, cfg, out, log=log_to(out / f"train_{part}.log"))
     if part == "head" and recipe.data.get("pose_norm") == "paper":
-        from .hdtf import paper_pose_normaliser
+        from .research.hdtf import paper_pose_normaliser
 
         # The paper standardises HDTF poses with fixed statistics; the Trainer fits its own, so
         # they are replaced before the first step (and saved with the model).
@@ -161,8 +161,8 @@ def _new_model(args, part: str, styles: list[str], layout, recipe_model: dict):
 
 def _evaluate(args) -> int:
     from .models.checkpoint import load_model
-    from .evaluation import evaluate, format_report, write_json
-    from .evaluation_data import detect_dataset, load_eval_data
+    from .research.evaluation import evaluate, format_report, write_json
+    from .research.evaluation_data import detect_dataset, load_eval_data
 
     if args.threads:
         import torch
@@ -186,7 +186,7 @@ def _evaluate(args) -> int:
 
 def _personalise(args) -> int:
     from .learning.personalise import PersonaliseConfig
-    from .style_measures import personalise_folder
+    from .research.style_measures import personalise_folder
 
     if args.threads:
         import torch
@@ -268,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--style", default=None)
     e.add_argument("--lips", type=Path, default=None,
-                   help="lip regions for vertex data: a JSON file or FLAME_masks.pkl (see engine/vocaset.py)")
+                   help="lip regions for vertex data: a JSON file or FLAME_masks.pkl (see engine/research/vocaset.py)")
     e.add_argument("--flame", type=Path, default=None,
                    help="your FLAME model file: decodes FLAME-space faces for the vertex metrics")
     e.add_argument("--tables", default="1,4")

@@ -19,7 +19,7 @@ of reference, lip-sync DTW and style distance on their held-out speech before an
    took on this machine (one thread). "Floor" compares the speaker's own reference pool with
    the test part: what a perfect model of the speaker scores.
 Lip aperture in mm on the demo head (tools.quality.DemoHeadAperture); style distance as defined
-in engine.style_measures.style_distance. Two takes per test clip (seeds 0 and 1000) with the
+in engine.research.style_measures.style_distance. Two takes per test clip (seeds 0 and 1000) with the
 sampler's defaults (engine.generation.sampling.SampleSettings).
 """
 from __future__ import annotations
@@ -50,7 +50,7 @@ def _last_seconds(clips: list, seconds: float) -> int:
 
 def speaker_parts(folder: Path) -> tuple[list, list, list]:
     """(reference pool, selection clips, test clips) of the synthetic speaker, built when missing."""
-    from engine.datasets import read_utterance
+    from engine.research.datasets import read_utterance
     from engine.learning.reference_data import split_by_seconds
     from engine.learning.training import Clip
 
@@ -67,7 +67,7 @@ def speaker_parts(folder: Path) -> tuple[list, list, list]:
 
 def measure(model, test, style, aperture) -> dict:
     """Metrics averaged over the take seeds."""
-    from engine.style_measures import measure as measure_once
+    from engine.research.style_measures import measure as measure_once
 
     runs = [measure_once(model, test, style, aperture, seed=seed) for seed in TAKE_SEEDS]
     keys = ("style_distance", "mean_diff", "std_diff", "lip_dtw_mm")
@@ -132,7 +132,7 @@ def budget_table(base, pool, test, aperture, budgets, choice: dict, authors_lr: 
 
 def floor(pool, test) -> dict:
     """The speaker's own reference pool against the test part (style only; no lip sync across texts)."""
-    from engine.style_measures import style_distance
+    from engine.research.style_measures import style_distance
 
     return style_distance([c.face for c in pool], [c.face for c in test])
 

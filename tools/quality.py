@@ -56,7 +56,7 @@ def loudness_baseline(samples: np.ndarray, n_frames: int, rest: np.ndarray, jaw_
 
 def lip_sync_scores(aperture: DemoHeadAperture, clips, faces) -> dict:
     """Closure share, open-vowel share and lip DTW of predicted faces against their clips."""
-    from engine import metrics
+    from engine.research import metrics
 
     closure, opened, dtw = [], [], []
     for u, face in zip(clips, faces):
@@ -80,9 +80,9 @@ def generate_faces(model, clips, settings_for):
 def evaluate(model_dir: Path, corpus: Path, n_clips: int, n_div_clips: int, steps: int) -> dict:
     import torch
 
-    from engine import metrics
+    from engine.research import metrics
     from engine.models.checkpoint import load_model
-    from engine.datasets import load_split
+    from engine.research.datasets import load_split
     from engine.generation.pipeline import GenerationJob, GenerationRequest, run
     from engine.generation.sampling import SampleSettings
 

@@ -89,7 +89,7 @@ def held_out(model_dir: Path, corpus: Path, n_clips: int, steps: int, guidance: 
 
     from engine.speech.alignment import shared_aligner
     from engine.models.checkpoint import load_model
-    from engine.datasets import load_split
+    from engine.research.datasets import load_split
     from engine.speech.phonemes import lip_aperture_proxy
     from engine.generation.pipeline import GenerationJob, GenerationRequest, run
     from engine.generation.sampling import SampleSettings
@@ -139,7 +139,7 @@ def held_out(model_dir: Path, corpus: Path, n_clips: int, steps: int, guidance: 
 def timing_per_voice(corpus: Path, per_voice: int) -> dict:
     """Alignment acceptance and onset error for `per_voice` utterances of every voice (val + train)."""
     from engine.speech.alignment import AlignmentError, shared_aligner
-    from engine.datasets import load_split
+    from engine.research.datasets import load_split
 
     aligner = shared_aligner()
     by_voice: dict[str, list] = defaultdict(list)
@@ -240,7 +240,7 @@ def target_style(model):
 
 @dataclass
 class RealRecording:
-    clip: object  # engine.datasets.Utterance: phones from the alignment, face = the procedural target
+    clip: object  # engine.research.datasets.Utterance: phones from the alignment, face = the procedural target
     alignment: object  # engine.speech.alignment.Alignment of its own transcript
     transcript: object  # engine.speech.transcript_constraints.TranscriptConstraints at the CLI's defaults
 
@@ -249,7 +249,7 @@ def aligned_real_clips(list_file: Path, model) -> tuple[list[RealRecording], lis
     """The listed recordings whose own transcript aligns; and those that did not, with the message."""
     from engine.speech.alignment import shared_aligner
     from engine.speech.audio import SAMPLE_RATE, load_audio
-    from engine.datasets import Utterance
+    from engine.research.datasets import Utterance
     from engine.core.timing import frames_for_duration
     from engine.speech.transcript_constraints import TranscriptSettings, transcript_constraints
     from tools.real_speech import read_manifest
@@ -279,7 +279,7 @@ def _phone_words(alignment) -> dict[tuple[str, float], str]:
 
 def missed_bilabials(aperture, recordings, faces, takes: int) -> list[dict]:
     """Every bilabial that at least one take leaves open: clip, word, time, share of takes closed."""
-    from engine import metrics
+    from engine.research import metrics
     from engine.speech.phonemes import BILABIALS
 
     out = []
@@ -298,7 +298,7 @@ def missed_bilabials(aperture, recordings, faces, takes: int) -> list[dict]:
 
 def pooled_share(share, aperture, clips, faces, labels) -> float:
     """A share over all phones of `labels` together (clips of many such phones weigh more), where
-    tools.quality averages per clip: share(aperture, phones, labels) is a shares function of engine.metrics."""
+    tools.quality averages per clip: share(aperture, phones, labels) is a shares function of engine.research.metrics."""
     weighted, total = 0.0, 0
     for u, face in zip(clips, faces):
         n = sum(p[0] in labels for p in u.phones)
@@ -315,7 +315,7 @@ def real_speech_quality(model_dir: Path, list_file: Path, takes: int = 5, steps:
     against the procedural target built from the aligned phones."""
     import torch
 
-    from engine import metrics
+    from engine.research import metrics
     from engine.models.checkpoint import load_model
     from engine.speech.phonemes import BILABIALS, OPEN_VOWELS
     from engine.generation.pipeline import GenerationJob, GenerationRequest, run

@@ -82,7 +82,7 @@ class Alignment:
     score_per_frame: float
 
     def phone_tuples(self) -> list[tuple[str, float, float]]:
-        """(label, start s, end s) as engine.metrics and the corpus use them."""
+        """(label, start s, end s) as engine.research.metrics and the corpus use them."""
         return [(p.label, p.start, p.end) for p in self.phones]
 
 

@@ -342,7 +342,7 @@ def vertex_model(model, tmp_path_factory):
     from threediface.engine.flame.fit import JawExpressionBasis
     from threediface.engine.models.model import TalkingHeadModel
     from threediface.engine.learning.training import Clip, TrainConfig, Trainer
-    from threediface.engine.vocaset import vertex_channel_names
+    from threediface.engine.research.vocaset import vertex_channel_names
 
     torch.set_num_threads(1)
     torch.manual_seed(0)

@@ -7,19 +7,20 @@ import numpy as np
 import pytest
 import torch
 
-from engine import cli, evaluation
-from engine.evaluation_data import EvalSequence, detect_dataset
+from engine import cli
+from engine.research import evaluation
+from engine.research.evaluation_data import EvalSequence, detect_dataset
 from engine.core.channels import ChannelLayout
 from engine.core.errors import UserError
 from engine.core.motion import Motion
-from engine.vocaset import LipRegions
+from engine.research.vocaset import LipRegions
 
 CHANNELS = ("jawOpen", "mouthClose", "mouthSmile_L")
 ARKIT3 = ChannelLayout("arkit", CHANNELS)
 
 
 def write_corpus(folder, make_clip):
-    """Utterances in engine/datasets.py's schema: two training voices, one held-out test voice."""
+    """Utterances in engine/research/datasets.py's schema: two training voices, one held-out test voice."""
     folder.mkdir(parents=True)
     plan = [("train", "voice_a", 0), ("train", "voice_b", 1), ("train", "voice_a", 2), ("val", "voice_b", 3),
             ("test", "voice_c", 4), ("test", "voice_c", 5)]

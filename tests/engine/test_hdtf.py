@@ -8,10 +8,11 @@ import pytest
 import soundfile
 import torch
 
-from engine import cli, hdtf
+from engine import cli
+from engine.research import hdtf
 from engine.models.checkpoint import load_model, save_model
 from engine.core.errors import UserError
-from engine.metrics import gaussian_smooth
+from engine.research.metrics import gaussian_smooth
 from engine.models.model import TalkingHeadModel
 
 NAMES = ["WDA_BarackObama_000", "WDA_KimSchrier_000", "WRA_JohnKasich_001", "RD_Radio11_000"]

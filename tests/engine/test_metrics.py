@@ -5,7 +5,7 @@ import time
 import numpy as np
 import pytest
 
-from engine.metrics import (
+from engine.research.metrics import (
     axis_angle_to_matrix, beat_alignment, beat_alignment_score, bilabial_closure_share, constraint_error,
     diversity, dtw_l1, edge_velocity_jump, fdd, gaussian_smooth, head_angular_speed, lip_max_error,
     lip_sync_dtw, lve_plain, lve_squared, motion_beats, open_vowel_share, phone_frames, speech_onsets,

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from engine.learning import personalise as P
-from engine import style_measures as S
+from engine.research import style_measures as S
 from engine.core.channels import ChannelLayout
 from engine.models.checkpoint import load_model, save_model
 from engine.cli import main

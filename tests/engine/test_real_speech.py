@@ -197,7 +197,7 @@ def test_real_speech_scoring_on_one_clip(spoken_clip):
 def test_pooled_share_counts_every_bilabial_once():
     from types import SimpleNamespace
 
-    from engine.metrics import bilabial_closure_share
+    from engine.research.metrics import bilabial_closure_share
     from engine.speech.phonemes import BILABIALS
     from tools.transcript_quality import pooled_share
 

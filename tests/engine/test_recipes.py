@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from engine.core.errors import UserError
-from engine.recipes import load_recipe
+from engine.research.recipes import load_recipe
 from engine.learning.training import TrainConfig
 
 CONFIGS = sorted((Path(__file__).resolve().parents[2] / "configs").glob("*.json"))

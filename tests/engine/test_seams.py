@@ -1,6 +1,6 @@
 import numpy as np
 
-from engine.metrics import edge_velocity_jump
+from engine.research.metrics import edge_velocity_jump
 from engine.generation.seams import blend_seams
 
 

@@ -163,7 +163,7 @@ def test_a_run_can_stop_partway_through_its_schedule(make_model, make_clip, tmp_
 
 
 def test_frame_phone_ids_follow_the_metrics_frames():
-    from engine.datasets import frame_phone_ids
+    from engine.research.datasets import frame_phone_ids
     from engine.speech.phonemes import ARPABET_PHONES
 
     ids = frame_phone_ids([("SIL", 0.0, 0.1), ("M", 0.1, 0.2), ("AA1", 0.2, 0.4), ("??", 0.4, 0.5)], 16)
@@ -172,7 +172,7 @@ def test_frame_phone_ids_follow_the_metrics_frames():
 
 
 def _phone_clip(make_clip):
-    from engine.datasets import frame_phone_ids
+    from engine.research.datasets import frame_phone_ids
 
     clip = make_clip()
     # Phones alternate with the clip's loud and quiet stretches, as the jaw does.

@@ -8,7 +8,8 @@ import pytest
 import soundfile
 import torch
 
-from engine import cli, vocaset
+from engine import cli
+from engine.research import vocaset
 from engine.models.checkpoint import load_model
 from engine.core.errors import UserError
 

@@ -34,7 +34,7 @@ def main(argv=None) -> int:
     p.add_argument("--json", type=Path, default=ROOT / "out" / "bench.json")
     args = p.parse_args(argv)
     from engine.models.checkpoint import load_model
-    from engine.datasets import load_split
+    from engine.research.datasets import load_split
 
     model = load_model(args.model)
     model.receptive_fields()

@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .speech.audio import SAMPLE_RATE, load_audio, prepare_samples
-from .core.channels import ChannelLayout
-from .core.errors import UserError
-from .core.safe_pickle import load_pickle
+from ..speech.audio import SAMPLE_RATE, load_audio, prepare_samples
+from ..core.channels import ChannelLayout
+from ..core.errors import UserError
+from ..core.safe_pickle import load_pickle
 
 N_VERTICES = 5023
 N_CHANNELS = 3 * N_VERTICES
@@ -133,7 +133,7 @@ def training_clips(folder: str | Path, max_clips: int | None = None, styles: lis
     `styles` continues a model: its styles are kept and other subjects are left out.
     Validation subjects are unseen, so their clips use the first style. With `flame` (a
     FlameModel) and a FLAME `layout`, the faces are fitted into FLAME space (`flame_face`)."""
-    from .learning.training import Clip
+    from ..learning.training import Clip
 
     train = load_sequences(folder, "train", max_clips, subjects=tuple(styles) if styles is not None else None)
     if not train:
@@ -157,8 +157,8 @@ def flame_face(displacements: np.ndarray, flame, layout: ChannelLayout) -> np.nd
     VOCASET's displacements are taken from each subject's own template and fitted on FLAME's
     generic neutral head: identity and expression are nearly separable in FLAME, and this keeps
     one model for all subjects (the fit error of this approximation is what the fit reports)."""
-    from .flame.fit import fit_expression_jaw
-    from .flame.layout import expression_columns, join_face
+    from ..flame.fit import fit_expression_jaw
+    from ..flame.layout import expression_columns, join_face
 
     fit = fit_expression_jaw(flame, displacements, len(expression_columns(layout)))
     return join_face(layout, fit.expression, fit.jaw)

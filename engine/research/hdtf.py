@@ -24,12 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .speech.audio import load_audio
-from .core.errors import UserError
-from .flame.layout import MAX_EXPRESSIONS, flame_layout
+from ..speech.audio import load_audio
+from ..core.errors import UserError
+from ..flame.layout import MAX_EXPRESSIONS, flame_layout
 from .metrics import gaussian_smooth
-from .core.safe_pickle import load_pickle
-from .core.timing import MODEL_FPS, frames_for_duration, resample_frames
+from ..core.safe_pickle import load_pickle
+from ..core.timing import MODEL_FPS, frames_for_duration, resample_frames
 
 POSE_MEAN = np.array([-0.05855, -0.00283, -0.01964], np.float32)
 POSE_STD = np.array([0.11085, 0.10225, 0.08779], np.float32)
@@ -59,7 +59,7 @@ def standardise_pose(pose: np.ndarray) -> np.ndarray:
 
 def paper_pose_normaliser():
     """The head model's Normaliser with the paper's fixed HDTF statistics."""
-    from .models.model import Normaliser
+    from ..models.model import Normaliser
 
     return Normaliser(POSE_MEAN.copy(), POSE_STD.copy())
 
@@ -165,7 +165,7 @@ def training_clips(folder: str | Path, part: str, max_clips: int | None = None, 
     DiffPoseTalk variant (FLAME expression + jaw) and trains one style ('hdtf', or the first of
     `styles` when a model is continued).
     """
-    from .learning.training import Clip
+    from ..learning.training import Clip
 
     with_face = part == "face"
     train = load_sequences(folder, "train", max_clips, smooth_sigma, with_face)

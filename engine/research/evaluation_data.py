@@ -1,4 +1,4 @@
-"""Test sequences of every dataset kind for the evaluation protocol (engine/evaluation.py).
+"""Test sequences of every dataset kind for the evaluation protocol (engine/research/evaluation.py).
 
 VOCASET (vertex face, or FLAME expression + jaw fitted with the user's FLAME model, no head),
 HDTF (head; DiffPoseTalk's variant also FLAME expression + jaw) and the project's synthetic
@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .core.channels import ARKIT_LAYOUT, ChannelLayout
-from .core.errors import UserError
+from ..core.channels import ARKIT_LAYOUT, ChannelLayout
+from ..core.errors import UserError
 from .recipes import DATASET_KINDS
 
 
@@ -78,7 +78,7 @@ def load_eval_data(kind: str, folder: str | Path, limit: int | None = None, lips
             lips_file = next((folder / n for n in ("lip_regions.json", "FLAME_masks.pkl") if (folder / n).is_file()), None)
     elif kind == "hdtf":
         from . import hdtf
-        from .flame.layout import flame_layout
+        from ..flame.layout import flame_layout
 
         seqs = hdtf.load_sequences(folder, "test", limit)
         if not seqs:

@@ -16,7 +16,7 @@ import json
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from .core.errors import UserError
+from ..core.errors import UserError
 
 DATASET_KINDS = ("vocaset", "hdtf", "corpus")
 SECTIONS = ("train", "model", "data")
@@ -56,7 +56,7 @@ def _read(path: Path) -> dict:
 
 def load_recipe(path: str | Path, small: bool = False) -> Recipe:
     """Read and check a recipe; `small` merges its "small" section over it."""
-    from .learning.training import TrainConfig
+    from ..learning.training import TrainConfig
 
     path = Path(path)
     raw = _read(path)
@@ -98,7 +98,7 @@ def training_data(kind: str, folder: str | Path, part: str, data: dict | None = 
         if part == "head":
             raise UserError("VOCASET has no head motion: train the head model on HDTF.")
         if data.get("space", "vertex") == "flame":
-            from .flame.layout import flame_layout
+            from ..flame.layout import flame_layout
 
             if flame is None:
                 raise UserError("This recipe fits VOCASET into FLAME space: pass --flame FILE (your FLAME model).")
@@ -113,7 +113,7 @@ def training_data(kind: str, folder: str | Path, part: str, data: dict | None = 
         sigma = data.get("smooth_sigma")
         return hdtf.training_clips(folder, part, max_clips, hdtf.SMOOTH_SIGMA if sigma is None else sigma, styles)
     if kind == "corpus":
-        from .core.channels import ARKIT_LAYOUT, ChannelLayout
+        from ..core.channels import ARKIT_LAYOUT, ChannelLayout
         from .datasets import corpus_files, load_corpus
 
         manifest, _ = corpus_files(folder)

@@ -8,7 +8,7 @@ Table 4 (editing, s = 0.5): the ground truth is the imputation signal - in-betwe
   middle; keyframing keeps r random frames per second (r = 1, 2, 3); the same metrics on the
   whole sequence. On VOCASET only the test subject 024 is used, as in the paper.
 
-Datasets (engine/evaluation_data.py): VOCASET, HDTF and the project's synthetic corpus (so the
+Datasets (engine/research/evaluation_data.py): VOCASET, HDTF and the project's synthetic corpus (so the
 whole protocol runs in CI). Lip aperture per layout:
 - vertex: the distance between the inner-lip midpoints of the user's lip region file
   (vocaset.load_lip_regions), mm; LVE/FDD/Div^L need its lip and upper-face vertices;
@@ -31,12 +31,12 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics
-from .speech.audio import SAMPLE_RATE
-from .core.channels import ChannelLayout
-from .core.errors import UserError
+from ..speech.audio import SAMPLE_RATE
+from ..core.channels import ChannelLayout
+from ..core.errors import UserError
 from .evaluation_data import EvalData, EvalSequence
-from .core.motion import Constraints, Motion
-from .core.timing import MODEL_FPS
+from ..core.motion import Constraints, Motion
+from ..core.timing import MODEL_FPS
 
 GUIDANCE_SCALES = (0.5, 1.0)
 EDIT_GUIDANCE = 0.5
@@ -102,7 +102,7 @@ class LipGeometry:
     def view(self, seq: EvalSequence, face: np.ndarray | None = None) -> FaceView:
         """The view of `face`, or of the ground truth when face is None."""
         if self.layout.kind == "arkit":
-            from .speech.phonemes import lip_aperture_proxy
+            from ..speech.phonemes import lip_aperture_proxy
 
             values = seq.face if face is None else face
             return FaceView(aperture=lip_aperture_proxy(values, self.layout.face).astype(np.float64))
@@ -120,8 +120,8 @@ class LipGeometry:
     def _displacements(self, face: np.ndarray) -> np.ndarray:
         if self.layout.kind == "vertex":
             return _as_vertices(face)
-        from .flame.model import decode
-        from .flame.layout import split_face
+        from ..flame.model import decode
+        from ..flame.layout import split_face
 
         expression, jaw = split_face(self.layout, face)
         return decode(self.flame, expression, jaw=jaw) - self.flame.v_template[None]
@@ -180,8 +180,8 @@ def generate(model, seq: EvalSequence, constraints: Constraints, guidance: float
     """K samples; take k uses seed + k, as one batch or, for long clips of many face channels
     (minutes of HDTF through a vertex model), in smaller batches with the same takes. A face the
     data lacks is dropped from the takes: it was given, not generated."""
-    from .generation.pipeline import GenerationJob, GenerationRequest, run
-    from .generation.sampling import SampleSettings
+    from ..generation.pipeline import GenerationJob, GenerationRequest, run
+    from ..generation.sampling import SampleSettings
 
     # The pipeline holds about three float32 copies of every take's face.
     per_take = 3 * 4 * seq.n_frames * len(model.layout.face)

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .core.errors import UserError
-from .models.model import TalkingHeadModel
-from .learning.personalise import PersonaliseConfig, personalise, save_personalised, seconds_of
-from .core.timing import MODEL_FPS
-from .learning.training import Clip
+from ..core.errors import UserError
+from ..models.model import TalkingHeadModel
+from ..learning.personalise import PersonaliseConfig, personalise, save_personalised, seconds_of
+from ..core.timing import MODEL_FPS
+from ..learning.training import Clip
 
 
 def style_statistics(faces: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -41,8 +41,8 @@ def generate_faces(model: TalkingHeadModel, clips: list[Clip], style: str | None
                    **sampling) -> list[np.ndarray]:
     """One take per clip on the model grid (seed + clip index); `sampling` overrides the
     sampler's defaults (SampleSettings fields: steps, guidance, ...)."""
-    from .generation.pipeline import GenerationJob, GenerationRequest, run
-    from .generation.sampling import SampleSettings
+    from ..generation.pipeline import GenerationJob, GenerationRequest, run
+    from ..generation.sampling import SampleSettings
 
     faces = []
     for i, clip in enumerate(clips):
@@ -71,7 +71,7 @@ def default_aperture(model: TalkingHeadModel):
     """The engine's lip-aperture proxy (mm) for ARKit models; None for other layouts."""
     if model.layout.kind != "arkit":
         return None
-    from .speech.phonemes import lip_aperture_proxy
+    from ..speech.phonemes import lip_aperture_proxy
 
     return lambda face: lip_aperture_proxy(face, model.layout.face)
 
@@ -83,8 +83,8 @@ def personalise_folder(base_dir: str | os.PathLike, data_dir: str | os.PathLike,
     folder out. With a protocol (e.g. "vocaset": 60 s train / 30 s val / 30 s test) the test part
     is measured before (the base with the nearest existing style, or its default style after a
     mean start) and after, and recorded in the card."""
-    from .models.checkpoint import load_model
-    from .learning.reference_data import protocol_split, read_pairs, split_held_out
+    from ..models.checkpoint import load_model
+    from ..learning.reference_data import protocol_split, read_pairs, split_held_out
 
     out_dir = Path(out_dir)
     if (out_dir / "card.json").exists():
