@@ -1,6 +1,6 @@
-"""`python -m engine ...` from the repository root: see engine/cli.py."""
+"""`python -m engine ...` from the repository root: see engine/command_line/__init__.py."""
 import sys
 
-from .cli import main
+from .command_line import main
 
 sys.exit(main())

@@ -4,7 +4,7 @@ A pairs folder holds takes of one speaker, each an audio file and a motion file 
 name (other files are ignored):
 
     NAME.wav (or .flac, .ogg, .mp3)  speech; frame 0 of the motion plays at its first sample
-    NAME.npz | NAME.json | NAME.csv  motion in engine/export.py's formats, i.e. what
+    NAME.npz | NAME.json | NAME.csv  motion in engine/command_line/export.py's formats, i.e. what
                                      `python -m engine generate --out` writes and what a take
                                      exported from Blender looks like:
       .npz   face (T, F) or (K, T, F) (the first take is used), face_channels (F,), fps

@@ -16,7 +16,7 @@ import pytest
 import soundfile as sf
 
 from engine.speech import alignment as alignment_module
-from engine import cli
+from engine import command_line as cli
 from engine.speech.alignment import ForcedAligner, align_transcript
 from engine.speech.audio import prepare_samples
 from engine.speech.letter_to_sound import latin_letter_share, letter_to_sound, number_words, transcript_words

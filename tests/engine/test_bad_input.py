@@ -20,7 +20,7 @@ import pytest
 import soundfile
 import torch
 
-from engine import cli
+from engine import command_line as cli
 from engine.speech.audio import SAMPLE_RATE, load_audio
 from engine.models.checkpoint import save_model
 from engine.core.errors import UserError

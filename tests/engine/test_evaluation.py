@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from engine import cli
+from engine import command_line as cli
 from engine.research import evaluation
 from engine.research.evaluation_data import EvalSequence, detect_dataset
 from engine.core.channels import ChannelLayout

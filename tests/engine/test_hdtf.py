@@ -8,7 +8,7 @@ import pytest
 import soundfile
 import torch
 
-from engine import cli
+from engine import command_line as cli
 from engine.research import hdtf
 from engine.models.checkpoint import load_model, save_model
 from engine.core.errors import UserError

@@ -10,9 +10,9 @@ from engine.learning import personalise as P
 from engine.research import style_measures as S
 from engine.core.channels import ChannelLayout
 from engine.models.checkpoint import load_model, save_model
-from engine.cli import main
+from engine.command_line import main
 from engine.core.errors import UserError
-from engine.export import write_takes
+from engine.command_line.export import write_takes
 from engine.models.model import Normaliser
 from engine.core.motion import Motion
 from engine.generation.pipeline import GenerationJob, GenerationRequest, run

@@ -26,19 +26,19 @@ import sys
 import time
 from pathlib import Path
 
-from .core.errors import UserError
-from .research.recipes import DATASET_KINDS
+from ..core.errors import UserError
+from ..research.recipes import DATASET_KINDS
 
-DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "assets" / "models" / "default"
+DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "assets" / "models" / "default"
 
 
 def _generate(args) -> int:
-    from .speech.audio import SAMPLE_RATE, load_audio
-    from .models.checkpoint import load_model
+    from ..speech.audio import SAMPLE_RATE, load_audio
+    from ..models.checkpoint import load_model
     from .export import check_output_path, write_takes
-    from .generation.pipeline import GenerationJob, GenerationRequest, run
-    from .generation.sampling import SampleSettings
-    from .core.timing import frames_for_duration
+    from ..generation.pipeline import GenerationJob, GenerationRequest, run
+    from ..generation.sampling import SampleSettings
+    from ..core.timing import frames_for_duration
 
     # Mistakes in the command line are reported before minutes of work, not after.
     check_output_path(args.out)
@@ -69,7 +69,7 @@ def _generate(args) -> int:
 
 def _transcript_constraints(args, samples, channels, n_frames):
     """Lip constraints from --transcript (None without one) and what to report about it."""
-    from .speech.transcript_constraints import TranscriptSettings, resolve_transcript, transcript_constraints
+    from ..speech.transcript_constraints import TranscriptSettings, resolve_transcript, transcript_constraints
 
     if args.transcript is None:
         return None, {}
@@ -95,9 +95,9 @@ _TRAIN_FLAGS = ("steps", "batch", "window", "lr", "seed", "closure_weight", "pho
 def _train(args) -> int:
     import torch
 
-    from .research.evaluation_data import detect_dataset
-    from .research.recipes import Recipe, load_recipe, training_data
-    from .learning.training import TrainConfig, Trainer, log_to, setup_distributed
+    from ..research.evaluation_data import detect_dataset
+    from ..research.recipes import Recipe, load_recipe, training_data
+    from ..learning.training import TrainConfig, Trainer, log_to, setup_distributed
 
     setup_distributed()
     recipe = load_recipe(args.config, args.small) if args.config else Recipe()
@@ -119,7 +119,7 @@ def _train(args) -> int:
         raise UserError(f"The model in {out} has other face channels than the {kind} data; train into a new folder.")
     trainer = Trainer(model, train_clips, val_clips, cfg, out, log=log_to(out / f"train_{part}.log"))
     if part == "head" and recipe.data.get("pose_norm") == "paper":
-        from .research.hdtf import paper_pose_normaliser
+        from ..research.hdtf import paper_pose_normaliser
 
         # The paper standardises HDTF poses with fixed statistics; the Trainer fits its own, so
         # they are replaced before the first step (and saved with the model).
@@ -132,20 +132,20 @@ def _flame(args):
     """The user's FLAME model when --flame names one (for FLAME-space VOCASET and its metrics)."""
     if args.flame is None:
         return None
-    from .flame.model import load_flame
+    from ..flame.model import load_flame
 
     return load_flame(args.flame)
 
 
 def _existing_model(out: Path):
     """The model being continued in `out` (the head trains on the face model's encoder), if any."""
-    from .models.checkpoint import CARD_NAME, load_model
+    from ..models.checkpoint import CARD_NAME, load_model
 
     return load_model(out) if (out / CARD_NAME).is_file() else None
 
 
 def _new_model(args, part: str, styles: list[str], layout, recipe_model: dict):
-    from .models.model import TalkingHeadModel
+    from ..models.model import TalkingHeadModel
 
     if part == "head":
         raise UserError(f"Train the face model into {args.out} first: the head model uses its audio encoder.")
@@ -160,9 +160,9 @@ def _new_model(args, part: str, styles: list[str], layout, recipe_model: dict):
 
 
 def _evaluate(args) -> int:
-    from .models.checkpoint import load_model
-    from .research.evaluation import evaluate, format_report, write_json
-    from .research.evaluation_data import detect_dataset, load_eval_data
+    from ..models.checkpoint import load_model
+    from ..research.evaluation import evaluate, format_report, write_json
+    from ..research.evaluation_data import detect_dataset, load_eval_data
 
     if args.threads:
         import torch
@@ -185,8 +185,8 @@ def _evaluate(args) -> int:
 
 
 def _personalise(args) -> int:
-    from .learning.personalise import PersonaliseConfig
-    from .research.style_measures import personalise_folder
+    from ..learning.personalise import PersonaliseConfig
+    from ..research.style_measures import personalise_folder
 
     if args.threads:
         import torch

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .core.channels import ChannelLayout
-from .core.errors import UserError
-from .core.motion import Motion
+from ..core.channels import ChannelLayout
+from ..core.errors import UserError
+from ..core.motion import Motion
 
 FORMATS = (".npz", ".json", ".csv")
 
