@@ -34,9 +34,9 @@ from .bridge.read import read_constraints, scene_fps
 from .bridge.takes import TAKE_PROPERTY, activate_take, is_take, write_take
 from .engine.core.channels import ChannelLayout
 from .engine.core.errors import UserError
+from .engine.core.motion import Constraints
 from .engine.flame.drive import FlameDrive, drive_all
 from .engine.flame.fit import FlameFit
-from .engine.core.motion import Constraints
 from .stepped_session import SteppedSession
 
 GENERATE = "generate"

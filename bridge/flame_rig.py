@@ -22,9 +22,9 @@ import bpy
 import numpy as np
 
 from ..engine.core.errors import UserError
-from ..engine.flame.model import JAW, JOINT_NAMES
 from ..engine.flame.fit import JawExpressionBasis
 from ..engine.flame.layout import expression_columns
+from ..engine.flame.model import JAW, JOINT_NAMES
 from . import action_compat, fcurve_io
 
 # (R - I)[a, b] of a unit quaternion (w, x, y, z), row-major: the pose-corrective drivers.

@@ -28,8 +28,8 @@ import numpy as np
 from mathutils import Vector
 
 from ..bridge.flame_rig import add_pose_drivers, pose_key_name
-from ..engine.flame.model import JOINT_NAMES, FlameModel, regressed_joints
 from ..engine.flame.layout import expression_name, shape_name
+from ..engine.flame.model import JOINT_NAMES, FlameModel, regressed_joints
 
 RIG_SUFFIX = "_Rig"
 SLIDER_RANGE = 10.0  # Blender's largest shape-key slider range

@@ -4,8 +4,8 @@ from bpy_extras.io_utils import ImportHelper
 
 from ..character.flame_head import build_flame_head, head_name_for
 from ..engine.core.errors import UserError
-from ..engine.flame.model import load_flame
 from ..engine.flame.layout import MAX_EXPRESSIONS
+from ..engine.flame.model import load_flame
 from .added_head import select_added_head
 
 

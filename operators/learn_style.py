@@ -70,8 +70,8 @@ def make_plan(context: bpy.types.Context, style_name: str = "", params: str = "D
               frame_range: tuple[int, int] | None = None) -> LearnPlan:
     """Everything a run needs, read from the scene now; UserError for too little data, channels
     that do not match, or no audio."""
-    from ..engine.speech.audio import SAMPLE_RATE, load_audio
     from ..engine.core.timing import MODEL_FPS, frames_for_duration, resample_frames
+    from ..engine.speech.audio import SAMPLE_RATE, load_audio
 
     scene = context.scene
     model = workflow.chosen_model(scene)

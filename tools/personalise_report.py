@@ -50,9 +50,9 @@ def _last_seconds(clips: list, seconds: float) -> int:
 
 def speaker_parts(folder: Path) -> tuple[list, list, list]:
     """(reference pool, selection clips, test clips) of the synthetic speaker, built when missing."""
-    from engine.research.datasets import read_utterance
     from engine.learning.reference_data import split_by_seconds
     from engine.learning.training import Clip
+    from engine.research.datasets import read_utterance
 
     from .personalise_speaker import build_speaker
 

@@ -80,11 +80,11 @@ def generate_faces(model, clips, settings_for):
 def evaluate(model_dir: Path, corpus: Path, n_clips: int, n_div_clips: int, steps: int) -> dict:
     import torch
 
-    from engine.research import metrics
-    from engine.models.checkpoint import load_model
-    from engine.research.datasets import load_split
     from engine.generation.pipeline import GenerationJob, GenerationRequest, run
     from engine.generation.sampling import SampleSettings
+    from engine.models.checkpoint import load_model
+    from engine.research import metrics
+    from engine.research.datasets import load_split
 
     torch.set_num_threads(1)
     model = load_model(model_dir)

@@ -87,12 +87,12 @@ def held_out(model_dir: Path, corpus: Path, n_clips: int, steps: int, guidance: 
              transcript, log=print) -> dict:
     import torch
 
-    from engine.speech.alignment import shared_aligner
-    from engine.models.checkpoint import load_model
-    from engine.research.datasets import load_split
-    from engine.speech.phonemes import lip_aperture_proxy
     from engine.generation.pipeline import GenerationJob, GenerationRequest, run
     from engine.generation.sampling import SampleSettings
+    from engine.models.checkpoint import load_model
+    from engine.research.datasets import load_split
+    from engine.speech.alignment import shared_aligner
+    from engine.speech.phonemes import lip_aperture_proxy
     from engine.speech.transcript_constraints import transcript_constraints
     from tools.quality import DemoHeadAperture, lip_sync_scores
 
@@ -138,8 +138,8 @@ def held_out(model_dir: Path, corpus: Path, n_clips: int, steps: int, guidance: 
 
 def timing_per_voice(corpus: Path, per_voice: int) -> dict:
     """Alignment acceptance and onset error for `per_voice` utterances of every voice (val + train)."""
-    from engine.speech.alignment import AlignmentError, shared_aligner
     from engine.research.datasets import load_split
+    from engine.speech.alignment import AlignmentError, shared_aligner
 
     aligner = shared_aligner()
     by_voice: dict[str, list] = defaultdict(list)
@@ -211,8 +211,8 @@ def real_speech(list_file: Path) -> dict:
 def procedural_target(samples: np.ndarray, phones, text: str, style, channels) -> tuple[np.ndarray, np.ndarray]:
     """(face in `channels` order, head) the synthetic corpus would pair with this audio and these
     phones: tools.corpus.utterance.animate, the corpus's own target builder."""
-    from engine.speech.audio import SAMPLE_RATE
     from engine.core.channels import ARKIT_SPEECH_CHANNELS
+    from engine.speech.audio import SAMPLE_RATE
     from tools.corpus.synthesis import Phone, Synthesis
     from tools.corpus.utterance import animate
 
@@ -247,10 +247,10 @@ class RealRecording:
 
 def aligned_real_clips(list_file: Path, model) -> tuple[list[RealRecording], list[dict]]:
     """The listed recordings whose own transcript aligns; and those that did not, with the message."""
+    from engine.core.timing import frames_for_duration
+    from engine.research.datasets import Utterance
     from engine.speech.alignment import shared_aligner
     from engine.speech.audio import SAMPLE_RATE, load_audio
-    from engine.research.datasets import Utterance
-    from engine.core.timing import frames_for_duration
     from engine.speech.transcript_constraints import TranscriptSettings, transcript_constraints
     from tools.real_speech import read_manifest
 
@@ -315,11 +315,11 @@ def real_speech_quality(model_dir: Path, list_file: Path, takes: int = 5, steps:
     against the procedural target built from the aligned phones."""
     import torch
 
-    from engine.research import metrics
-    from engine.models.checkpoint import load_model
-    from engine.speech.phonemes import BILABIALS, OPEN_VOWELS
     from engine.generation.pipeline import GenerationJob, GenerationRequest, run
     from engine.generation.sampling import SampleSettings
+    from engine.models.checkpoint import load_model
+    from engine.research import metrics
+    from engine.speech.phonemes import BILABIALS, OPEN_VOWELS
     from tools.quality import DemoHeadAperture, lip_sync_scores, loudness_baseline
 
     torch.set_num_threads(1)

@@ -33,12 +33,12 @@ DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "assets" / "models" / "def
 
 
 def _generate(args) -> int:
-    from ..speech.audio import SAMPLE_RATE, load_audio
-    from ..models.checkpoint import load_model
-    from .export import check_output_path, write_takes
+    from ..core.timing import frames_for_duration
     from ..generation.pipeline import GenerationJob, GenerationRequest, run
     from ..generation.sampling import SampleSettings
-    from ..core.timing import frames_for_duration
+    from ..models.checkpoint import load_model
+    from ..speech.audio import SAMPLE_RATE, load_audio
+    from .export import check_output_path, write_takes
 
     # Mistakes in the command line are reported before minutes of work, not after.
     check_output_path(args.out)
@@ -95,9 +95,9 @@ _TRAIN_FLAGS = ("steps", "batch", "window", "lr", "seed", "closure_weight", "pho
 def _train(args) -> int:
     import torch
 
+    from ..learning.training import TrainConfig, Trainer, log_to, setup_distributed
     from ..research.evaluation_data import detect_dataset
     from ..research.recipes import Recipe, load_recipe, training_data
-    from ..learning.training import TrainConfig, Trainer, log_to, setup_distributed
 
     setup_distributed()
     recipe = load_recipe(args.config, args.small) if args.config else Recipe()

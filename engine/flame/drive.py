@@ -25,9 +25,9 @@ import numpy as np
 
 from ..core.channels import ChannelLayout
 from ..core.errors import UserError
+from ..core.motion import Constraints, Motion
 from .fit import FlameFit, JawExpressionBasis, fit_frames
 from .layout import expression_columns, join_face, split_face
-from ..core.motion import Constraints, Motion
 
 _CHUNK = 256  # frames decoded at once: bounds the float64 vertices of a long clip
 

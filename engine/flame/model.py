@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import UserError
-from .layout import MAX_EXPRESSIONS
 from ..core.safe_pickle import ChumpyArray, SparseMatrix, load_pickle
+from .layout import MAX_EXPRESSIONS
 
 JOINT_NAMES: tuple[str, ...] = ("root", "neck", "jaw", "left_eye", "right_eye")
 ROOT, NECK, JAW, LEFT_EYE, RIGHT_EYE = range(5)

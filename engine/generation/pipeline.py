@@ -17,13 +17,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from ..speech.audio import SAMPLE_RATE
 from ..core.errors import UserError
-from ..models.model import TalkingHeadModel
 from ..core.motion import Constraints, Motion
-from .seams import blend_seams
-from .sampling import Inpainting, Noise, Progress, SampleSettings, sample_motion
 from ..core.timing import MODEL_FPS, constraints_to_grid, impose, resample_frames
+from ..models.model import TalkingHeadModel
+from ..speech.audio import SAMPLE_RATE
+from .sampling import Inpainting, Noise, Progress, SampleSettings, sample_motion
+from .seams import blend_seams
 
 MAX_STEPS = 1000
 MAX_TAKES = 16

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import torch
 
-from .diffusion import Schedule
 from ..models.model import TalkingHeadModel
+from .diffusion import Schedule
 
 # Measured on the held-out split: 10 respaced steps match 20 and 50 (README, Quality).
 DEFAULT_STEPS = 10

@@ -36,12 +36,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..models.checkpoint import save_model
-from ..generation.diffusion import Schedule
 from ..core.errors import UserError
-from ..models.model import TalkingHeadModel
-from ..generation.pipeline import encode_window
 from ..core.timing import MODEL_FPS
+from ..generation.diffusion import Schedule
+from ..generation.pipeline import encode_window
+from ..models.checkpoint import save_model
+from ..models.model import TalkingHeadModel
 from .training import Clip, _masked_mse, _velocity
 
 PARAM_GROUPS = ("style_out", "decoder", "all")

@@ -26,10 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..speech.audio import SAMPLE_RATE, load_audio
 from ..core.channels import ChannelLayout
 from ..core.errors import UserError
 from ..core.timing import MODEL_FPS, frames_for_duration, resample_frames
+from ..speech.audio import SAMPLE_RATE, load_audio
 from .training import Clip
 
 AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".mp3")

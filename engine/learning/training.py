@@ -26,12 +26,12 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ..speech.audio import SAMPLE_RATE
-from ..models.checkpoint import load_model, save_model
-from ..generation.diffusion import Schedule
-from ..models.model import Normaliser, TalkingHeadModel
-from ..speech.phonemes import ARPABET_PHONES, BILABIALS, OPEN_VOWELS
 from ..core.timing import MODEL_FPS
+from ..generation.diffusion import Schedule
+from ..models.checkpoint import load_model, save_model
+from ..models.model import Normaliser, TalkingHeadModel
+from ..speech.audio import SAMPLE_RATE
+from ..speech.phonemes import ARPABET_PHONES, BILABIALS, OPEN_VOWELS
 
 SAMPLES_PER_FRAME = SAMPLE_RATE / MODEL_FPS
 

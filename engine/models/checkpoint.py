@@ -16,9 +16,9 @@ import torch
 
 from ..core.channels import ChannelLayout
 from ..core.errors import UserError
-from .model import Normaliser, TalkingHeadModel, face_unet, head_unet
-from .encoders import build_encoder
 from ..core.timing import MODEL_FPS
+from .encoders import build_encoder
+from .model import Normaliser, TalkingHeadModel, face_unet, head_unet
 
 FORMAT = "3diface-model"
 FORMAT_VERSION = 1

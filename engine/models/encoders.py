@@ -18,8 +18,8 @@ from __future__ import annotations
 import json
 import math
 import re
-from pickle import UnpicklingError
 from pathlib import Path
+from pickle import UnpicklingError
 
 import numpy as np
 import torch
@@ -27,8 +27,8 @@ import torch.nn.functional as F
 from safetensors import SafetensorError
 from torch import nn
 
-from ..speech.audio import SAMPLE_RATE
 from ..core.errors import UserError
+from ..speech.audio import SAMPLE_RATE
 
 MOTION_FPS = 30
 

@@ -12,12 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..speech.audio import SAMPLE_RATE
 from ..core.errors import UserError
-from .metrics import phone_frames
-from ..speech.phonemes import ARPABET_PHONES
 from ..core.timing import MODEL_FPS
 from ..learning.training import Clip
+from ..speech.audio import SAMPLE_RATE
+from ..speech.phonemes import ARPABET_PHONES
+from .metrics import phone_frames
 
 _PHONE_IDS = {p: i for i, p in enumerate(ARPABET_PHONES)}
 

@@ -30,13 +30,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import metrics
-from ..speech.audio import SAMPLE_RATE
 from ..core.channels import ChannelLayout
 from ..core.errors import UserError
-from .evaluation_data import EvalData, EvalSequence
 from ..core.motion import Constraints, Motion
 from ..core.timing import MODEL_FPS
+from ..speech.audio import SAMPLE_RATE
+from . import metrics
+from .evaluation_data import EvalData, EvalSequence
 
 GUIDANCE_SCALES = (0.5, 1.0)
 EDIT_GUIDANCE = 0.5
@@ -120,8 +120,8 @@ class LipGeometry:
     def _displacements(self, face: np.ndarray) -> np.ndarray:
         if self.layout.kind == "vertex":
             return _as_vertices(face)
-        from ..flame.model import decode
         from ..flame.layout import split_face
+        from ..flame.model import decode
 
         expression, jaw = split_face(self.layout, face)
         return decode(self.flame, expression, jaw=jaw) - self.flame.v_template[None]

@@ -77,8 +77,8 @@ def load_eval_data(kind: str, folder: str | Path, limit: int | None = None, lips
         if lips_file is None:
             lips_file = next((folder / n for n in ("lip_regions.json", "FLAME_masks.pkl") if (folder / n).is_file()), None)
     elif kind == "hdtf":
-        from . import hdtf
         from ..flame.layout import flame_layout
+        from . import hdtf
 
         seqs = hdtf.load_sequences(folder, "test", limit)
         if not seqs:

@@ -24,12 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..speech.audio import load_audio
 from ..core.errors import UserError
-from ..flame.layout import MAX_EXPRESSIONS, flame_layout
-from .metrics import gaussian_smooth
 from ..core.safe_pickle import load_pickle
 from ..core.timing import MODEL_FPS, frames_for_duration, resample_frames
+from ..flame.layout import MAX_EXPRESSIONS, flame_layout
+from ..speech.audio import load_audio
+from .metrics import gaussian_smooth
 
 POSE_MEAN = np.array([-0.05855, -0.00283, -0.01964], np.float32)
 POSE_STD = np.array([0.11085, 0.10225, 0.08779], np.float32)

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import UserError
-from ..models.model import TalkingHeadModel
-from ..learning.personalise import PersonaliseConfig, personalise, save_personalised, seconds_of
 from ..core.timing import MODEL_FPS
+from ..learning.personalise import PersonaliseConfig, personalise, save_personalised, seconds_of
 from ..learning.training import Clip
+from ..models.model import TalkingHeadModel
 
 
 def style_statistics(faces: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -83,8 +83,8 @@ def personalise_folder(base_dir: str | os.PathLike, data_dir: str | os.PathLike,
     folder out. With a protocol (e.g. "vocaset": 60 s train / 30 s val / 30 s test) the test part
     is measured before (the base with the nearest existing style, or its default style after a
     mean start) and after, and recorded in the card."""
-    from ..models.checkpoint import load_model
     from ..learning.reference_data import protocol_split, read_pairs, split_held_out
+    from ..models.checkpoint import load_model
 
     out_dir = Path(out_dir)
     if (out_dir / "card.json").exists():

@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..speech.audio import SAMPLE_RATE, load_audio, prepare_samples
 from ..core.channels import ChannelLayout
 from ..core.errors import UserError
 from ..core.safe_pickle import load_pickle
+from ..speech.audio import SAMPLE_RATE, load_audio, prepare_samples
 
 N_VERTICES = 5023
 N_CHANNELS = 3 * N_VERTICES

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .audio import SAMPLE_RATE
 from ..core.errors import UserError
+from .audio import SAMPLE_RATE
 from .letter_to_sound import latin_letter_share, letter_to_sound, transcript_words
 from .phonemes import ARPABET_PHONES, SILENCE
 

@@ -33,8 +33,8 @@ def test_zip_holds_the_extension_and_leaves_development_files_out():
 
 _CYCLE = r"""
 import sys, time
-from types import SimpleNamespace
 from layout_probe import RecordingLayout
+from types import SimpleNamespace
 
 def registered():
     ops = {f"threediface.{name}" for name in dir(bpy.ops.threediface)}
@@ -152,8 +152,8 @@ outcome["answer"] = probe.ANSWER
 outcome["inside_user_folder"] = os.path.realpath(probe.__file__).startswith(
     os.path.realpath(deps.user_site_packages()) + os.sep)
 # The non-blocking path the modal operator takes: one run at a time, drawn while it runs, cancellable.
-from types import SimpleNamespace
 from layout_probe import RecordingLayout
+from types import SimpleNamespace
 run = deps.start_install(["threediface_probe==1.0"], wheel_dir=WHEELS)
 outcome["tracked"] = deps.running_install() is run
 try:

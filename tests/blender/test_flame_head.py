@@ -15,19 +15,19 @@ pytestmark = pytest.mark.blender
 
 import in_process  # noqa: E402,F401  (the repository root as the package `threediface`)
 
+from tests.synthetic_flame import synthetic_flame, write_2020_pickle, write_2023_pickle  # noqa: E402
 from threediface.bridge import fcurve_io  # noqa: E402
 from threediface.bridge.binding import bind_character, binding_layout, flame_head_mesh  # noqa: E402
+from threediface.bridge.flame_rig import add_pose_drivers, pose_key_name, undriven_pose_keys  # noqa: E402
 from threediface.bridge.read import read_constraints, read_motion  # noqa: E402
 from threediface.bridge.takes import write_take  # noqa: E402
-from threediface.bridge.flame_rig import add_pose_drivers, pose_key_name, undriven_pose_keys  # noqa: E402
 from threediface.character.flame_head import build_flame_head  # noqa: E402
 from threediface.engine.core.channels import ChannelLayout  # noqa: E402
 from threediface.engine.core.errors import UserError  # noqa: E402
-from threediface.engine.flame.model import JOINT_NAMES, decode, load_flame, regressed_joints  # noqa: E402
-from threediface.engine.flame.layout import flame_layout, split_face  # noqa: E402
 from threediface.engine.core.motion import Motion  # noqa: E402
+from threediface.engine.flame.layout import flame_layout, split_face  # noqa: E402
+from threediface.engine.flame.model import JOINT_NAMES, decode, load_flame, regressed_joints  # noqa: E402
 from threediface.operators.flame_head import THREEDIFACE_OT_add_flame_head  # noqa: E402
-from tests.synthetic_flame import synthetic_flame, write_2020_pickle, write_2023_pickle  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -279,10 +279,10 @@ def flame_clip(layout, seconds, seed):
 
 def test_a_flame_model_generates_and_regenerates_on_a_flame_head(model, tmp_path):
     import torch
-    from threediface.engine.models.model import TalkingHeadModel
     from threediface.engine.generation.pipeline import GenerationJob, GenerationRequest, run
     from threediface.engine.generation.sampling import SampleSettings
     from threediface.engine.learning.training import TrainConfig, Trainer
+    from threediface.engine.models.model import TalkingHeadModel
 
     torch.set_num_threads(1)
     layout = flame_layout(4)
@@ -338,10 +338,10 @@ def vertex_model(model, tmp_path_factory):
     """A tiny vertex-space model (the paper's representation) trained on FLAME-decoded clips of
     the synthetic model's mesh, saved as an installable model folder."""
     import torch
-    from threediface.engine.models.checkpoint import save_model
     from threediface.engine.flame.fit import JawExpressionBasis
-    from threediface.engine.models.model import TalkingHeadModel
     from threediface.engine.learning.training import Clip, TrainConfig, Trainer
+    from threediface.engine.models.checkpoint import save_model
+    from threediface.engine.models.model import TalkingHeadModel
     from threediface.engine.research.vocaset import vertex_channel_names
 
     torch.set_num_threads(1)

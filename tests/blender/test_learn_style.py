@@ -97,8 +97,8 @@ out["card"] = {"name": card["name"], "styles": card["styles"], "default_style": 
                "params": card["personalisation"]["config"]["params"]}
 shutil.copytree(folder, OUT_DIR)
 
-from types import SimpleNamespace
 from layout_probe import RecordingLayout
+from types import SimpleNamespace
 layout = RecordingLayout()
 addon.panels.style_panel.THREEDIFACE_PT_style.draw(SimpleNamespace(layout=layout), bpy.context)
 out["panel"] = {"texts": layout.texts, "operators": layout.operators}

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from engine.core.channels import ChannelLayout
-from engine.models.model import TalkingHeadModel
 from engine.learning.training import Clip
+from engine.models.model import TalkingHeadModel
 
 LAYOUT = ChannelLayout("arkit", ("jawOpen", "mouthClose", "mouthSmile_L"))
 TINY_FACE = {"ch": 16, "mults": [1, 2], "res_blocks": 1}

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 import soundfile as sf
 
+from engine import command_line
 from engine.speech import alignment as alignment_module
-from engine import command_line as cli
 from engine.speech.alignment import ForcedAligner, align_transcript
 from engine.speech.audio import prepare_samples
 from engine.speech.letter_to_sound import latin_letter_share, letter_to_sound, number_words, transcript_words
@@ -254,18 +254,18 @@ def test_cli_generate_with_a_transcript(flite, make_model, tmp_path, capsys):
     (tmp_path / "line_07.txt").write_text(SENTENCE, encoding="utf-8")
     common = [str(audio), "--model", str(model), "--fps", "24", "--steps", "2"]
 
-    assert cli.main(["generate", *common, "--out", str(tmp_path / "a.json"), "--transcript", "auto"]) == 0
+    assert command_line.main(["generate", *common, "--out", str(tmp_path / "a.json"), "--transcript", "auto"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["transcript"]["used"] and summary["transcript"]["words"] == len(transcript_words(SENTENCE))
     assert summary["transcript"]["pinned_frames"] > 0
     written = json.loads((tmp_path / "a.json").read_text())
     assert written["meta"]["transcript"]["used"]
 
-    assert cli.main(["generate", *common, "--out", str(tmp_path / "b.json"),
+    assert command_line.main(["generate", *common, "--out", str(tmp_path / "b.json"),
                      "--transcript", "The quick brown fox jumps over the lazy dog."]) == 0
     captured = capsys.readouterr()
     assert not json.loads(captured.out)["transcript"]["used"]
     assert captured.err.startswith("note: The transcript") and "audio alone" in captured.err
 
-    assert cli.main(["generate", *common, "--out", str(tmp_path / "c.json")]) == 0
+    assert command_line.main(["generate", *common, "--out", str(tmp_path / "c.json")]) == 0
     assert "transcript" not in json.loads(capsys.readouterr().out)

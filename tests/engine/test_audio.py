@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import soundfile
 
-from engine.speech.audio import SAMPLE_RATE, audio_duration_s, frame_count, load_audio, prepare_samples
 from engine.core.errors import UserError
+from engine.speech.audio import SAMPLE_RATE, audio_duration_s, frame_count, load_audio, prepare_samples
 
 
 def sine(freq_hz, sample_rate, seconds, amplitude=0.5):

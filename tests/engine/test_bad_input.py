@@ -20,13 +20,13 @@ import pytest
 import soundfile
 import torch
 
-from engine import command_line as cli
-from engine.speech.audio import SAMPLE_RATE, load_audio
-from engine.models.checkpoint import save_model
+from engine import command_line
 from engine.core.errors import UserError
+from engine.core.timing import frames_for_duration
 from engine.generation.pipeline import GenerationJob, GenerationRequest, run
 from engine.generation.sampling import SampleSettings
-from engine.core.timing import frames_for_duration
+from engine.models.checkpoint import save_model
+from engine.speech.audio import SAMPLE_RATE, load_audio
 from model_tampering import RunsCode, edit_card, rewrite_weights
 
 from engine.core.channels import ChannelLayout
@@ -80,7 +80,7 @@ def generate(capsys, audio, out, *extra, model=None):
     argv = ["generate", str(audio), "--out", str(out), "--steps", "1", *extra]
     if model is not None:
         argv += ["--model", str(model)]
-    status = cli.main(argv)
+    status = command_line.main(argv)
     captured = capsys.readouterr()
     return status, captured.out, captured.err
 

@@ -4,8 +4,8 @@ import pytest
 import torch
 from safetensors.torch import load_file, save_file
 
-from engine.models.checkpoint import load_model, save_model
 from engine.core.errors import UserError
+from engine.models.checkpoint import load_model, save_model
 
 
 @pytest.fixture

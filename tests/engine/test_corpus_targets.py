@@ -8,15 +8,15 @@ import pytest
 from engine.core.channels import ARKIT_SPEECH_CHANNELS
 from engine.speech.phonemes import SILENCE, lip_aperture_proxy
 from tools.corpus import natural_motion, prosody, sentences
+from tools.corpus.audio_fx import pad_with_silence
 from tools.corpus.build import SMALL_UTTERANCES, corpus_sentences, make_plan, process_chunk
 from tools.corpus.synthesis import Phone, close_to_duration, phones_from_ends, split_phone
+from tools.corpus.synthesis import Synthesis
 from tools.corpus.targets import speech_face
 from tools.corpus.tts_espeak import events_to_phones
 from tools.corpus.tts_festival import parse_segs
 from tools.corpus.tts_flite import parse_psdur
 from tools.corpus.tts_piper import tokens_to_phones
-from tools.corpus.audio_fx import pad_with_silence
-from tools.corpus.synthesis import Synthesis
 from tools.corpus.voices import VOICES, SpeakerStyle, speaker_style
 
 FPS = 30.0

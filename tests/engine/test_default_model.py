@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 import torch
 
+from engine.generation.sampling import SampleSettings
 from engine.models.checkpoint import load_model
 from engine.research.datasets import load_split
-from engine.generation.sampling import SampleSettings
 from tools.quality import DemoHeadAperture, generate_faces, lip_sync_scores
 from tools.train_default import BILABIAL_PHONE_WEIGHT, CLOSURE_RECIPE, EMA, PHONE_WEIGHT, SEED, stage_done, start_stage
 

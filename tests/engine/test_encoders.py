@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from engine.speech.audio import SAMPLE_RATE
-from engine.models.encoders import AudioEncoder, MelEncoder, Wav2Vec2Encoder, build_encoder
 from engine.core.errors import UserError
+from engine.models.encoders import AudioEncoder, MelEncoder, Wav2Vec2Encoder, build_encoder
+from engine.speech.audio import SAMPLE_RATE
 
 torch.set_num_threads(1)
 

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 import torch
 
-from engine import command_line as cli
-from engine.research import evaluation
-from engine.research.evaluation_data import EvalSequence, detect_dataset
+from engine import command_line
 from engine.core.channels import ChannelLayout
 from engine.core.errors import UserError
 from engine.core.motion import Motion
+from engine.research import evaluation
+from engine.research.evaluation_data import EvalSequence, detect_dataset
 from engine.research.vocaset import LipRegions
 
 CHANNELS = ("jawOpen", "mouthClose", "mouthSmile_L")
@@ -139,11 +139,11 @@ def test_train_and_evaluate_on_a_synthetic_corpus(tmp_path, make_clip, capsys):
     corpus = write_corpus(tmp_path / "corpus", make_clip)
     out = tmp_path / "model"
     common = ["--data", str(corpus), "--out", str(out), "--batch", "4", "--threads", "1", "--log-every", "2"]
-    assert cli.main(["train", "--steps", "2", "--encoder", '{"kind": "mel", "channels": 16, "out_dim": 16}',
+    assert command_line.main(["train", "--steps", "2", "--encoder", '{"kind": "mel", "channels": 16, "out_dim": 16}',
                      "--face-config", '{"ch": 8}', *common]) == 0
-    assert cli.main(["train", "--part", "head", "--steps", "2", "--window", "32", *common]) == 0
+    assert command_line.main(["train", "--part", "head", "--steps", "2", "--window", "32", *common]) == 0
     capsys.readouterr()
-    assert cli.main(["evaluate", "--model", str(out), "--data", str(corpus), "--samples", "2", "--steps", "2",
+    assert command_line.main(["evaluate", "--model", str(out), "--data", str(corpus), "--samples", "2", "--steps", "2",
                      "--out", str(tmp_path / "eval.json")]) == 0
     printed = capsys.readouterr().out
     assert "Table 1" in printed and "Table 4" in printed and "ours 3KF/sec" in printed
@@ -153,7 +153,7 @@ def test_train_and_evaluate_on_a_synthetic_corpus(tmp_path, make_clip, capsys):
         assert row["lip_sync"] >= 0 and row["div_h"] >= 0 and 0 <= row["ba"] <= 1
         assert row["lve"] is None  # ARKit channels have no vertices
     assert 0 <= result["table1"]["ground truth"]["ba"] <= 1
-    assert cli.main(["evaluate", "--model", str(out), "--data", str(tmp_path / "nothing")]) == 2
+    assert command_line.main(["evaluate", "--model", str(out), "--data", str(tmp_path / "nothing")]) == 2
     assert "does not exist" in capsys.readouterr().err
 
 
@@ -163,7 +163,7 @@ def test_training_the_same_run_twice_gives_the_same_weights(tmp_path, make_clip)
     weights = []
     for run in ("a", "b"):
         out = tmp_path / run
-        assert cli.main(["train", "--steps", "2", "--encoder", '{"kind": "mel", "channels": 16, "out_dim": 16}',
+        assert command_line.main(["train", "--steps", "2", "--encoder", '{"kind": "mel", "channels": 16, "out_dim": 16}',
                          "--face-config", '{"ch": 8}', "--data", str(corpus), "--out", str(out), "--batch", "4",
                          "--threads", "1", "--ema", "0.999"]) == 0
         weights.append((out / "weights.safetensors").read_bytes())

@@ -15,12 +15,12 @@ from scipy.spatial.transform import Rotation
 
 from engine.core.channels import ChannelLayout
 from engine.core.errors import UserError
-from engine.flame.model import decode, load_flame, rest_vertices, rodrigues, save_npz
+from engine.core.motion import Constraints, Motion
+from engine.core.safe_pickle import ChumpyArray, load_pickle
 from engine.flame.drive import FlameDrive
 from engine.flame.fit import JawExpressionBasis, fit_basis, fit_expression_jaw, fit_frames
 from engine.flame.layout import JAW_CHANNELS, flame_layout, jaw_columns, join_face, split_face
-from engine.core.motion import Constraints, Motion
-from engine.core.safe_pickle import ChumpyArray, load_pickle
+from engine.flame.model import decode, load_flame, rest_vertices, rodrigues, save_npz
 from tests.synthetic_flame import synthetic_flame, write_2020_pickle, write_2023_pickle, write_npz
 
 

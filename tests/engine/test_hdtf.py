@@ -8,12 +8,12 @@ import pytest
 import soundfile
 import torch
 
-from engine import command_line as cli
-from engine.research import hdtf
-from engine.models.checkpoint import load_model, save_model
+from engine import command_line
 from engine.core.errors import UserError
-from engine.research.metrics import gaussian_smooth
+from engine.models.checkpoint import load_model, save_model
 from engine.models.model import TalkingHeadModel
+from engine.research import hdtf
+from engine.research.metrics import gaussian_smooth
 
 NAMES = ["WDA_BarackObama_000", "WDA_KimSchrier_000", "WRA_JohnKasich_001", "RD_Radio11_000"]
 
@@ -115,7 +115,7 @@ def test_head_recipe_trains_with_paper_standardisation_and_evaluates(tmp_path, c
     torch.set_num_threads(1)
     folder = write_3diface(tmp_path / "hdtf")
     out = tmp_path / "model"
-    assert cli.main(["train", "--config", "configs/head_hdtf.json", "--small", "--data", str(folder),
+    assert command_line.main(["train", "--config", "configs/head_hdtf.json", "--small", "--data", str(folder),
                      "--out", str(out)]) == 2
     assert "Train the face model" in capsys.readouterr().err
     from engine.core.channels import ChannelLayout
@@ -124,14 +124,14 @@ def test_head_recipe_trains_with_paper_standardisation_and_evaluates(tmp_path, c
                                    encoder_config={"kind": "mel", "channels": 16, "out_dim": 16},
                                    face_config={"ch": 8}, head_config={"ch": 8, "mults": [1, 2, 2]})
     save_model(tiny, out)
-    assert cli.main(["train", "--config", "configs/head_hdtf.json", "--small", "--data", str(folder),
+    assert command_line.main(["train", "--config", "configs/head_hdtf.json", "--small", "--data", str(folder),
                      "--out", str(out), "--steps", "3"]) == 0
     model = load_model(out)
     np.testing.assert_allclose(model.head_norm.mean, hdtf.POSE_MEAN)
     np.testing.assert_allclose(model.head_norm.std, hdtf.POSE_STD)
     assert model.card["training"]["head"]["config"]["window"] == 64  # the small override
     capsys.readouterr()
-    assert cli.main(["evaluate", "--model", str(out), "--data", str(folder), "--samples", "2", "--steps", "2",
+    assert command_line.main(["evaluate", "--model", str(out), "--data", str(folder), "--samples", "2", "--steps", "2",
                      "--out", str(tmp_path / "eval.json")]) == 0
     assert "Table 4" in capsys.readouterr().out
     result = json.loads((tmp_path / "eval.json").read_text())
@@ -144,7 +144,7 @@ def test_flame_recipe_trains_on_diffposetalk_expressions(tmp_path):
     torch.set_num_threads(1)
     folder = write_diffposetalk(tmp_path / "dpt")
     out = tmp_path / "model"
-    assert cli.main(["train", "--config", "configs/face_flame_hdtf.json", "--small", "--data", str(folder),
+    assert command_line.main(["train", "--config", "configs/face_flame_hdtf.json", "--small", "--data", str(folder),
                      "--out", str(out), "--steps", "2"]) == 0
     model = load_model(out)
     assert model.layout.kind == "flame" and model.layout.face[0] == "Exp1" and model.layout.face[-1] == "jaw_rot_z"

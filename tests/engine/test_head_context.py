@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 import torch
 
+from engine.generation.pipeline import HEAD_CONTEXT_FRAMES, HEAD_CONTEXT_TOLERANCE_RAD, GenerationJob, GenerationRequest, run
 from engine.models.checkpoint import load_model
 from engine.research.datasets import load_split
-from engine.generation.pipeline import HEAD_CONTEXT_FRAMES, HEAD_CONTEXT_TOLERANCE_RAD, GenerationJob, GenerationRequest, run
 from tools.bench.regeneration import head_context_error
 from tools.bench.settings import default_settings
 

@@ -6,18 +6,18 @@ import numpy as np
 import pytest
 import torch
 
-from engine.learning import personalise as P
-from engine.research import style_measures as S
-from engine.core.channels import ChannelLayout
-from engine.models.checkpoint import load_model, save_model
 from engine.command_line import main
-from engine.core.errors import UserError
 from engine.command_line.export import write_takes
-from engine.models.model import Normaliser
+from engine.core.channels import ChannelLayout
+from engine.core.errors import UserError
 from engine.core.motion import Motion
 from engine.generation.pipeline import GenerationJob, GenerationRequest, run
-from engine.learning.reference_data import protocol_split, read_pairs, split_by_seconds, split_held_out
 from engine.generation.sampling import SampleSettings
+from engine.learning import personalise as P
+from engine.learning.reference_data import protocol_split, read_pairs, split_by_seconds, split_held_out
+from engine.models.checkpoint import load_model, save_model
+from engine.models.model import Normaliser
+from engine.research import style_measures as S
 
 FAST = dict(steps=40, batch=16, eval_every=10, patience=3, lr=1e-2)
 LAYOUT = ChannelLayout("arkit", ("jawOpen", "mouthClose", "mouthSmile_L"))  # tests/engine/conftest.py's

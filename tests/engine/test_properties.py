@@ -15,12 +15,12 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from engine.speech.audio import SAMPLE_RATE, prepare_samples
 from engine.core.channels import ChannelLayout
-from engine.models.model import TalkingHeadModel
 from engine.core.motion import Constraints
 from engine.generation.pipeline import GenerationJob, GenerationRequest, run
 from engine.generation.sampling import SampleSettings
+from engine.models.model import TalkingHeadModel
+from engine.speech.audio import SAMPLE_RATE, prepare_samples
 
 N_FACE = 3
 COMMON_RATES = [23.976, 24.0, 25.0, 30000 / 1001, 30.0, 48.0, 50.0, 60.0]

@@ -5,8 +5,8 @@ from pathlib import Path
 import pytest
 
 from engine.core.errors import UserError
-from engine.research.recipes import load_recipe
 from engine.learning.training import TrainConfig
+from engine.research.recipes import load_recipe
 
 CONFIGS = sorted((Path(__file__).resolve().parents[2] / "configs").glob("*.json"))
 

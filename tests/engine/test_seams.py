@@ -1,7 +1,7 @@
 import numpy as np
 
-from engine.research.metrics import edge_velocity_jump
 from engine.generation.seams import blend_seams
+from engine.research.metrics import edge_velocity_jump
 
 
 def test_a_step_at_both_borders_is_blended_out_and_known_values_stay():

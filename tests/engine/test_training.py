@@ -6,12 +6,12 @@ import pytest
 import torch
 
 from engine.core.channels import ARKIT_LAYOUT
-from engine.models.checkpoint import load_model
 from engine.core.motion import Constraints
-from engine.speech.phonemes import ARPABET_PHONES, lip_aperture_proxy
 from engine.generation.pipeline import GenerationJob, GenerationRequest, run
 from engine.generation.sampling import SampleSettings
 from engine.learning.training import TrainConfig, Trainer, lip_aperture_mm, sgdiff_mask
+from engine.models.checkpoint import load_model
+from engine.speech.phonemes import ARPABET_PHONES, lip_aperture_proxy
 
 
 def _train(model, clips, tmp_path, **cfg):

@@ -8,10 +8,10 @@ import pytest
 import soundfile
 import torch
 
-from engine import command_line as cli
-from engine.research import vocaset
-from engine.models.checkpoint import load_model
+from engine import command_line
 from engine.core.errors import UserError
+from engine.models.checkpoint import load_model
+from engine.research import vocaset
 
 AUDIO_RATE = 22000  # VOCASET's raw audio rate
 UPPER, LOWER = 3000, 3001  # the fixture's inner-lip midpoints
@@ -167,7 +167,7 @@ def test_lip_regions_json_and_flame_masks(tmp_path):
 def test_train_small_recipe_then_evaluate_prints_both_tables(raw_folder, tmp_path, capsys):
     torch.set_num_threads(1)
     out = tmp_path / "model"
-    assert cli.main(["train", "--config", "configs/face_vocaset_vertex.json", "--small", "--data", str(raw_folder),
+    assert command_line.main(["train", "--config", "configs/face_vocaset_vertex.json", "--small", "--data", str(raw_folder),
                      "--out", str(out), "--steps", "3", "--log-every", "3"]) == 0
     model = load_model(out)
     assert model.layout.kind == "vertex" and len(model.layout.face) == vocaset.N_CHANNELS
@@ -175,7 +175,7 @@ def test_train_small_recipe_then_evaluate_prints_both_tables(raw_folder, tmp_pat
     assert model.card["training"]["face"]["steps_done"] == 3
     capsys.readouterr()
     lips = write_lips(tmp_path / "lips.json")
-    code = cli.main(["evaluate", "--model", str(out), "--data", str(raw_folder), "--samples", "2", "--steps", "2",
+    code = command_line.main(["evaluate", "--model", str(out), "--data", str(raw_folder), "--samples", "2", "--steps", "2",
                      "--lips", str(lips), "--out", str(tmp_path / "eval.json")])
     printed = capsys.readouterr().out
     assert code == 0
@@ -197,14 +197,14 @@ def test_flame_space_recipe_fits_trains_and_evaluates(tmp_path, capsys):
     data = write_raw(tmp_path / "raw", [(vocaset.TRAIN_SUBJECTS[0], 1, 0.3), (vocaset.TEST_SUBJECTS[1], 21, 0.3)])
     out = tmp_path / "model"
     recipe = ["--config", "configs/face_vocaset_flame.json", "--small", "--data", str(data), "--out", str(out)]
-    assert cli.main(["train", *recipe]) == 2
+    assert command_line.main(["train", *recipe]) == 2
     assert "pass --flame FILE" in capsys.readouterr().err
-    assert cli.main(["train", *recipe, "--flame", str(flame), "--steps", "2", "--log-every", "2"]) == 0
+    assert command_line.main(["train", *recipe, "--flame", str(flame), "--steps", "2", "--log-every", "2"]) == 0
     model = load_model(out)
     assert model.layout.kind == "flame" and model.layout.face[:2] == ("Exp1", "Exp2") and len(model.layout.face) == 13
     lips = write_lips(tmp_path / "lips.json")
     capsys.readouterr()
-    assert cli.main(["evaluate", "--model", str(out), "--data", str(data), "--samples", "2", "--steps", "2",
+    assert command_line.main(["evaluate", "--model", str(out), "--data", str(data), "--samples", "2", "--steps", "2",
                      "--tables", "1", "--lips", str(lips), "--flame", str(flame), "--out", str(tmp_path / "e.json")]) == 0
     row = json.loads((tmp_path / "e.json").read_text())["table1"]["ours s=1.0"]
     # Decoded through FLAME and compared with the recorded meshes.

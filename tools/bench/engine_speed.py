@@ -105,9 +105,9 @@ def peak_memory_long_audio(model, model_dir: Path, minutes: float = 10.0) -> dic
     """Peak resident memory of a fresh process generating `minutes` of audio (face + head)."""
     code = f"""
 import json, resource, time, numpy as np, torch
-from engine.models.checkpoint import load_model
 from engine.generation.pipeline import GenerationJob, GenerationRequest, run
 from engine.generation.sampling import SampleSettings
+from engine.models.checkpoint import load_model
 torch.set_num_threads(1)
 m = load_model({str(model_dir)!r})
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
