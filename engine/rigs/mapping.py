@@ -355,7 +355,9 @@ def load_mapping(path: str | Path, known_channels=None) -> KeyMapping:
     """Read a mapping file: size checked first, then JSON, then every field."""
     from ..safe_paths import regular_file
 
-    path = regular_file(path, "mapping file", max_bytes=MAX_FILE_BYTES)
+    path = regular_file(path, "mapping file")
+    if path.stat().st_size > MAX_FILE_BYTES:
+        raise UserError(f"The mapping file '{path}' is larger than {MAX_FILE_BYTES // 1024} KiB; a mapping is a few KiB.")
     try:
         with open(path, "rb") as fh:  # bounded: the file may have grown since it was checked
             data = fh.read(MAX_FILE_BYTES + 1)
