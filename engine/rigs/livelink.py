@@ -255,7 +255,7 @@ def parse_live_link_csv(text: str, name: str = "the CSV", *, timecode_rate: int 
     except csv.Error as error:
         raise UserError(f"'{name}' is not a readable CSV ({error}).") from None
     rows = [r for r in rows if r and any(cell.strip() for cell in r)]
-    if len(rows) < 2:
+    if not rows:
         raise UserError(f"'{name}' has no frames (a header and at least one row are needed).")
     header = [cell.strip() for cell in rows[0]]
     if len(header) > 512:
@@ -277,6 +277,8 @@ def parse_live_link_csv(text: str, name: str = "the CSV", *, timecode_rate: int 
             ignored.append(title)
     if not shape_cols:
         raise UserError(f"'{name}' has none of ARKit's 52 blendshape columns (EyeBlinkLeft ... TongueOut).")
+    if len(rows) < 2:
+        raise UserError(f"'{name}' has no frames (a header and at least one row are needed).")
     body = rows[1:]
     width = len(header)
     values = np.zeros((len(body), width), np.float64)

@@ -8,10 +8,12 @@ aa = AA: jawOpen 0.62, mouthLowerDown 0.3. `viseme_definitions(set)` returns the
 Per frame, the weights w >= 0 (at most 1 each) of the speaking visemes are fitted so that their
 definitions reproduce the model's lip shape:
     minimise  sum_c weight_c (sum_v w_v D[c, v] - y[c])^2 + APERTURE_WEIGHT (sum_v w_v a_v - a)^2
-              + RIDGE |w|^2
+              + sum_v ridge_v w_v^2
 over the mouth channels c (FIT_CHANNELS), with a = the lip-aperture proxy of the frame
 (engine.phonemes.lip_aperture_proxy, mm) and a_v that of each viseme: the aperture term keeps
-open visemes out of closed frames. The fit is one box-constrained least-squares problem per
+open visemes out of closed frames. The ridge is small (RIDGE), larger for the visemes of
+consonants that leave the lips free (DD kk nn TH, Rhubarb B and H): at full weight those can
+mimic a half-open vowel, which should show as aa at part weight. The fit is one box-constrained least-squares problem per
 frame, solved exactly for all frames at once (`box_least_squares`: an active-set method whose
 linear solves are shared by the frames with the same active sets).
 
@@ -36,6 +38,10 @@ _CHANNEL_WEIGHT = {"mouthClose": 4.0, "mouthPress_L": 3.0, "mouthPress_R": 3.0, 
 APERTURE_WEIGHT = 4.0  # per (APERTURE_SCALE_MM)^2
 APERTURE_SCALE_MM = 4.0
 RIDGE = 1e-3
+# Visemes of consonants that leave the lips free (T D K G N L TH ...) look like a slightly open
+# neutral mouth; at full weight they can mimic a half-open vowel, so each unit of them costs more.
+LIPS_FREE_PHONES = frozenset({"T", "D", "K", "G", "N", "NG", "L", "TH", "DH", "HH"})
+LIPS_FREE_RIDGE = 0.05
 ACTIVE_SET_ITERATIONS = 30
 FALLBACK_ITERATIONS = 500
 CLOSED_VISEMES = {"oculus": "PP", "rhubarb": "A"}
@@ -49,6 +55,13 @@ def viseme_definitions(viseme_set: VisemeSet, channels=FIT_CHANNELS) -> dict[str
 
 def _speaking(viseme_set: VisemeSet) -> list[str]:
     return [v for v in viseme_set.visemes if v != viseme_set.rest]
+
+
+def viseme_ridge(viseme_set: VisemeSet) -> np.ndarray:
+    """Per speaking viseme: LIPS_FREE_RIDGE when at least half its phones leave the lips free."""
+    phones = viseme_set.phones
+    return np.array([RIDGE + (LIPS_FREE_RIDGE if 2 * sum(p in LIPS_FREE_PHONES for p in phones[v]) >= len(phones[v])
+                              else 0.0) for v in _speaking(viseme_set)])
 
 
 def _design(viseme_set: VisemeSet) -> tuple[np.ndarray, np.ndarray, list[str]]:
@@ -71,16 +84,17 @@ def _features(face: np.ndarray, channels, scale: np.ndarray) -> np.ndarray:
     return np.hstack([y * scale, np.sqrt(APERTURE_WEIGHT) * aperture[:, None] / APERTURE_SCALE_MM]), y, aperture
 
 
-def box_least_squares(design: np.ndarray, targets: np.ndarray, ridge: float = RIDGE,
+def box_least_squares(design: np.ndarray, targets: np.ndarray, ridge=RIDGE,
                       iterations: int = ACTIVE_SET_ITERATIONS) -> np.ndarray:
-    """argmin_w |design w - f|^2 + ridge |w|^2 with 0 <= w <= 1, for every row f of `targets`.
+    """argmin_w |design w - f|^2 + sum_v ridge_v w_v^2 with 0 <= w <= 1, for every row f of
+    `targets` (ridge: one number, or one per column of `design`).
 
     design (M, V), targets (T, M) -> (T, V). A primal-dual active-set method (each weight at
     0, at 1 or free; the free ones solve their linear system exactly), vectorised over frames
     with one batched solve per round. A frame is done when its sets stop changing; frames still
     changing after `iterations` rounds (rare) are finished by projected gradient steps (FISTA).
     """
-    gram = design.T @ design + ridge * np.eye(design.shape[1])
+    gram = design.T @ design + np.diag(np.broadcast_to(np.asarray(ridge, np.float64), design.shape[1]))
     rhs = targets @ design  # (T, V): the problem is min 1/2 w G w - rhs w
     n = rhs.shape[1]
     scale = 1.0 / np.diag(gram)
@@ -138,7 +152,7 @@ def retarget_to_visemes(face: np.ndarray, channels, viseme_set: VisemeSet) -> di
     face = np.asarray(face, np.float64).reshape(len(face), -1)
     design, scale, speaking = _design(viseme_set)
     features, y, aperture = _features(face, channels, scale)
-    w = box_least_squares(design, features)
+    w = box_least_squares(design, features, viseme_ridge(viseme_set))
     closed = CLOSED_VISEMES.get(viseme_set.name)
     press_set = viseme_set if closed is not None else OCULUS
     press = viseme_definitions(press_set)[closed or "PP"][FIT_CHANNELS.index("mouthPress_L")]
