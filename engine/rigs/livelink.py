@@ -343,7 +343,7 @@ def read_take_json(path: str | Path) -> ArkitTake:
     text, name = _read_text(path, "take file")
     try:
         doc = json.loads(text)
-    except (json.JSONDecodeError, RecursionError):
+    except (ValueError, RecursionError):  # ValueError: bad JSON, or a number of 5,000 digits
         raise UserError(f"'{name}' is not valid JSON.") from None
     return take_from_json(doc, name)
 

@@ -27,6 +27,14 @@ into known values of model channels, per frame.
   - A channel with no target, or whose targets carry no key on a frame, is unknown there.
 `exactness(mapping)` says per channel which of 'exact', 'mean', 'shared' or 'unmapped' applies.
 
+Viseme-only characters: `viseme_set` and `visemes` (viseme -> targets) bind the keys of a set of
+engine.rigs.conventions; `key_values` feeds them from the viseme retarget (engine.rigs.visemes).
+`auto_mapping` binds them when the ARKit keys cannot carry lip-sync. Animator keys on viseme
+keys are not read back (many channels -> few visemes: no inverse; those frames are generated).
+
+Meshes: `rank_face_meshes` picks the face mesh among a character's meshes (the one with the most
+mapped keys); `meshes_driven` names every mesh that carries the mapped keys (teeth, tongue, eyes).
+
 Files: `save_mapping` / `load_mapping` (JSON, format "3diface-key-mapping", version 1; layout in
 docs/characters.md). Loading checks the size before parsing and every field after: a hostile or
 broken file is refused with one sentence (UserError), never a traceback.
@@ -41,12 +49,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
-from .conventions import PRESETS, PRESETS_BY_NAME
+from .conventions import PRESETS, PRESETS_BY_NAME, VISEME_SETS_BY_NAME, detect_viseme_set
 from .names import NameIndex
+from .visemes import CLOSED_VISEMES, retarget_to_visemes
 
 FORMAT = "3diface-key-mapping"
 VERSION = 1
 LIP_SYNC_CHANNELS: tuple[str, ...] = ("jawOpen", "mouthClose")
+OPENING_VISEMES = frozenset({"aa", "O", "oh", "D", "C"})
 BONE_AXES: tuple[str, ...] = ("rot_x", "rot_y", "rot_z")
 
 # Bounds of a mapping file (and of a mapping stored in a .blend).
@@ -85,6 +95,20 @@ class KeyMapping:
     neck_bone: str | None = None
     name: str = ""
     preset: str = ""  # the preset auto_mapping chose ('' when made by hand or loaded)
+    # A viseme-only character: the set (engine.rigs.conventions.VISEME_SETS) and viseme -> keys.
+    viseme_set: str = ""
+    visemes: dict[str, tuple[Target, ...]] = field(default_factory=dict)
+
+    @property
+    def lips_by_visemes(self) -> bool:
+        """True when the lips are driven through the viseme retarget (a closing and an opening
+        viseme are bound)."""
+        if not self.viseme_set:
+            return False
+        viseme_set = VISEME_SETS_BY_NAME[self.viseme_set]
+        bound = {v for v, ts in self.visemes.items() if any(t.gain != 0 for t in ts)}
+        closes = CLOSED_VISEMES.get(viseme_set.name, viseme_set.rest)
+        return (closes in bound or closes == viseme_set.rest) and bool(bound & OPENING_VISEMES)
 
     # ----- queries -------------------------------------------------------------------------
     def targets_of(self, channel: str) -> tuple[Target, ...]:
@@ -133,6 +157,19 @@ class KeyMapping:
         gains, addresses = self.matrix(channels)
         out = values @ gains.T
         return {a: out[:, i].astype(np.float32) for i, a in enumerate(addresses)}
+
+    def key_values(self, values: np.ndarray, channels) -> dict[str, np.ndarray]:
+        """What a take writes: address -> (T,) values, the ARKit targets plus (for a viseme
+        character) the bound viseme keys fed by the retarget; a key fed by both gets the sum."""
+        out = self.apply(values, channels)
+        if self.viseme_set and self.visemes:
+            weights = retarget_to_visemes(values, list(channels), VISEME_SETS_BY_NAME[self.viseme_set])
+            for viseme, targets in self.visemes.items():
+                for target in targets:
+                    if target.gain != 0.0:
+                        add = (weights[viseme] * target.gain).astype(np.float32)
+                        out[target.address] = out[target.address] + add if target.address in out else add
+        return out
 
     def exactness(self, channels) -> dict[str, str]:
         """channel -> 'exact' | 'mean' | 'shared' | 'unmapped' (module docstring)."""
@@ -193,6 +230,9 @@ class KeyMapping:
             doc["neck_bone"] = self.neck_bone
         if self.preset:
             doc["preset"] = self.preset
+        if self.viseme_set:
+            doc["visemes"] = {"set": self.viseme_set,
+                              "keys": {v: [t.to_json() for t in ts] for v, ts in self.visemes.items()}}
         return doc
 
     def to_text(self) -> str:
@@ -228,6 +268,7 @@ class AutoReport:
     by_preset: list[str]  # channels the preset mapped
     by_name: list[str]  # channels mapped by the name rules afterwards
     missing: list[str]
+    viseme_set: str = ""  # set when the lips go through the viseme retarget
 
 
 def auto_mapping(channels, key_names, preset: str | None = None, *, neck_bone: str | None = None) -> tuple[KeyMapping, AutoReport]:
@@ -262,12 +303,57 @@ def auto_mapping(channels, key_names, preset: str | None = None, *, neck_bone: s
             mapping.channels[c] = (Target(key),)
             used.add(key)
             by_name.append(c)
-    return mapping, AutoReport(mapping.preset, by_preset, by_name, mapping.unmapped(channels))
+    if _arkit_lip_gaps(mapping, channels):
+        found = detect_viseme_set(key_names)
+        if found is not None:
+            viseme_set, keys = found
+            mapping.viseme_set = viseme_set.name
+            mapping.visemes = {v: (Target(key),) for v, key in keys.items()}
+    return mapping, AutoReport(mapping.preset, by_preset, by_name, mapping.unmapped(channels), mapping.viseme_set)
+
+
+def _arkit_lip_gaps(mapping: KeyMapping, channels) -> list[str]:
+    return [c for c in LIP_SYNC_CHANNELS if c in channels and not mapping.is_mapped(c)]
 
 
 def missing_lip_sync(mapping: KeyMapping, channels=LIP_SYNC_CHANNELS) -> list[str]:
-    """The lip-sync channels (jawOpen, mouthClose) that drive nothing on the character."""
-    return [c for c in LIP_SYNC_CHANNELS if c in channels and not mapping.is_mapped(c)]
+    """The lip-sync channels (jawOpen, mouthClose) that drive nothing on the character; none
+    when its lips are driven through bound visemes instead (KeyMapping.lips_by_visemes)."""
+    return [] if mapping.lips_by_visemes else _arkit_lip_gaps(mapping, channels)
+
+
+# ----- the character's meshes ------------------------------------------------------------------
+def rank_face_meshes(mapping_or_channels, mesh_keys: dict[str, list[str]]) -> list[tuple[str, int]]:
+    """(mesh, number of mapped targets it has), best first: the face mesh to bind is the first.
+
+    mapping_or_channels: a KeyMapping (counts its shape-key targets found on each mesh) or model
+    channel names (counts the channels auto_mapping maps on each mesh alone). Ties keep the order
+    of `mesh_keys`, so pass the meshes in a stable order (e.g. by name).
+    """
+    scores = []
+    for mesh, keys in mesh_keys.items():
+        if isinstance(mapping_or_channels, KeyMapping):
+            names = set(keys)
+            wanted = {t.name for ts in (*mapping_or_channels.channels.values(), *mapping_or_channels.visemes.values())
+                      for t in ts if not t.bone and t.gain != 0}
+            scores.append((mesh, len(wanted & names)))
+        else:
+            mapping, _ = auto_mapping(mapping_or_channels, keys)
+            scores.append((mesh, len(mapping.mapped(mapping_or_channels)) + len(mapping.visemes)))
+    return sorted(scores, key=lambda item: -item[1])
+
+
+def meshes_driven(mapping: KeyMapping, mesh_keys: dict[str, list[str]]) -> dict[str, list[str]]:
+    """mesh -> the shape keys of `mapping` it carries (teeth, tongue, eyes, lashes with the same
+    key names move with the face); meshes that carry none are left out."""
+    wanted = {t.name for ts in (*mapping.channels.values(), *mapping.visemes.values()) for t in ts
+              if not t.bone and t.gain != 0}
+    out = {}
+    for mesh, keys in mesh_keys.items():
+        carried = [k for k in keys if k in wanted]
+        if carried:
+            out[mesh] = carried
+    return out
 
 
 # ----- validation ------------------------------------------------------------------------------
@@ -287,6 +373,28 @@ def _gain(value, channel: str) -> float:
     if abs(value) > MAX_GAIN:
         raise UserError(f"The mapping file gives channel '{channel}' a gain of {value}; gains lie within ±{MAX_GAIN:g}.")
     return float(value)
+
+
+def _targets(channel: str, targets) -> tuple[str, tuple[Target, ...]]:
+    if not isinstance(targets, list):
+        raise UserError(f"The mapping file's entry for '{channel}' is not a list of targets.")
+    if len(targets) > MAX_TARGETS_PER_CHANNEL:
+        raise UserError(f"The mapping file gives '{channel}' {len(targets)} targets; the most is {MAX_TARGETS_PER_CHANNEL}.")
+    out = []
+    for entry in targets:
+        if not isinstance(entry, dict) or ("key" in entry) == ("bone" in entry):
+            raise UserError(f"Each target of '{channel}' must be an object with either \"key\" or \"bone\".")
+        gain = _gain(entry.get("gain", 1.0), channel)
+        if "key" in entry:
+            out.append(Target(_name(entry["key"], "shape key name"), gain))
+        else:
+            axis = entry.get("axis")
+            if axis not in BONE_AXES:
+                raise UserError(f"A bone target of '{channel}' needs \"axis\": one of {', '.join(BONE_AXES)}.")
+            out.append(Target(_name(entry["bone"], "bone name"), gain, bone=True, axis=axis))
+    if len({t.address for t in out}) != len(out):
+        raise UserError(f"The mapping file lists a target of '{channel}' twice.")
+    return channel, tuple(out)
 
 
 def mapping_from_json(doc, known_channels=None) -> KeyMapping:
@@ -311,25 +419,19 @@ def mapping_from_json(doc, known_channels=None) -> KeyMapping:
         _name(channel, "channel name")
         if known is not None and channel not in known:
             raise UserError(f"The mapping file maps '{channel}', which is not a channel of this model.")
-        if not isinstance(targets, list):
-            raise UserError(f"The mapping file's entry for '{channel}' is not a list of targets.")
-        if len(targets) > MAX_TARGETS_PER_CHANNEL:
-            raise UserError(f"The mapping file gives '{channel}' {len(targets)} targets; the most is {MAX_TARGETS_PER_CHANNEL}.")
-        out = []
-        for entry in targets:
-            if not isinstance(entry, dict) or ("key" in entry) == ("bone" in entry):
-                raise UserError(f"Each target of '{channel}' must be an object with either \"key\" or \"bone\".")
-            gain = _gain(entry.get("gain", 1.0), channel)
-            if "key" in entry:
-                out.append(Target(_name(entry["key"], "shape key name"), gain))
-            else:
-                axis = entry.get("axis")
-                if axis not in BONE_AXES:
-                    raise UserError(f"A bone target of '{channel}' needs \"axis\": one of {', '.join(BONE_AXES)}.")
-                out.append(Target(_name(entry["bone"], "bone name"), gain, bone=True, axis=axis))
-        if len({t.address for t in out}) != len(out):
-            raise UserError(f"The mapping file lists a target of '{channel}' twice.")
-        channels[channel] = tuple(out)
+        channels[channel] = _targets(channel, targets)[1]
+    viseme_set, visemes = "", {}
+    viseme_doc = doc.get("visemes")
+    if viseme_doc is not None:
+        if not isinstance(viseme_doc, dict) or not isinstance(viseme_doc.get("set"), str) \
+                or viseme_doc["set"] not in VISEME_SETS_BY_NAME:
+            raise UserError(f"The mapping file's \"visemes\" needs \"set\": one of {', '.join(VISEME_SETS_BY_NAME)}.")
+        viseme_set = viseme_doc["set"]
+        names = VISEME_SETS_BY_NAME[viseme_set].visemes
+        keys = viseme_doc.get("keys")
+        if not isinstance(keys, dict) or any(v not in names for v in keys):
+            raise UserError(f"The mapping file's viseme keys must name visemes of the {viseme_set} set ({' '.join(names)}).")
+        visemes = dict(_targets(viseme, entries) for viseme, entries in keys.items())
     neck = doc.get("neck_bone")
     name = doc.get("name", "")
     if not isinstance(name, str) or len(name) > 120:
@@ -337,7 +439,8 @@ def mapping_from_json(doc, known_channels=None) -> KeyMapping:
     preset = doc.get("preset", "")
     if not isinstance(preset, str) or (preset and preset not in PRESETS_BY_NAME):
         raise UserError("The mapping file names an unknown preset.")
-    return KeyMapping(channels, _name(neck, "neck bone name") if neck is not None else None, name, preset)
+    return KeyMapping(channels, _name(neck, "neck bone name") if neck is not None else None, name, preset,
+                      viseme_set, visemes)
 
 
 def mapping_from_text(text: str, known_channels=None) -> KeyMapping:
@@ -346,8 +449,9 @@ def mapping_from_text(text: str, known_channels=None) -> KeyMapping:
         raise UserError(f"The mapping is {len(text)} characters long; the most is {MAX_FILE_BYTES}.")
     try:
         doc = json.loads(text)
-    except (json.JSONDecodeError, RecursionError) as error:
-        raise UserError(f"The mapping is not valid JSON ({getattr(error, 'msg', 'nested too deeply')}).") from None
+    except (ValueError, RecursionError) as error:  # ValueError: bad JSON, or a number of 5,000 digits
+        reason = getattr(error, "msg", None) or ("nested too deeply" if isinstance(error, RecursionError) else "a number too long")
+        raise UserError(f"The mapping is not valid JSON ({reason}).") from None
     return mapping_from_json(doc, known_channels)
 
 

@@ -120,3 +120,15 @@ def test_files_are_checked_before_they_are_read(tmp_path):
                                                   "blendshapes": ["jawOpen"], "weights": [[0.1], ["x"]]}))
     with pytest.raises(UserError, match="not numbers"):
         read_take_json(tmp_path / "t.json")
+
+
+def test_hostile_json_takes_get_one_sentence(tmp_path):
+    path = tmp_path / "t.json"
+    for text in ('{"format": "3diface-arkit-take", "version": ' + "9" * 5000 + "}", "[" * 100000, "{",
+                 '{"format": "3diface-arkit-take", "version": 1, "fps": 1e999, "blendshapes": ["jawOpen"]}',
+                 '{"format": "3diface-arkit-take", "version": 1, "fps": 30, "blendshapes": [["jawOpen"]]}',
+                 '{"format": "3diface-arkit-take", "version": 1, "fps": 30, "blendshapes": ["jawOpen"],'
+                 ' "weights": [[0.1]], "head": {"units": "degrees", "values": [[0, 0, 0]]}}'):
+        path.write_text(text)
+        with pytest.raises(UserError):
+            read_take_json(path)

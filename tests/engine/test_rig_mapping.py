@@ -7,7 +7,8 @@ import pytest
 from engine.channels import ARKIT_SPEECH_CHANNELS
 from engine.errors import UserError
 from engine.rigs.conventions import ARKIT_CHANNELS, PRESETS, detect_viseme_set
-from engine.rigs.mapping import (KeyMapping, Target, auto_mapping, load_mapping, mapping_from_text,
+from engine.rigs.mapping import (KeyMapping, Target, auto_mapping, load_mapping, mapping_from_text, meshes_driven,
+                                 rank_face_meshes,
                                  missing_lip_sync, save_mapping)
 from engine.rigs.names import ARKIT_52, apple_name, match_shape_key, model_channel_name, normalized_channel_name
 
@@ -182,3 +183,44 @@ def test_a_huge_or_odd_mapping_file_is_refused_before_it_is_parsed(tmp_path):
         load_mapping(binary)
     with pytest.raises(UserError, match="folder"):
         load_mapping(tmp_path)
+
+
+def test_hostile_values_in_odd_places_still_get_one_sentence():
+    for text in ('{"format": "3diface-key-mapping", "version": 1, "channels": {}, "visemes": {"set": []}}',
+                 '{"format": "3diface-key-mapping", "version": 1, "channels": {}, "visemes": {"set": "vrm", "keys": {"zz": []}}}',
+                 '{"format": "3diface-key-mapping", "version": 1, "channels": {}, "preset": ["x"]}',
+                 '{"format": "3diface-key-mapping", "version": 1, "channels": {}, "neck_bone": 7}',
+                 '{"format": "3diface-key-mapping", "version": ' + "9" * 5000 + ', "channels": {}}'):
+        with pytest.raises(UserError):
+            mapping_from_text(text)
+
+
+# ----- viseme characters and meshes -------------------------------------------------------------
+VISEME_KEYS = ["Basis", *(f"viseme_{v}" for v in "sil PP FF TH DD kk CH SS nn RR aa E I O U".split()), "eyeBlinkLeft"]
+
+
+def test_a_viseme_only_head_binds_its_visemes_and_is_not_warned_about_lip_sync(tmp_path):
+    mapping, report = auto_mapping(SPEECH, VISEME_KEYS)
+    assert report.viseme_set == "oculus" and mapping.lips_by_visemes and missing_lip_sync(mapping) == []
+    assert mapping.targets_of("eyeBlink_L")[0].name == "eyeBlinkLeft"
+    # Generated channels reach the viseme keys: a bilabial pose drives viseme_PP.
+    from engine.phonemes import viseme_target
+    face = np.stack([viseme_target(p, ARKIT_SPEECH_CHANNELS) for p in ("SIL", "M", "AA")])
+    values = mapping.key_values(face, SPEECH)
+    assert values["viseme_PP"][1] > 0.9 and values["viseme_aa"][2] > 0.5 and values["viseme_sil"][0] > 0.9
+    again = load_mapping(save_mapping(mapping, tmp_path / "rpm.json"), known_channels=SPEECH)
+    assert again.viseme_set == "oculus" and again.visemes == mapping.visemes
+    # A head with ARKit lip keys keeps them: its viseme keys are left alone.
+    arkit, report = auto_mapping(SPEECH, ["Basis", *ARKIT_52, *VISEME_KEYS[1:]])
+    assert report.viseme_set == "" and not arkit.visemes
+
+
+def test_the_face_mesh_is_the_one_with_most_mapped_keys_and_every_carrier_is_driven():
+    meshes = {"Body": [], "EyeLeft": ["Basis", "eyeBlinkLeft", "eyeLookInLeft"],
+              "Head": ["Basis", *ARKIT_52], "Teeth": ["Basis", "jawOpen", "mouthClose", "tongueOut"]}
+    ranked = rank_face_meshes(SPEECH, meshes)
+    assert ranked[0][0] == "Head" and ranked[-1] == ("Body", 0)
+    mapping, _ = auto_mapping(SPEECH, meshes["Head"])
+    driven = meshes_driven(mapping, meshes)
+    assert set(driven) == {"Head", "Teeth", "EyeLeft"} and driven["Teeth"] == ["jawOpen", "mouthClose"]
+    assert rank_face_meshes(mapping, meshes)[0][0] == "Head"
