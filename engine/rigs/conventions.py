@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .names import ARKIT_52, NameIndex, apple_name, model_channel_name, pascal_name
+from .names import ARKIT_52, NameIndex, model_channel_name, pascal_name
 
 # The model's spelling of all 52 shapes, in Live Link Face's order.
 ARKIT_CHANNELS: tuple[str, ...] = tuple(model_channel_name(name) for name in ARKIT_52)
@@ -294,4 +294,4 @@ def detect_viseme_set(key_names) -> tuple[VisemeSet, dict[str, str]] | None:
 
 
 __all__ = ["ARKIT_CHANNELS", "PRESETS", "PRESETS_BY_NAME", "Preset", "VisemeSet", "VISEME_SETS",
-           "VISEME_SETS_BY_NAME", "detect_viseme_set", "apple_name"]
+           "VISEME_SETS_BY_NAME", "detect_viseme_set"]

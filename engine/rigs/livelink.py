@@ -43,7 +43,7 @@ import numpy as np
 from ..channels import ChannelLayout
 from ..errors import UserError
 from ..motion import Motion
-from .names import ARKIT_52, apple_name, model_channel_name, pascal_name
+from .names import ARKIT_52, model_channel_name, pascal_name
 
 HEAD_COLUMNS = ("HeadYaw", "HeadPitch", "HeadRoll")
 EYE_COLUMNS = ("LeftEyeYaw", "LeftEyePitch", "LeftEyeRoll", "RightEyeYaw", "RightEyePitch", "RightEyeRoll")
@@ -396,4 +396,4 @@ def take_from_json(doc, name: str = "the take") -> ArkitTake:
 
 __all__ = ["ArkitTake", "CSV_HEADER", "take_from_motion", "write_live_link_csv", "read_live_link_csv",
            "parse_live_link_csv", "write_take_json", "read_take_json", "take_from_json", "take_to_json",
-           "axis_angle_to_ypr", "ypr_to_axis_angle", "timecode", "apple_name"]
+           "axis_angle_to_ypr", "ypr_to_axis_angle", "timecode"]

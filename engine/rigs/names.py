@@ -22,6 +22,10 @@ match wins; within a tier, the first key in the list):
        "A38_Mouth_Smile_Left" all match.
 These are the rules bridge/binding.py applies (it should import them from here: this module is
 their one owner).
+
+Bones: `find_bone` picks the neck (or jaw) bone from an armature's bone names: the first of
+NECK_BONE_NAMES present (exactly, then ignoring case), else the bone containing "neck" (any case)
+closest to the root; `bone_candidates` lists every plausible bone, best first, for a picker.
 """
 from __future__ import annotations
 
@@ -130,3 +134,62 @@ class NameIndex:
 def match_shape_key(channel: str, key_names) -> str | None:
     """The shape key name that `channel` binds to, or None (tiers in the module docstring)."""
     return NameIndex(key_names).match(channel)
+
+
+NECK_BONE_NAMES: tuple[str, ...] = (
+    "neck",  # FLAME add-on, 3DiFACE demo head, Rigify control rig
+    "Neck",  # Unreal / generic, Ready Player Me
+    "neck_01",  # Unreal Mannequin
+    "Neck1",
+    "neck_1",
+    "CC_Base_NeckTwist01",  # Character Creator / iClone
+    "mixamorig:Neck",  # Mixamo
+    "Bip01 Neck",  # 3ds Max Biped
+    "Bip001 Neck",
+    "J_Bip_C_Neck",  # VRoid
+    "Neck_M",  # Advanced Skeleton
+    "c_neck.x",  # Auto-Rig Pro
+    "DEF-neck",
+    "ORG-neck",
+)
+
+JAW_BONE_NAMES: tuple[str, ...] = (
+    "jaw",  # FLAME add-on, 3DiFACE FLAME heads, Rigify
+    "Jaw",
+    "jaw_01",
+    "CC_Base_JawRoot",  # Character Creator / iClone
+    "mixamorig:Jaw",
+    "DEF-jaw",
+    "ORG-jaw",
+)
+
+
+def bone_candidates(bone_names, depths, known_names: tuple[str, ...], word: str) -> list[str]:
+    """Every bone that may be the one wanted, best first: the known names in their order (exact,
+    then ignoring case), then bones containing `word` (any case) by closeness to the root.
+
+    depths[i] is the number of ancestors of bone_names[i].
+    """
+    names = list(bone_names)
+    out: list[str] = []
+    present = set(names)
+    folded = {}
+    for name in names:
+        folded.setdefault(name.casefold(), name)
+    for candidate in known_names:
+        if candidate in present and candidate not in out:
+            out.append(candidate)
+    for candidate in known_names:
+        hit = folded.get(candidate.casefold())
+        if hit is not None and hit not in out:
+            out.append(hit)
+    containing = sorted((depth, i) for i, (name, depth) in enumerate(zip(names, depths))
+                        if word in name.casefold() and name not in out)
+    out.extend(names[i] for _, i in containing)
+    return out
+
+
+def find_bone(bone_names, depths, known_names: tuple[str, ...], word: str) -> str | None:
+    """The best of `bone_candidates`, or None."""
+    found = bone_candidates(bone_names, depths, known_names, word)
+    return found[0] if found else None

@@ -224,3 +224,14 @@ def test_the_face_mesh_is_the_one_with_most_mapped_keys_and_every_carrier_is_dri
     driven = meshes_driven(mapping, meshes)
     assert set(driven) == {"Head", "Teeth", "EyeLeft"} and driven["Teeth"] == ["jawOpen", "mouthClose"]
     assert rank_face_meshes(mapping, meshes)[0][0] == "Head"
+
+
+def test_neck_bones_are_found_by_known_names_then_by_word_nearest_the_root():
+    from engine.rigs.names import JAW_BONE_NAMES, NECK_BONE_NAMES, bone_candidates, find_bone
+
+    mixamo = ["mixamorig:Hips", "mixamorig:Spine", "mixamorig:Neck", "mixamorig:Head"]
+    assert find_bone(mixamo, [0, 1, 2, 3], NECK_BONE_NAMES, "neck") == "mixamorig:Neck"
+    custom = ["root", "spine", "NeckLower", "NeckUpper", "head_end"]
+    assert bone_candidates(custom, [0, 1, 2, 3, 4], NECK_BONE_NAMES, "neck") == ["NeckLower", "NeckUpper"]
+    assert find_bone(["root", "Head"], [0, 1], NECK_BONE_NAMES, "neck") is None
+    assert find_bone(["root", "JAW"], [0, 1], JAW_BONE_NAMES, "jaw") == "JAW"
