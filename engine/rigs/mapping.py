@@ -323,12 +323,14 @@ def missing_lip_sync(mapping: KeyMapping, channels=LIP_SYNC_CHANNELS) -> list[st
 
 
 # ----- the character's meshes ------------------------------------------------------------------
-def rank_face_meshes(mapping_or_channels, mesh_keys: dict[str, list[str]]) -> list[tuple[str, int]]:
+def rank_face_meshes(mapping_or_channels, mesh_keys: dict[str, list[str]],
+                     sizes: dict[str, int] | None = None) -> list[tuple[str, int]]:
     """(mesh, number of mapped targets it has), best first: the face mesh to bind is the first.
 
     mapping_or_channels: a KeyMapping (counts its shape-key targets found on each mesh) or model
-    channel names (counts the channels auto_mapping maps on each mesh alone). Ties keep the order
-    of `mesh_keys`, so pass the meshes in a stable order (e.g. by name).
+    channel names (counts the channels auto_mapping maps on each mesh alone). Ties (a Ready
+    Player Me avatar repeats all its keys on head, teeth and both eyes) go to the larger mesh by
+    `sizes` (vertex counts), then keep the order of `mesh_keys`.
     """
     scores = []
     for mesh, keys in mesh_keys.items():
@@ -340,7 +342,8 @@ def rank_face_meshes(mapping_or_channels, mesh_keys: dict[str, list[str]]) -> li
         else:
             mapping, _ = auto_mapping(mapping_or_channels, keys)
             scores.append((mesh, len(mapping.mapped(mapping_or_channels)) + len(mapping.visemes)))
-    return sorted(scores, key=lambda item: -item[1])
+    sizes = sizes or {}
+    return sorted(scores, key=lambda item: (-item[1], -sizes.get(item[0], 0)))
 
 
 def meshes_driven(mapping: KeyMapping, mesh_keys: dict[str, list[str]]) -> dict[str, list[str]]:

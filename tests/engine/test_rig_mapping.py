@@ -235,3 +235,13 @@ def test_neck_bones_are_found_by_known_names_then_by_word_nearest_the_root():
     assert bone_candidates(custom, [0, 1, 2, 3, 4], NECK_BONE_NAMES, "neck") == ["NeckLower", "NeckUpper"]
     assert find_bone(["root", "Head"], [0, 1], NECK_BONE_NAMES, "neck") is None
     assert find_bone(["root", "JAW"], [0, 1], JAW_BONE_NAMES, "jaw") == "JAW"
+
+
+def test_a_ready_player_me_avatar_binds_its_head_not_an_eye():
+    # Every mesh repeats all 52 keys: the head wins by its size, whatever the names' order.
+    keys = ["Basis", *ARKIT_52]
+    meshes = {"EyeLeft": keys, "EyeRight": keys, "Wolf3D_Head": keys, "Wolf3D_Teeth": keys}
+    sizes = {"EyeLeft": 300, "EyeRight": 300, "Wolf3D_Head": 4000, "Wolf3D_Teeth": 800}
+    assert rank_face_meshes(SPEECH, meshes, sizes)[0][0] == "Wolf3D_Head"
+    mapping, _ = auto_mapping(SPEECH, keys)
+    assert set(meshes_driven(mapping, meshes)) == set(meshes)
