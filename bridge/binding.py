@@ -37,7 +37,6 @@ invalidate them).
 """
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 
 import bpy
@@ -45,73 +44,8 @@ import bpy
 from ..engine.channels import ChannelLayout
 from ..engine.errors import UserError
 from ..engine.flame_layout import JAW_CHANNELS, MAX_EXPRESSIONS, expression_name, flame_layout, jaw_columns
+from ..engine.rigs.names import JAW_BONE_NAMES, NECK_BONE_NAMES, find_bone, match_shape_key
 from .flame_rig import undriven_pose_keys
-
-NECK_BONE_NAMES: tuple[str, ...] = (
-    "neck",  # FLAME add-on, 3DiFACE demo head, Rigify control rig
-    "Neck",  # Unreal / generic
-    "neck_01",  # Unreal Mannequin
-    "Neck1",
-    "neck_1",
-    "CC_Base_NeckTwist01",  # Character Creator / iClone
-    "mixamorig:Neck",  # Mixamo
-    "Bip01 Neck",  # 3ds Max Biped
-    "Bip001 Neck",
-    "J_Bip_C_Neck",  # VRoid
-    "Neck_M",  # Advanced Skeleton
-    "c_neck.x",  # Auto-Rig Pro
-    "DEF-neck",
-    "ORG-neck",
-)
-
-JAW_BONE_NAMES: tuple[str, ...] = (
-    "jaw",  # FLAME add-on, 3DiFACE FLAME heads, Rigify
-    "Jaw",
-    "jaw_01",
-    "CC_Base_JawRoot",  # Character Creator / iClone
-    "mixamorig:Jaw",
-    "DEF-jaw",
-    "ORG-jaw",
-)
-
-# A lower-case "left"/"right" or a bare letter counts only after a separator or a camel-case
-# boundary, so words that merely end in "left" or "r" ("chinCleft", "mouthRollUpper") keep theirs.
-_SIDE_SUFFIX = re.compile(
-    r"(?:[_.\- ](?P<word>Left|Right|LEFT|RIGHT|left|right)"
-    r"|(?<=[a-z0-9])(?P<camel_word>Left|Right)"
-    r"|[_.\- ](?P<letter>[LRlr])"
-    r"|(?<=[a-z0-9])(?P<camel_letter>[LR]))$"
-)
-_NAMESPACE_PREFIX = re.compile(r"^.*[.:|]")
-_NUMBERED_PREFIX = re.compile(r"^[A-Za-z]\d+_")
-_SEPARATORS = re.compile(r"[_\-. ]")
-
-
-def normalized_channel_name(name: str) -> str:
-    """The tier-3 comparison form of a channel or shape-key name, e.g. 'mouthsmile|l'."""
-    side = ""
-    match = _SIDE_SUFFIX.search(name)
-    if match and match.start() > 0:
-        side = next(group for group in match.groups() if group)[0].lower()
-        name = name[: match.start()]
-    name = _NUMBERED_PREFIX.sub("", _NAMESPACE_PREFIX.sub("", name))
-    return _SEPARATORS.sub("", name).lower() + ("|" + side if side else "")
-
-
-def match_shape_key(channel: str, key_names: list[str]) -> str | None:
-    """The shape key name that `channel` binds to, or None (tiers in the module docstring)."""
-    if channel in key_names:
-        return channel
-    folded = channel.casefold()
-    for name in key_names:
-        if name.casefold() == folded:
-            return name
-    wanted = normalized_channel_name(channel)
-    for name in key_names:
-        if normalized_channel_name(name) == wanted:
-            return name
-    return None
-
 
 def find_armature(mesh_obj: bpy.types.Object) -> bpy.types.Object | None:
     """The armature deforming `mesh_obj`: its Armature modifier's object, else an armature parent."""
@@ -125,18 +59,7 @@ def find_armature(mesh_obj: bpy.types.Object) -> bpy.types.Object | None:
 def _find_bone(armature_obj: bpy.types.Object, known_names: tuple[str, ...], word: str) -> str | None:
     """A known name (exactly, then ignoring case), else the bone containing `word` nearest the root."""
     bones = armature_obj.data.bones
-    names = [bone.name for bone in bones]
-    for candidate in known_names:
-        if candidate in names:
-            return candidate
-    folded = {name.casefold(): name for name in names}
-    for candidate in known_names:
-        if candidate.casefold() in folded:
-            return folded[candidate.casefold()]
-    matches = [bone for bone in bones if word in bone.name.casefold()]
-    if not matches:
-        return None
-    return min(matches, key=lambda bone: len(bone.parent_recursive)).name
+    return find_bone([bone.name for bone in bones], [len(bone.parent_recursive) for bone in bones], known_names, word)
 
 
 def find_neck_bone(armature_obj: bpy.types.Object) -> str | None:

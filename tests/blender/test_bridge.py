@@ -18,7 +18,8 @@ pytestmark = pytest.mark.blender
 from in_process import REPO_ROOT  # noqa: E402  (the repository root as the package `threediface`)
 
 from threediface.bridge import audio_strip, fcurve_io, rotations  # noqa: E402
-from threediface.bridge.binding import bind_character, normalized_channel_name  # noqa: E402
+from threediface.bridge.binding import bind_character  # noqa: E402
+from threediface.engine.rigs.names import normalized_channel_name  # noqa: E402
 from threediface.bridge.read import read_constraints, read_motion  # noqa: E402
 from threediface.bridge.takes import (  # noqa: E402
     activate_take,
