@@ -58,12 +58,13 @@ class THREEDIFACE_AddonPreferences(bpy.types.AddonPreferences):
 
     wheel_dir: bpy.props.StringProperty(
         name="Local Wheel Folder",
-        description="Install from this folder of wheel files instead of downloading (works offline)",
+        description="Install from this folder of wheel files instead of downloading (works offline); "
+                    "anything else in it, source archives included, is skipped and never built",
         subtype='DIR_PATH',
     )
     index_url: bpy.props.StringProperty(
         name="Package Index",
-        description="Download from this package index instead of pip's default "
+        description="Download from this https package index instead of PyPI when online access is allowed "
                     "(for example a CPU-only PyTorch index, which is much smaller)",
     )
 

@@ -23,8 +23,9 @@ class THREEDIFACE_OT_install_dependencies(bpy.types.Operator):
 
     packages: bpy.props.StringProperty(
         name="Packages",
-        description="Requirements to install instead of the pinned set, separated by spaces "
-                    "(for example transformers for the wav2vec2 audio encoder)",
+        description="Requirements to install instead of the pinned set, separated by spaces: names "
+                    "with optional extras and versions, such as transformers (for the wav2vec2 audio "
+                    "encoder) or soxr>=0.5; options, paths and links are refused",
         options={'SKIP_SAVE'},
     )
 
@@ -39,11 +40,11 @@ class THREEDIFACE_OT_install_dependencies(bpy.types.Operator):
     def _finish(self, context, run: dependencies.PipInstall) -> set[str]:
         _redraw_everywhere(context)
         try:
-            dependencies.finish_install(run)
+            message = dependencies.finish_install(run)
         except UserError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
-        self.report({'INFO'}, "3DiFACE dependencies installed into " + dependencies.user_site_packages())
+        self.report({'INFO'}, message)
         return {'FINISHED'}
 
     def execute(self, context):

@@ -186,7 +186,7 @@ def test_dependency_installer_works_offline_from_a_wheel_folder(tmp_path):
     assert any("Installing dependencies" in text for text in outcome["drawn_while_running"])
     assert outcome["cancelled"] == [True, True]
     command = outcome["command"]
-    assert command[:4] == [outcome["python"], "-m", "pip", "install"]
+    assert command[:5] == [outcome["python"], "-I", "-m", "pip", "install"]
     assert command[command.index("--target") + 1] == "/t"
     assert command[command.index("--index-url") + 1] == "https://index.example/simple"
     assert "--no-index" not in command and command[-1] == "x==1"

@@ -197,7 +197,7 @@ except addon.engine.errors.UserError as error:
     refused = str(error)
 phase[0] = "installer, online access on"
 bpy.context.preferences.system.use_online_access = True
-run = addon.dependencies.start_install(["threediface-probe==1.0"], index_url="http://127.0.0.1:9/simple")
+run = addon.dependencies.start_install(["threediface-probe==1.0"], index_url="https://127.0.0.1:9/simple")
 addon.dependencies.cancel_install(run)
 changed = sorted(path for path, stamp in files_after.items() if files_before.get(path) != stamp)
 emit({"events": events, "changed": changed, "user_folder": user_folder, "batch": batch_status, "refused": refused,
