@@ -189,12 +189,16 @@ def validated_index_url(url: str) -> str:
 
 
 def pip_environment(environ: dict[str, str] | None = None) -> dict[str, str]:
-    """The environment pip runs in: the caller's, less every variable pip or Python would obey."""
+    """The environment pip runs in: the caller's, less every variable pip or Python would obey,
+    with a PATH of Python's own folder only."""
     environ = os.environ if environ is None else environ
     kept = {name: value for name, value in environ.items()
-            if not name.upper().startswith(("PIP_", "PYTHON"))}
+            if not name.upper().startswith(("PIP_", "PYTHON")) and name.upper() != "PATH"}
     # --isolated still reads the machine-wide pip.conf files; os.devnull here makes pip read none.
     kept["PIP_CONFIG_FILE"] = os.devnull
+    # Installing wheels needs no other program, and pip would run any `rustc` on the PATH (for its
+    # user agent), which may write to the user's home folder.
+    kept["PATH"] = os.path.dirname(sys.executable)
     return kept
 
 

@@ -110,14 +110,14 @@ def test_the_command_builder_checks_what_it_is_given(requirements, index_url):
         dependencies.pip_install_command(requirements, "/t", index_url=index_url)
 
 
-def test_pip_runs_without_the_callers_pip_and_python_variables():
-    caller = {"PATH": "/usr/bin", "HOME": "/home/a", "HTTPS_PROXY": "http://proxy:3128", "TMPDIR": "/tmp/a",
-              "PIP_TARGET": "/elsewhere", "PIP_FIND_LINKS": "http://evil/", "pip_index_url": "http://evil/",
+def test_pip_runs_without_the_callers_pip_and_python_variables_and_programs():
+    caller = {"PATH": "/usr/bin", "Path": "/evil", "HOME": "/home/a", "HTTPS_PROXY": "http://proxy:3128",
+              "TMPDIR": "/tmp/a", "PIP_TARGET": "/elsewhere", "PIP_FIND_LINKS": "http://evil/", "pip_index_url": "http://evil/",
               "PIP_CONFIG_FILE": "/home/a/evil.conf", "PYTHONPATH": "/evil", "PYTHONSTARTUP": "/evil.py",
               "PYTHONHOME": "/evil", "PythonUserBase": "/evil"}
     environment = dependencies.pip_environment(caller)
-    assert environment == {"PATH": "/usr/bin", "HOME": "/home/a", "HTTPS_PROXY": "http://proxy:3128",
-                           "TMPDIR": "/tmp/a", "PIP_CONFIG_FILE": os.devnull}
+    assert environment == {"HOME": "/home/a", "HTTPS_PROXY": "http://proxy:3128", "TMPDIR": "/tmp/a",
+                           "PIP_CONFIG_FILE": os.devnull, "PATH": os.path.dirname(sys.executable)}
 
 
 def test_files_of_the_wheel_folder_that_are_not_wheels_are_listed(tmp_path):
