@@ -205,7 +205,7 @@ def pip_environment(environ: dict[str, str] | None = None) -> dict[str, str]:
 def pip_install_command(requirements: list[str], target: str, *, wheel_dir: str = "",
                         index_url: str = "", constraints_file: str = "") -> list[str]:
     """pip run by Blender's own Python, writing only into `target`, from the local wheel folder when
-    one is given (nothing fetched) and otherwise from `index_url` (pip's default index when empty)."""
+    one is given (nothing fetched) and otherwise from `index_url` (PyPI when empty)."""
     if wheel_dir:
         source = ["--no-index", "--find-links", wheel_dir]
     else:
@@ -219,7 +219,8 @@ def pip_install_command(requirements: list[str], target: str, *, wheel_dir: str 
 def files_pip_skips(wheel_dir: str) -> list[str]:
     """The files in the wheel folder that are not wheels (source archives among them): pip, binary
     only, never installs or builds them, and the user is told which they were."""
-    return sorted(entry.name for entry in os.scandir(wheel_dir)
+    # A name with a line break or other unprintable character is shown quoted, on one line.
+    return sorted(entry.name if entry.name.isprintable() else repr(entry.name) for entry in os.scandir(wheel_dir)
                   if entry.is_file() and not entry.name.endswith(".whl"))
 
 
@@ -246,7 +247,7 @@ def _write_blender_constraints(folder: str) -> str:
 class PipInstall:
     """One pip run in a child process. poll() never blocks, so a modal operator keeps the UI alive."""
 
-    def __init__(self, command: list[str], log_path: str, skipped: list[str] = ()):
+    def __init__(self, command: list[str], log_path: str, skipped: tuple[str, ...] = ()):
         self.command = command
         self.log_path = log_path
         self.skipped = list(skipped)  # files of the wheel folder pip will not touch (not wheels)
@@ -304,7 +305,7 @@ def _package_source(wheel_dir: str, index_url: str) -> tuple[str, str]:
     fetched; the index only with Blender's online access allowed."""
     if wheel_dir:
         if not os.path.isdir(wheel_dir):
-            raise UserError(f"The Local Wheel Folder {wheel_dir} does not exist.")
+            raise UserError(f"The Local Wheel Folder {wheel_dir} is not an existing folder.")
         return os.path.abspath(wheel_dir), ""  # absolute: pip runs in another folder
     if not bpy.app.online_access:
         raise UserError("Online access is off in Blender (Preferences > System > Network): "
@@ -330,7 +331,7 @@ def start_install(requirements: list[str] | None = None, *, wheel_dir: str = "",
     command = pip_install_command(
         requirements, user_site_packages(), wheel_dir=wheel_dir, index_url=index_url,
         constraints_file=_write_blender_constraints(data_folder))
-    skipped = files_pip_skips(wheel_dir) if wheel_dir else []
+    skipped = tuple(files_pip_skips(wheel_dir)) if wheel_dir else ()
     _running_install = PipInstall(command, os.path.join(data_folder, "pip-install.log"), skipped)
     return _running_install
 

@@ -121,13 +121,16 @@ def test_pip_runs_without_the_callers_pip_and_python_variables_and_programs():
 
 
 def test_files_of_the_wheel_folder_that_are_not_wheels_are_listed(tmp_path):
-    for name in ("soxr-0.5.0-py3-none-any.whl", "evil-1.0.tar.gz", "evil-2.0.zip", "README.txt", "odd.WHL"):
+    for name in ("soxr-0.5.0-py3-none-any.whl", "evil-1.0.tar.gz", "evil-2.0.zip", "README.txt", "odd.WHL",
+                 "two\nlines.tar.gz"):
         (tmp_path / name).write_bytes(b"x")
     (tmp_path / "sub.whl").mkdir()  # a folder pip does not look into
     skipped = dependencies.files_pip_skips(str(tmp_path))
-    assert skipped == ["README.txt", "evil-1.0.tar.gz", "evil-2.0.zip", "odd.WHL"]
-    clause = dependencies.skipped_files_clause(skipped[1:3])
+    assert skipped == ["'two\\nlines.tar.gz'", "README.txt", "evil-1.0.tar.gz", "evil-2.0.zip", "odd.WHL"]
+    clause = dependencies.skipped_files_clause(skipped[2:4])
     assert clause == "the Local Wheel Folder's evil-1.0.tar.gz and evil-2.0.zip are not wheels, skipped and never built"
     many = dependencies.skipped_files_clause([f"f{i}.tar.gz" for i in range(8)])
     assert many.endswith("f3.tar.gz, f4.tar.gz and 3 more are not wheels, skipped and never built")
+    single = dependencies.skipped_files_clause(["evil-1.0.tar.gz"])
+    assert single == "the Local Wheel Folder's evil-1.0.tar.gz is not a wheel, skipped and never built"
     assert dependencies.skipped_files_clause([]) == ""

@@ -253,7 +253,8 @@ def test_offline_without_a_local_wheel_folder_fetches_nothing(attacks):
 
 
 def test_a_missing_local_wheel_folder_is_refused(attacks):
-    _refused(attacks, "missing_folder", "The Local Wheel Folder ")
+    message = _refused(attacks, "missing_folder", "The Local Wheel Folder ")
+    assert message.endswith("no-such-folder is not an existing folder."), message
 
 
 def test_a_plain_http_package_index_is_refused_with_online_access_on(attacks):
