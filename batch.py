@@ -31,6 +31,7 @@ import bpy
 from . import transcript_workflow, workflow
 from .bridge.takes import take_metadata
 from .engine.errors import UserError
+from .engine.safe_paths import check_writable_folder
 from .generation import engine_imports
 
 
@@ -133,11 +134,7 @@ def _output_path(path: str) -> str:
     out = os.path.abspath(path)
     if os.path.isdir(out):
         raise UserError(f"--out '{path}' is a folder: name the .blend file to write.")
-    existing = os.path.dirname(out)
-    while not os.path.exists(existing):
-        existing = os.path.dirname(existing)
-    if not os.path.isdir(existing) or not os.access(existing, os.W_OK):
-        raise UserError(f"--out '{path}' cannot be written: '{existing}' is not a writable folder.")
+    check_writable_folder(os.path.dirname(out), "folder of --out")
     return out
 
 

@@ -3,7 +3,9 @@
 - "default": the model shipped with the extension in assets/models/default.
 - Installed models: every folder with a card.json under the extension's user folder
   bpy.utils.extension_path_user(__package__, path="models") (it survives extension upgrades);
-  the folder name is the model's id.
+  the folder name is the model's id. A relative id never names anything outside that folder
+  (engine.safe_paths.resolve_inside), whether it comes from an operator or a saved .blend;
+  hidden names (a deleted model's trash folder among them) are not models.
 - Any other folder with a card.json, named by its absolute path (scripts and the batch command).
 
 Listing reads the card JSON only, so drawing the Model panel never imports torch. Loading goes
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,11 +25,14 @@ import bpy
 from . import preferences
 from .engine.channels import ChannelLayout
 from .engine.errors import UserError
+from .engine.safe_paths import regular_file, resolve_inside
 
 DEFAULT_MODEL_ID = "default"
 DEFAULT_MODEL_FOLDER = Path(__file__).resolve().parent / "assets" / "models" / "default"
 CARD_NAME = "card.json"  # engine.checkpoint.CARD_NAME, repeated here so listing stays torch-free
 WEIGHTS_NAME = "weights.safetensors"
+MAX_CARD_BYTES = 16 * 2**20  # a card holds a few kB of names and statistics
+TRASH_PREFIX = ".trash-"  # a deleted model's folder until its files are gone (hidden: never listed)
 
 
 @dataclass(frozen=True)
@@ -42,10 +48,57 @@ def user_models_folder() -> Path:
     return Path(bpy.utils.extension_path_user(__package__, path="models", create=True))
 
 
+def user_model_path(model_id: str) -> Path:
+    """The real folder a relative model id names inside the user models folder; UserError when
+    the id (through '..' or a link) leaves it, or names a hidden folder."""
+    root = user_models_folder()
+    folder = resolve_inside(root, model_id, "model")
+    if folder.relative_to(os.path.realpath(root)).parts[0].startswith("."):
+        raise UserError(f"The model '{model_id}' is not installed.")
+    return folder
+
+
+def is_user_model(model: InstalledModel) -> bool:
+    """True for a model directly in the user models folder (the ones Rename and Delete act on)."""
+    return model.folder.parent == Path(os.path.realpath(user_models_folder()))
+
+
+def remove_trash(only: Path | None = None) -> bool:
+    """Remove deleted models' trash folders (or just `only`); True when nothing of them is left."""
+    root = user_models_folder()
+    trash = [only] if only is not None else [entry for entry in root.iterdir() if entry.name.startswith(TRASH_PREFIX)]
+    for folder in trash:
+        shutil.rmtree(folder, ignore_errors=True)  # what cannot go now goes on a later listing
+    return not any(os.path.lexists(folder) for folder in trash)
+
+
+def _user_candidates() -> list[tuple[str, Path]]:
+    """(id, real folder) of every visible entry of the user models folder that stays inside it."""
+    found = []
+    for entry in sorted(user_models_folder().iterdir()):
+        if entry.name.startswith("."):
+            continue
+        try:
+            found.append((entry.name, user_model_path(entry.name)))
+        except UserError:  # a link out of the models folder is not a model
+            continue
+    return found
+
+
+def read_card(folder: Path) -> object:
+    """The parsed card.json of `folder`; UserError unless it is a plain JSON file inside the folder
+    (not a FIFO that would block, not a link to a file elsewhere, not huge)."""
+    path = regular_file(resolve_inside(folder, CARD_NAME, "model card"), "model card", MAX_CARD_BYTES)
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        raise UserError(f"The model card {path} is damaged and cannot be read.") from None
+
+
 def _read_listing_card(folder: Path) -> dict | None:
     try:
-        card = json.loads((folder / CARD_NAME).read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        card = read_card(folder)
+    except UserError:
         return None
     return card if isinstance(card, dict) and isinstance(card.get("layout"), dict) else None
 
@@ -66,9 +119,8 @@ def _describe(model_id: str, folder: Path, card: dict) -> InstalledModel | None:
 def installed_models() -> list[InstalledModel]:
     """The default model (when shipped) and every installed user model, default first."""
     found = []
-    candidates = [(DEFAULT_MODEL_ID, DEFAULT_MODEL_FOLDER)]
-    user_folder = user_models_folder()
-    candidates += [(entry.name, entry) for entry in sorted(user_folder.iterdir()) if entry.is_dir()]
+    remove_trash()
+    candidates = [(DEFAULT_MODEL_ID, DEFAULT_MODEL_FOLDER)] + _user_candidates()
     for model_id, folder in candidates:
         card = _read_listing_card(folder)
         described = card and _describe(model_id, folder, card)
@@ -88,7 +140,7 @@ def find_model(model_id: str) -> InstalledModel:
     elif os.path.isabs(model_id):
         folder = Path(model_id)
     else:
-        folder = user_models_folder() / model_id
+        folder = user_model_path(model_id)
     card = _read_listing_card(folder)
     if card is None:
         raise UserError(f"The model '{model_id}' is not installed: {folder} has no readable {CARD_NAME}.")

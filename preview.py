@@ -4,6 +4,10 @@ render_preview() renders from a linked copy of the scene (same objects, own rend
 camera) that it removes afterwards, so the scene itself is left as it was. The frames shown are
 the character's active take, else the scene's frame range. The video carries the scene's sound
 strips (with a plain audio file as the source, a strip is added to the copy only).
+
+The output folder is checked and made before anything renders (one sentence when it cannot
+be), and both files are rendered into a hidden work folder inside it and moved into place only
+when both are done, so a failed render leaves no half-written file (and no folder it made).
 """
 from __future__ import annotations
 
@@ -19,6 +23,7 @@ import numpy as np
 from . import workflow
 from .bridge import audio_strip
 from .engine.errors import UserError
+from .engine.safe_paths import check_writable_folder
 
 CONTACT_SHEET_NAME = "contact_sheet.png"
 VIDEO_NAME = "preview.mp4"
@@ -85,13 +90,21 @@ def _setup_render(scene: bpy.types.Scene, size: int) -> None:
     scene.view_settings.view_transform = 'Standard'
 
 
+def _render(scene: bpy.types.Scene, **options) -> None:
+    try:
+        bpy.ops.render.render(scene=scene.name, **options)
+    except RuntimeError as error:  # an encoder or a file Blender cannot write
+        detail = str(error).removeprefix("Error: ").strip().split("\n")[0].rstrip(".")
+        raise UserError(f"Rendering the preview failed ({detail}).") from None
+
+
 def _contact_sheet(scene: bpy.types.Scene, frames: list[int], columns: int, path: Path, work: Path) -> None:
     tiles = []
     _set_output(scene.render.image_settings, 'IMAGE', 'PNG')
     for index, frame in enumerate(frames):
         scene.frame_set(frame)
         scene.render.filepath = str(work / f"frame_{index:03d}.png")
-        bpy.ops.render.render(write_still=True, scene=scene.name)
+        _render(scene, write_still=True)
         image = bpy.data.images.load(scene.render.filepath)
         pixels = np.empty(image.size[0] * image.size[1] * 4, np.float32)
         image.pixels.foreach_get(pixels)
@@ -121,8 +134,49 @@ def _video(scene: bpy.types.Scene, first: int, last: int, path: Path, work: Path
     ffmpeg.constant_rate_factor = 'MEDIUM'
     scene.frame_start, scene.frame_end = first, last
     scene.render.filepath = str(work / "video")
-    bpy.ops.render.render(animation=True, scene=scene.name)
+    _render(scene, animation=True)
     os.replace(scene.render.frame_path(frame=first), path)
+
+
+def _make_out_dir(out_dir: str | os.PathLike) -> tuple[Path, Path, list[Path]]:
+    """The output folder, made now, a hidden work folder in it, and the folders this made (to
+    remove them again if the render fails)."""
+    folder = check_writable_folder(out_dir, "output folder")
+    for name in (CONTACT_SHEET_NAME, VIDEO_NAME):
+        target = folder / name
+        if os.path.lexists(target) and not target.is_file():  # a folder, a FIFO, a link to nothing
+            raise UserError(f"'{target}' is in the way of the preview: it is not a file that can be replaced.")
+    made = [part for part in (folder, *folder.parents) if not os.path.lexists(part)]
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        work = Path(tempfile.mkdtemp(prefix=".threediface-preview-", dir=folder))
+    except OSError as error:
+        _remove_folders(made)
+        raise UserError(f"The output folder '{folder}' could not be made ({error.strerror or error}).") from None
+    return folder, work, made
+
+
+def _remove_folders(made: list[Path]) -> None:
+    for folder in made:  # deepest first; a folder something else wrote into stays
+        try:
+            folder.rmdir()
+        except OSError:
+            pass
+
+
+def _publish(work: Path, out_dir: Path) -> tuple[Path, Path]:
+    """Move the finished files from the work folder into the output folder (same file system)."""
+    targets = out_dir / CONTACT_SHEET_NAME, out_dir / VIDEO_NAME
+    moved = []
+    try:
+        for target in targets:
+            os.replace(work / target.name, target)
+            moved.append(target)
+    except OSError as error:
+        for target in moved:  # both files or neither
+            target.unlink(missing_ok=True)
+        raise UserError(f"The preview could not be written to '{out_dir}' ({error.strerror or error}).") from None
+    return targets
 
 
 def render_preview(scene: bpy.types.Scene, out_dir: str | os.PathLike, *, frames: int = 12, size: int = 320,
@@ -131,26 +185,30 @@ def render_preview(scene: bpy.types.Scene, out_dir: str | os.PathLike, *, frames
     if frames < 1 or columns < 1 or size < 16:
         raise UserError("The preview needs at least 1 frame, 1 column and 16 pixels.")
     mesh = workflow.character_object(scene)
+    if mesh.data.shape_keys is None:
+        raise UserError(f"'{mesh.name}' has no shape keys, so there is no face to preview.")
     first, last = _preview_frames(scene, mesh)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     settings = workflow.settings_of(scene)
     file_audio = workflow.audio_placement(scene) if settings.audio_source == 'FILE' and settings.audio_file else None
+    out_dir, work, made = _make_out_dir(out_dir)
     copy = scene.copy()  # a linked copy: the same objects and strips, its own settings
     camera = None
-    work = Path(tempfile.mkdtemp(prefix="threediface-preview-"))
     try:
         camera = _add_front_camera(copy, mesh)
         _setup_render(copy, size)
         if file_audio is not None:
             audio_strip.add_sound_strip(copy, file_audio.path, round(file_audio.start_frame))
         shown = sorted({int(round(f)) for f in np.linspace(first, last, min(frames, last - first + 1))})
-        sheet_path, video_path = out_dir / CONTACT_SHEET_NAME, out_dir / VIDEO_NAME
         # Rendered with the copy as the context's scene: otherwise Blender evaluates no animation
         # for it and every frame shows the same face.
         with bpy.context.temp_override(scene=copy):
-            _contact_sheet(copy, shown, min(columns, len(shown)), sheet_path, work)
-            _video(copy, first, last, video_path, work)
+            _contact_sheet(copy, shown, min(columns, len(shown)), work / CONTACT_SHEET_NAME, work)
+            _video(copy, first, last, work / VIDEO_NAME, work)
+        written = _publish(work, out_dir)
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)  # before its folder can go
+        _remove_folders(made)
+        raise
     finally:
         bpy.data.scenes.remove(copy)
         if camera is not None:
@@ -158,4 +216,4 @@ def render_preview(scene: bpy.types.Scene, out_dir: str | os.PathLike, *, frames
             bpy.data.objects.remove(camera)
             bpy.data.cameras.remove(camera_data)
         shutil.rmtree(work, ignore_errors=True)
-    return sheet_path, video_path
+    return written

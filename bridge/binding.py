@@ -263,6 +263,18 @@ def _is_editable(id_block) -> bool:
     return id_block.library is None and id_block.is_editable
 
 
+def _check_editable(mesh_obj: bpy.types.Object, key: bpy.types.Key | None) -> None:
+    """UserError when the character's object or shape keys cannot take animation in this file."""
+    if not _is_editable(mesh_obj):
+        raise UserError(f"'{mesh_obj.name}' is linked from a library and cannot be animated here; make it local "
+                        "(Object > Relations > Make Local) first.")
+    if key is not None and not _is_editable(key):
+        # A library override of the object alone leaves its mesh and shape keys linked (or a system override).
+        owner = "is a library override, but its" if mesh_obj.override_library is not None else "uses linked mesh data, so its"
+        raise UserError(f"'{mesh_obj.name}' {owner} shape keys '{key.name}' are library data that cannot be animated "
+                        "here; make its mesh local (Object > Relations > Make Local > Selected Objects and Data) first.")
+
+
 def bind_character(
     mesh_obj: bpy.types.Object,
     layout: ChannelLayout,
@@ -277,8 +289,7 @@ def bind_character(
     if mesh_obj is None or mesh_obj.type != "MESH":
         raise UserError("Select a mesh object with shape keys as the character.")
     key = mesh_obj.data.shape_keys
-    if not _is_editable(mesh_obj) or (key is not None and not _is_editable(key)):
-        raise UserError(f"'{mesh_obj.name}' is linked from a library and cannot be animated here; make it local or add a library override first.")
+    _check_editable(mesh_obj, key)
     if key is None or len(key.key_blocks) < 2:
         raise UserError(f"'{mesh_obj.name}' has no shape keys to animate.")
 

@@ -134,10 +134,18 @@ def activate_take(binding: Binding, action: bpy.types.Action) -> None:
             _switch(binding.armature_obj, action, arm_slot)
 
 
+def check_local(action: bpy.types.Action, verb: str) -> None:
+    """UserError when `action` is linked from another .blend (its name and life belong to that file)."""
+    if action.library is not None:
+        raise UserError(f"The take '{action.name}' is linked from '{action.library.name}' and cannot be {verb} "
+                        f"here; make it local or {verb.removesuffix('d')} it in its own file.")
+
+
 def rename_take(action: bpy.types.Action, new_name: str) -> str:
     """Rename a take; returns the name Blender gave it (it appends .001 on clashes)."""
     if not is_take(action):
         raise UserError(f"'{action.name}' is not a 3DiFACE take, so it is not renamed here.")
+    check_local(action, "renamed")
     action.name = new_name
     return action.name
 
@@ -146,6 +154,7 @@ def delete_take(binding: Binding, action: bpy.types.Action) -> None:
     """Delete a take; if it is active, the actions it replaced are assigned again."""
     if not is_take(action):
         raise UserError(f"'{action.name}' is not a 3DiFACE take, so it is left untouched.")
+    check_local(action, "deleted")
     info = action[TAKE_PROPERTY]
     for id_block, replaced_key in ((binding.key, "replaced_key_action"), (binding.armature_obj, "replaced_armature_action")):
         if id_block is None or action_compat.assigned_action(id_block) != action:

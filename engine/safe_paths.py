@@ -19,17 +19,32 @@ from .errors import UserError
 MAX_NAME_CHARS = 120
 
 
+def check_no_control_characters(text: str, what: str = "name") -> str:
+    """`text` unless it holds a control character (a newline, a NUL, an escape...)."""
+    if any(ord(ch) < 32 or ord(ch) == 127 for ch in text):
+        raise UserError(f"The {what} may not contain control characters.")
+    return text
+
+
 def check_folder_name(name: str, what: str = "name") -> str:
     """`name` as one plain folder or file name: no separators, no '..', no control characters."""
     if not isinstance(name, str) or not name.strip():
         raise UserError(f"The {what} is empty.")
     if len(name) > MAX_NAME_CHARS:
         raise UserError(f"The {what} is {len(name)} characters long; use at most {MAX_NAME_CHARS}.")
+    check_no_control_characters(name, what)  # before the message below quotes the name
     if name in (".", "..") or any(sep in name for sep in ("/", "\\")) or ":" in name:
         raise UserError(f"The {what} '{name}' may not contain '/', '\\', ':' or be '.' or '..'.")
-    if any(ord(ch) < 32 or ord(ch) == 127 for ch in name):
-        raise UserError(f"The {what} may not contain control characters.")
     return name
+
+
+def _path_text(path: str | Path, what: str) -> str:
+    text = os.fspath(path)
+    if not isinstance(text, str) or not text.strip():
+        raise UserError(f"The {what} is empty.")
+    if "\x00" in text:  # the OS would raise ValueError on it
+        raise UserError(f"The {what} contains a NUL character.")
+    return text
 
 
 def resolve_inside(root: str | Path, name: str | Path, what: str = "path") -> Path:
@@ -39,11 +54,7 @@ def resolve_inside(root: str | Path, name: str | Path, what: str = "path") -> Pa
     with every link resolved, must lie inside the real `root` (and not be `root` itself). The
     message never says whether the refused path exists, so it cannot be used to probe the disk.
     """
-    text = os.fspath(name)
-    if not isinstance(text, str) or not text.strip():
-        raise UserError(f"The {what} is empty.")
-    if "\x00" in text:
-        raise UserError(f"The {what} contains a NUL character.")
+    text = _path_text(name, what)
     real_root = Path(os.path.realpath(root))
     try:
         resolved = Path(os.path.realpath(real_root / text))
@@ -52,6 +63,19 @@ def resolve_inside(root: str | Path, name: str | Path, what: str = "path") -> Pa
     if resolved == real_root or real_root not in resolved.parents:
         raise UserError(f"The {what} '{text}' is outside {real_root}.")
     return resolved
+
+
+def check_writable_folder(path: str | Path, what: str) -> Path:
+    """The absolute `path` of a folder to write into, existing or still to be made, refused when it
+    cannot be: empty, a NUL, or its nearest existing part is a file or not writable."""
+    text = _path_text(path, what)
+    folder = os.path.abspath(text)
+    existing = folder
+    while not os.path.lexists(existing):
+        existing = os.path.dirname(existing)
+    if not os.path.isdir(existing) or not os.access(existing, os.W_OK | os.X_OK):
+        raise UserError(f"The {what} '{text}' cannot be written: '{existing}' is not a writable folder.")
+    return Path(folder)
 
 
 def regular_file(path: str | Path, what: str, max_bytes: int | None = None) -> Path:

@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import os
 import re
-import shutil
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +27,7 @@ import numpy as np
 from .. import models_registry, workflow
 from ..bridge.read import face_curves, read_motion, scene_fps
 from ..engine.errors import UserError
+from ..engine.safe_paths import check_folder_name, check_no_control_characters
 from ..stepped_session import SteppedSession
 from .modal_session import FrameRangeMixin, ModalSessionMixin
 
@@ -90,6 +91,7 @@ def make_plan(context: bpy.types.Context, style_name: str = "", params: str = "D
     motion = read_motion(binding, first, last, scene=scene)
     face = resample_frames(motion.face, fps, MODEL_FPS, frames_for_duration(seconds, MODEL_FPS))
     name = style_name.strip() or f"{binding.mesh_obj.name} style"
+    new_model_id(name)  # refused now, not after the training
     return LearnPlan(model, binding.mesh_obj.name, name, (first, last), seconds,
                      workflow.clip_samples(samples, SAMPLE_RATE, placement, first, fps), face, params, steps, missing)
 
@@ -112,11 +114,22 @@ def new_model_folder(name: str) -> Path:
     return candidate
 
 
+def new_model_id(name: str) -> str:
+    """The folder name a model named `name` gets, refused when it could not be a folder's name."""
+    check_no_control_characters(name, "model name")
+    return check_folder_name(_folder_id(name), "model name")
+
+
 def user_model_folder(model_id: str) -> Path:
-    """The folder of an installed user model; the default model and other folders are refused."""
+    """The folder of an installed user model that Rename and Delete may act on: a plain folder
+    (not a link) directly in the user models folder; the default model and other folders are refused."""
     if not model_id or model_id == models_registry.DEFAULT_MODEL_ID or os.path.isabs(model_id):
         raise UserError("Only models in the extension's user folder can be renamed or deleted, not the default model.")
-    folder = models_registry.user_models_folder() / model_id
+    check_folder_name(model_id, "model id")  # no '../', no sub-folders: one entry of the models folder
+    if (models_registry.user_models_folder() / model_id).is_symlink():
+        raise UserError(f"The model '{model_id}' is a link to another folder, so it is not renamed or deleted here; "
+                        "remove the link in your file manager.")
+    folder = models_registry.user_model_path(model_id)
     if not (folder / models_registry.CARD_NAME).is_file():
         raise UserError(f"There is no installed model '{model_id}'.")
     return folder
@@ -128,31 +141,56 @@ def _retarget_scenes(old_id: str, new_id: str) -> None:
             workflow.settings_of(scene).model_id = new_id
 
 
+def _renamed_card(folder: Path, new_name: str) -> str:
+    """The model card of `folder` with its name set to `new_name`, as JSON text."""
+    card = models_registry.read_card(folder)
+    if not isinstance(card, dict):
+        raise UserError(f"The model card in {folder} is not a JSON object, so the model cannot be renamed.")
+    return json.dumps(card | {"name": new_name}, indent=2)
+
+
+def _failure(error: OSError) -> str:
+    return error.strerror or type(error).__name__
+
+
 def rename_user_model(model_id: str, new_name: str) -> str:
-    """Rename an installed model (its folder and its card's name); returns the new model id."""
-    if not new_name.strip():
+    """Rename an installed model (its folder and its card's name); returns the new model id.
+    The new card is written beside the old one first, so a failure leaves the model as it was."""
+    name = new_name.strip()
+    if not name:
         raise UserError("A model needs a name that is not empty.")
     folder = user_model_folder(model_id)
-    target = folder.parent / _folder_id(new_name)
-    if target != folder and target.exists():
+    target = folder.parent / new_model_id(name)
+    if target != folder and os.path.lexists(target):
         raise UserError(f"There is already a model named '{target.name}'.")
-    card_path = folder / models_registry.CARD_NAME
-    card = json.loads(card_path.read_text())
-    card["name"] = new_name.strip()
-    tmp = card_path.with_name(card_path.name + ".tmp")
-    tmp.write_text(json.dumps(card, indent=2))
-    os.replace(tmp, card_path)
-    if target != folder:
-        folder.rename(target)
+    text = _renamed_card(folder, name)
+    pending = folder / f".{models_registry.CARD_NAME}.new"
+    try:
+        pending.write_text(text)
+        if target != folder:
+            folder.rename(target)
+    except OSError as error:
+        pending.unlink(missing_ok=True)
+        raise UserError(f"The model '{model_id}' could not be renamed ({_failure(error)}); it is unchanged.") from None
+    os.replace(target / pending.name, target / models_registry.CARD_NAME)
     models_registry.forget_loaded_models()
     _retarget_scenes(model_id, target.name)
     return target.name
 
 
-def delete_user_model(model_id: str) -> None:
-    shutil.rmtree(user_model_folder(model_id))
+def delete_user_model(model_id: str) -> bool:
+    """Delete an installed model; True when every file went. The folder first becomes a hidden
+    trash folder in one rename, so the model is either still whole or gone from every list (and
+    from every scene); trash that cannot be removed now is removed on a later listing."""
+    folder = user_model_folder(model_id)
+    trash = folder.parent / f"{models_registry.TRASH_PREFIX}{uuid.uuid4().hex}"
+    try:
+        folder.rename(trash)
+    except OSError as error:
+        raise UserError(f"The model '{model_id}' could not be deleted ({_failure(error)}); it is unchanged.") from None
     models_registry.forget_loaded_models()
     _retarget_scenes(model_id, models_registry.DEFAULT_MODEL_ID)
+    return models_registry.remove_trash(trash)
 
 
 # --- the session --------------------------------------------------------------------------------
@@ -282,10 +320,10 @@ class THREEDIFACE_OT_rename_model(bpy.types.Operator):
         self.model_id = _named_or_chosen(context, self.model_id)
         try:
             folder = user_model_folder(self.model_id)
+            self.new_name = self.new_name or models_registry.find_model(folder.name).name
         except UserError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
-        self.new_name = self.new_name or models_registry.find_model(folder.name).name
         return context.window_manager.invoke_props_dialog(self)
 
     def execute(self, context):
@@ -312,11 +350,15 @@ class THREEDIFACE_OT_delete_model(bpy.types.Operator):
     def execute(self, context):
         model_id = _named_or_chosen(context, self.model_id)
         try:
-            delete_user_model(model_id)
+            all_gone = delete_user_model(model_id)
         except UserError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
-        self.report({'INFO'}, f"Deleted the model '{model_id}'")
+        if all_gone:
+            self.report({'INFO'}, f"Deleted the model '{model_id}'")
+        else:
+            self.report({'WARNING'}, f"Deleted the model '{model_id}'; some of its files could not be removed yet "
+                                     "and stay in a hidden folder of your models until a later listing removes them.")
         return {'FINISHED'}
 
 

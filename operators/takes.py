@@ -2,7 +2,7 @@
 import bpy
 
 from .. import workflow
-from ..bridge.takes import delete_take, rename_take
+from ..bridge.takes import check_local, delete_take, rename_take
 from ..engine.errors import UserError
 
 _TAKE_DESCRIPTION = "Name of the take (action); empty: the character's active take"
@@ -85,6 +85,7 @@ class THREEDIFACE_OT_delete_take(bpy.types.Operator):
         try:
             action = _named_or_active_take(context, self.take)
             name = action.name
+            check_local(action, "deleted")  # before the binding: a linked take's character is not in this file
             delete_take(workflow.take_binding(action, context.scene), action)
         except UserError as error:
             self.report({'ERROR'}, str(error))

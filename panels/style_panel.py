@@ -27,7 +27,7 @@ class THREEDIFACE_PT_style(SidebarSection, bpy.types.Panel):
             chosen = models_registry.find_model(model_id)
         except UserError:
             return
-        if chosen.folder.parent == models_registry.user_models_folder():
+        if models_registry.is_user_model(chosen):
             row = column.row(align=True)
             row.label(text=chosen.name, icon='USER')
             row.operator("threediface.rename_model", text="", icon='GREASEPENCIL')
