@@ -130,7 +130,7 @@ def user_model_folder(model_id: str) -> Path:
         raise UserError(f"The model '{model_id}' is a link to another folder, so it is not renamed or deleted here; "
                         "remove the link in your file manager.")
     folder = models_registry.user_model_path(model_id)
-    if not (folder / models_registry.CARD_NAME).is_file():
+    if not os.path.lexists(folder / models_registry.CARD_NAME):  # a damaged card may still be deleted
         raise UserError(f"There is no installed model '{model_id}'.")
     return folder
 
