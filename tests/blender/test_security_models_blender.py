@@ -330,3 +330,88 @@ def test_deleting_a_damaged_model_removes_only_its_folder_and_renaming_only_move
     assert status == ["FINISHED"], message
     moved = {change.split("/models/")[1].split("/")[0] for change in file_changes}
     assert moved == {"spare", "Spare Two"}, file_changes
+
+
+# --- The preview command: an output folder it cannot use is one `error:` line, nothing half-written.
+
+_PREVIEW = _FILES + r"""
+BLEND = TREE + "/scene.blend"
+scene = fresh_scene(frame_end=24)
+head, rig = add_head()
+scene.threediface.character = head
+bpy.ops.threediface.add_sound_strip(filepath=CLIP)
+assert bpy.ops.threediface.generate(range_start=1, range_end=24) == {"FINISHED"}
+plain = bpy.data.objects.new("Plain", bpy.data.meshes.new("Plain"))
+scene.collection.objects.link(plain)
+bpy.ops.wm.save_as_mainfile(filepath=BLEND)
+with open(TREE + "/a-file", "w") as handle:
+    handle.write("in the way")
+for name in ("sheet-taken/contact_sheet.png", "video-taken/preview.mp4"):
+    os.makedirs(TREE + "/" + name)
+os.makedirs(TREE + "/older")
+for name in ("contact_sheet.png", "preview.mp4"):
+    with open(TREE + "/older/" + name, "w") as handle:
+        handle.write("the previous preview")
+
+def run(argv):
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        status = addon.cli.main(argv)
+    return status, stderr.getvalue()
+
+out = {}
+for label, (out_dir, extra) in CASES.items():
+    before, disk = trees(), file_state(BLEND)
+    status, stderr = run(["preview", "--blend", BLEND, "--out-dir", out_dir.replace("{TREE}", TREE),
+                          "--frames", "2", "--size", "32"] + extra)
+    out[label] = [status, stderr, changes(before, trees()), file_state(BLEND) == disk]
+emit(out)
+"""
+
+PREVIEW_CASES = {
+    "out_dir_is_a_file": (("{TREE}/a-file", []), "The output folder '{TREE}/a-file' cannot be written: "
+                                                  "'{TREE}/a-file' is not a writable folder"),
+    "out_dir_under_a_file": (("{TREE}/a-file/preview", []), "cannot be written: '{TREE}/a-file' is not a writable folder"),
+    "out_dir_empty": (("", []), "The output folder is empty"),
+    "out_dir_with_a_nul": (("{TREE}/pre\x00view", []), "The output folder contains a NUL character"),
+    "out_dir_unwritable": (("/sys/threediface-preview/out", []), "The output folder '/sys/threediface-preview/out'"),
+    "contact_sheet_name_is_a_folder": (("{TREE}/sheet-taken", []), "contact_sheet.png' is in the way of the preview"),
+    "video_name_is_a_folder": (("{TREE}/video-taken", []), "preview.mp4' is in the way of the preview"),
+    "character_without_shape_keys": (("{TREE}/plain", ["--character", "Plain"]),
+                                     "'Plain' has no shape keys, so there is no face to preview"),
+    # H.264 needs an even width: the video fails after the contact sheet rendered.
+    "render_fails_into_a_new_folder": (("{TREE}/odd/size", ["--size", "33"]), "Rendering the preview failed ("),
+    "render_fails_over_an_older_preview": (("{TREE}/older", ["--size", "33"]), "Rendering the preview failed ("),
+}
+
+
+@pytest.fixture(scope="module")
+def preview_run(tiny_model, tmp_path_factory):
+    tree = tmp_path_factory.mktemp("preview-tree")
+    _tree_with_decoy(tree, tiny_model)
+    cases = {label: argv for label, (argv, _) in PREVIEW_CASES.items()}
+    cases["fresh_nested_folder"] = ("{TREE}/new/deeper", [])
+    return blender(_PREVIEW, tiny_model, timeout=400, TESTS=TESTS, TREE=str(tree), CLIP=str(DEMO_CLIP),
+                   CASES=cases), tree
+
+
+def test_every_unusable_preview_folder_is_one_error_line_and_writes_nothing(preview_run):
+    out, tree = preview_run
+    for label, (_, fragment) in PREVIEW_CASES.items():
+        status, stderr, file_changes, blend_unchanged = out[label]
+        lines = stderr.strip().splitlines()
+        assert status == 1 and len(lines) == 1 and lines[0].startswith("error: "), (label, stderr)
+        assert_one_sentence(label, lines[0].removeprefix("error: "))
+        assert fragment.replace("{TREE}", str(tree)) in lines[0], (label, lines[0])
+        assert file_changes == [], (label, file_changes)
+        assert blend_unchanged, f"{label}: the .blend on disk changed"
+    assert not os.path.exists("/sys/threediface-preview")
+
+
+def test_a_preview_into_a_new_folder_writes_exactly_its_two_files(preview_run):
+    out, _ = preview_run
+    status, stderr, file_changes, blend_unchanged = out["fresh_nested_folder"]
+    assert status == 0, stderr
+    assert file_changes == ["tree: added new", "tree: added new/deeper", "tree: added new/deeper/contact_sheet.png",
+                            "tree: added new/deeper/preview.mp4"], file_changes
+    assert blend_unchanged
