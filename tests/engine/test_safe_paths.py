@@ -4,7 +4,7 @@ import os
 import pytest
 
 from engine.errors import UserError
-from engine.safe_paths import check_folder_name, regular_file, resolve_inside
+from engine.safe_paths import check_folder_name, check_writable_folder, regular_file, resolve_inside
 
 
 @pytest.fixture
@@ -49,6 +49,23 @@ def test_folder_names(name):
 
 def test_plain_folder_name_passes():
     assert check_folder_name("My voice 2") == "My voice 2"
+
+
+def test_a_name_with_a_newline_is_refused_without_being_quoted():
+    with pytest.raises(UserError) as refused:
+        check_folder_name("a/b\nc")
+    assert "\n" not in str(refused.value) and "control characters" in str(refused.value)
+
+
+def test_a_folder_to_write_may_be_new_but_not_under_a_file(tmp_path):
+    (tmp_path / "a-file").write_text("x")
+    assert check_writable_folder(tmp_path / "new" / "deeper", "output folder") == tmp_path / "new" / "deeper"
+    assert check_writable_folder(tmp_path, "output folder") == tmp_path
+    for bad, words in ((tmp_path / "a-file", "not a writable folder"), (tmp_path / "a-file" / "sub", "not a writable folder"),
+                       ("", "is empty"), (f"{tmp_path}/a\x00b", "NUL")):
+        with pytest.raises(UserError, match=words):
+            check_writable_folder(bad, "output folder")
+    assert not (tmp_path / "new").exists(), "checking makes nothing"
 
 
 def test_regular_file_says_what_the_path_really_is(tmp_path):
