@@ -173,7 +173,7 @@ def _publish(work: Path, out_dir: Path) -> tuple[Path, Path]:
             os.replace(work / target.name, target)
             moved.append(target)
     except OSError as error:
-        for target in moved:  # both files or neither
+        for target in moved:  # no new contact sheet without its video
             target.unlink(missing_ok=True)
         raise UserError(f"The preview could not be written to '{out_dir}' ({error.strerror or error}).") from None
     return targets

@@ -166,15 +166,22 @@ def rename_user_model(model_id: str, new_name: str) -> str:
     text = _renamed_card(folder, name)
     pending = folder / f".{models_registry.CARD_NAME}.new"
     try:
-        pending.write_text(text)
+        pending.unlink(missing_ok=True)  # a stale one, or a planted link, is never written through
+        with open(pending, "x") as handle:
+            handle.write(text)
         if target != folder:
             folder.rename(target)
     except OSError as error:
         pending.unlink(missing_ok=True)
         raise UserError(f"The model '{model_id}' could not be renamed ({_failure(error)}); it is unchanged.") from None
-    os.replace(target / pending.name, target / models_registry.CARD_NAME)
-    models_registry.forget_loaded_models()
-    _retarget_scenes(model_id, target.name)
+    try:
+        os.replace(target / pending.name, target / models_registry.CARD_NAME)
+    except OSError as error:
+        raise UserError(f"The model '{model_id}' is now '{target.name}' but its card keeps the old name "
+                        f"({_failure(error)}).") from None
+    finally:  # the folder has its new name either way
+        models_registry.forget_loaded_models()
+        _retarget_scenes(model_id, target.name)
     return target.name
 
 
