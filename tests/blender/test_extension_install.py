@@ -6,6 +6,7 @@ import pytest
 
 from extension_sandbox import (REPO_ROOT, extension_zip, make_wheel, run_blender_ext,
                                run_blender_snippet, run_in_blender)
+from import_closure import extension_closure
 
 pytestmark = pytest.mark.blender
 
@@ -19,15 +20,16 @@ def test_blender_validator_accepts_source_and_zip():
         assert result.returncode == 0, result.stdout + result.stderr
 
 
-def test_zip_holds_the_extension_and_leaves_development_files_out():
+def test_the_zip_holds_exactly_the_modules_the_extension_imports():
     names = zipfile.ZipFile(extension_zip()).namelist()
-    for required in ("blender_manifest.toml", "__init__.py", "dependencies.py", "preferences.py",
-                     "cli.py", "operators/__init__.py", "panels/main_panel.py",
-                     "engine/__init__.py", "engine/core/channels.py"):
-        assert required in names
+    shipped = {name for name in names if name.endswith(".py")}
+    reached = {path.as_posix() for path in extension_closure(REPO_ROOT)}
+    assert not reached - shipped, "imported by the extension but left out of the zip (blender_manifest.toml)"
+    assert not shipped - reached, "in the zip but never imported: add it to paths_exclude_pattern"
+    assert {"blender_manifest.toml", "assets/models/default/card.json"} <= set(names)
     top_level = {name.split("/")[0] for name in names}
-    assert not top_level & {"tests", "tools", "requirements", ".ci", ".git", ".venv", ".venv45",
-                            "out", "data", "build", "Makefile", "pytest.ini", ".gitignore"}
+    assert not top_level & {"tests", "tools", "requirements", "configs", "docs", ".ci", ".git", ".venv",
+                            ".venv45", "out", "data", "build", "Makefile", "pytest.ini", ".gitignore"}
     assert not [name for name in names if "__pycache__" in name or name.endswith(".pyc")]
 
 
