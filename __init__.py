@@ -5,7 +5,8 @@ the engine loads it on first use.
 """
 import bpy
 
-from . import cli, dependencies, operators, panels, preferences, properties
+from . import cli, operators, panels, preferences, properties
+from .app import dependencies
 
 # Registration order: preferences and property groups first (operators read them), panels last
 # (they show operators).

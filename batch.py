@@ -28,11 +28,13 @@ import sys
 
 import bpy
 
-from . import transcript_workflow, workflow
+from .app import transcript
+from .app.extension import engine_imports
+from .app.scene import audio_placement, settings_of
+from .app.takes import activate_take_named
 from .bridge.takes import take_metadata
 from .engine.core.errors import UserError
 from .engine.core.safe_paths import check_writable_folder
-from .generation import engine_imports
 
 
 def _parser(command: str, description: str) -> argparse.ArgumentParser:
@@ -74,7 +76,7 @@ def _object(name: str, kind: str) -> bpy.types.Object:
 
 def _apply_settings(args) -> None:
     scene = bpy.context.scene
-    settings = workflow.settings_of(scene)
+    settings = settings_of(scene)
     if args.character:
         settings.character = _object(args.character, 'MESH')
         if settings.character.data.shape_keys is None:
@@ -94,7 +96,7 @@ def _apply_settings(args) -> None:
     if args.transcript is not None:  # after the audio: "auto" reads the .txt beside it
         settings.transcript = _transcript_text(scene, args.transcript)
     given = {"strength": args.transcript_strength, "span_s": args.transcript_span}
-    wanted = dataclasses.replace(transcript_workflow.engine_settings(settings),
+    wanted = dataclasses.replace(transcript.engine_settings(settings),
                                  **{name: value for name, value in given.items() if value is not None})
     wanted.validate()  # out of range: the engine's one sentence, before any work
     settings.transcript_strength, settings.transcript_span = wanted.strength, wanted.span_s
@@ -108,7 +110,7 @@ def _transcript_text(scene: bpy.types.Scene, value: str) -> str:
     from .engine.speech.transcript_constraints import resolve_transcript
 
     try:
-        audio_path = workflow.audio_placement(scene).path
+        audio_path = audio_placement(scene).path
     except UserError:
         audio_path = None  # the run itself says what is wrong with the audio
     with engine_imports():  # it imports the audio libraries
@@ -171,12 +173,12 @@ def _run_generation(args, operator) -> int:
     _open(args.blend)
     _apply_settings(args)
     if getattr(args, "take", None):
-        workflow.activate_take_named(bpy.context.scene, args.take)
+        activate_take_named(bpy.context.scene, args.take)
     frame_range = {} if args.range is None else {"range_start": args.range[0], "range_end": args.range[1]}
     before = {action.name for action in bpy.data.actions}
     _call(operator, **frame_range)
     made = sorted(action.name for action in bpy.data.actions if action.name not in before)
-    for level, text in transcript_workflow.report_lines(take_metadata(bpy.data.actions[made[0]])):
+    for level, text in transcript.report_lines(take_metadata(bpy.data.actions[made[0]])):
         print(f"{level.lower()}: {text}", file=sys.stderr if level == 'WARNING' else sys.stdout)
     _save(out)
     print(f"wrote {out}: {', '.join(made)}")
@@ -209,7 +211,7 @@ def regenerate_cli(argv: list[str]) -> int:
 
 @_report_errors
 def preview_cli(argv: list[str]) -> int:
-    from .preview import render_preview
+    from .app.preview import render_preview
 
     parser = _parser("preview", "Render a contact sheet (PNG) and a video with the audio (MP4) of the active take.")
     parser.add_argument("--out-dir", required=True, help="folder for contact_sheet.png and preview.mp4")
@@ -220,7 +222,7 @@ def preview_cli(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     _open(args.blend)
     if args.character:
-        workflow.settings_of(bpy.context.scene).character = _object(args.character, 'MESH')
+        settings_of(bpy.context.scene).character = _object(args.character, 'MESH')
     sheet, video = render_preview(bpy.context.scene, args.out_dir, frames=args.frames, size=args.size,
                                   columns=args.columns)
     print(f"wrote {sheet} and {video}")

@@ -1,24 +1,11 @@
 """Extension preferences: which optional packages are present, the compute device, the installer."""
 import bpy
 
-from . import dependencies
-
-
-# One thread measured fastest on the CPU (make bench: 3-4x faster than two on a 2-core machine):
-# the networks are small 1-D convolutions, so extra threads mostly wait for each other, and
-# Blender's own threads (playback, depsgraph) want the cores too.
-DEFAULT_CPU_THREADS = 1
+from .app import dependencies
 
 
 def addon_preferences(context: bpy.types.Context) -> "THREEDIFACE_AddonPreferences":
     return context.preferences.addons[__package__].preferences
-
-
-def cpu_threads() -> int:
-    """The CPU Threads preference; its default where the extension is not registered (0: leave
-    PyTorch's own setting)."""
-    addon = bpy.context.preferences.addons.get(__package__)
-    return addon.preferences.cpu_threads if addon is not None else DEFAULT_CPU_THREADS
 
 
 def draw_dependency_status(layout: bpy.types.UILayout, *, details: bool) -> None:
@@ -72,7 +59,7 @@ class THREEDIFACE_AddonPreferences(bpy.types.AddonPreferences):
         name="CPU Threads",
         description=("Threads the engine uses when it computes on the CPU (0: PyTorch's own setting, one per "
                      "core). One measured fastest: the networks are small, so more threads mostly wait"),
-        default=DEFAULT_CPU_THREADS, min=0, max=256,
+        default=dependencies.DEFAULT_CPU_THREADS, min=0, max=256,
     )
 
     def draw(self, context):

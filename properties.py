@@ -2,7 +2,7 @@
 
 Scene.threediface (THREEDIFACE_SceneSettings): audio source, character, model, sampling
 settings, the Regenerate Range fields, the take list's selection, the transcript and its
-settings, and the word markers the transcript placed (transcript_workflow.py).
+settings, and the word markers the transcript placed (app/transcript.py).
 WindowManager.threediface_run (THREEDIFACE_RunState): whether a generation is running, its
 progress and status line. Window-manager properties are never saved, so a file never opens
 "still running".
@@ -11,7 +11,9 @@ import os
 
 import bpy
 
-from . import models_registry, workflow
+from .app import models_folder
+from .app.scene import character_object
+from .app.takes import activate_take_named, assigned_take
 from .engine.core.errors import UserError
 from .engine.speech.transcript_constraints import TranscriptSettings
 
@@ -31,7 +33,7 @@ _model_items: list[tuple] = []
 
 
 def _model_enum_items(settings, _context):
-    models = models_registry.installed_models()
+    models = models_folder.installed_models()
     ids = [model.id for model in models]
     items = [(model.id, model.name, model.description, 'NONE', index) for index, model in enumerate(models)]
     if settings.model_id and settings.model_id not in ids:
@@ -64,7 +66,7 @@ def _set_model(settings, number: int) -> None:
 def _get_take_index(settings) -> int:
     """The list's highlighted row is always the character's active take."""
     scene = settings.id_data
-    action = workflow.assigned_take(workflow.character_object(scene, required=False))
+    action = assigned_take(character_object(scene, required=False))
     return bpy.data.actions.find(action.name) if action is not None else -1
 
 
@@ -73,7 +75,7 @@ def _set_take_index(settings, index: int) -> None:
     if not (0 <= index < len(bpy.data.actions)):
         return
     try:
-        workflow.activate_take_named(settings.id_data, bpy.data.actions[index].name)
+        activate_take_named(settings.id_data, bpy.data.actions[index].name)
     except UserError as error:
         print(f"3DiFACE: {error}")  # a list click has no report area; the row simply stays
 
@@ -119,7 +121,7 @@ class THREEDIFACE_SceneSettings(bpy.types.PropertyGroup):
     model_id: bpy.props.StringProperty(
         name="Model Id",
         description="The chosen model: 'default', an installed model's folder name, or a model folder path",
-        default=models_registry.DEFAULT_MODEL_ID,
+        default=models_folder.DEFAULT_MODEL_ID,
     )
     model: bpy.props.EnumProperty(
         name="Model",
@@ -224,4 +226,4 @@ def attach() -> None:
 def detach() -> None:
     del bpy.types.WindowManager.threediface_run
     del bpy.types.Scene.threediface
-    models_registry.forget_loaded_models()
+    models_folder.forget_loaded_models()

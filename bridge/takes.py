@@ -96,9 +96,9 @@ def write_take(
     return action
 
 
-def list_takes(binding: Binding) -> list[bpy.types.Action]:
-    """This character's takes, oldest first."""
-    takes = [a for a in bpy.data.actions if is_take(a) and a[TAKE_PROPERTY].get("key") == binding.key]
+def list_takes(key: bpy.types.Key) -> list[bpy.types.Action]:
+    """The takes animating the shape keys `key`, oldest first."""
+    takes = [a for a in bpy.data.actions if is_take(a) and a[TAKE_PROPERTY].get("key") == key]
     return sorted(takes, key=lambda a: a[TAKE_PROPERTY].get("serial", 0))
 
 

@@ -1,7 +1,7 @@
 """The speech audio: add the chosen file as a sound strip, or use a sound strip already in the scene."""
 import bpy
 
-from .. import workflow
+from ..app.scene import settings_of
 from ..bridge import audio_strip
 from ..engine.core.errors import UserError
 
@@ -22,7 +22,7 @@ class THREEDIFACE_OT_add_sound_strip(bpy.types.Operator):
 
     def execute(self, context):
         scene = context.scene
-        settings = workflow.settings_of(scene)
+        settings = settings_of(scene)
         path = self.filepath or settings.audio_file
         frame = self.frame_start if self.properties.is_property_set("frame_start") else scene.frame_start
         try:
@@ -49,7 +49,7 @@ class THREEDIFACE_OT_use_sound_strip(bpy.types.Operator):
         if info is None:
             self.report({'ERROR'}, "The scene has no unmuted sound strip.")
             return {'CANCELLED'}
-        settings = workflow.settings_of(context.scene)
+        settings = settings_of(context.scene)
         settings.audio_source, settings.sound_strip = 'STRIP', info.name
         self.report({'INFO'}, f"Using sound strip '{info.name}' (audio starts at frame {info.audio_start_frame:g})")
         return {'FINISHED'}

@@ -1,7 +1,7 @@
 """The character: pick it from the selection and report how the model's channels bind to it."""
 import bpy
 
-from .. import workflow
+from ..app.scene import character_binding, character_object, chosen_model, settings_of
 from ..engine.core.errors import UserError
 
 
@@ -13,11 +13,11 @@ class THREEDIFACE_OT_use_selected_character(bpy.types.Operator):
     bl_options = {'REGISTER', 'UNDO'}
 
     def execute(self, context):
-        settings = workflow.settings_of(context.scene)
+        settings = settings_of(context.scene)
         active = context.view_layer.objects.active
         previous, settings.character = settings.character, None  # so character_object() looks at the active object
         try:
-            mesh = workflow.character_object(context.scene, context.view_layer)
+            mesh = character_object(context.scene, context.view_layer)
         except UserError:
             settings.character = previous
             self.report({'ERROR'}, "Select a mesh with shape keys (or its armature) first.")
@@ -36,8 +36,8 @@ class THREEDIFACE_OT_binding_report(bpy.types.Operator):
 
     def execute(self, context):
         try:
-            model = workflow.chosen_model(context.scene)
-            binding = workflow.character_binding(context.scene, model.layout, context.view_layer)
+            model = chosen_model(context.scene)
+            binding = character_binding(context.scene, model.layout, context.view_layer)
         except UserError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}

@@ -1,7 +1,7 @@
 """Operators for the optional Python packages: install them, check the compute device."""
 import bpy
 
-from .. import dependencies
+from ..app import dependencies
 from ..engine.core.errors import UserError
 from ..preferences import addon_preferences
 

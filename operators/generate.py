@@ -6,7 +6,7 @@ cancelled run has written nothing.
 """
 import bpy
 
-from .. import generation, transcript_workflow
+from ..app import generate, transcript
 from ..engine.core.errors import UserError
 from .modal_session import FrameRangeMixin, ModalSessionMixin, run_state
 
@@ -15,12 +15,12 @@ class _GenerationOperator(FrameRangeMixin, ModalSessionMixin):
     """The shared code path; subclasses set `mode`."""
 
     bl_options = {'REGISTER', 'UNDO'}
-    mode = generation.GENERATE
+    mode = generate.GENERATE
     _cancelled_message = "Generation cancelled: nothing was changed."
 
     def _start(self, context):
         try:
-            return generation.start_session(generation.make_plan(context, self.mode, self._explicit_range()))
+            return generate.start_session(generate.make_plan(context, self.mode, self._explicit_range()))
         except UserError as error:
             self.report({'ERROR'}, str(error))
             return None
@@ -36,7 +36,7 @@ class _GenerationOperator(FrameRangeMixin, ModalSessionMixin):
         for level, text in session.report_lines():  # a vertex-space model's FLAME fit error, drivers added
             self.report({level}, text)
         if session.transcript is not None:  # last, so the status bar shows whether it was used
-            for level, text in transcript_workflow.report_lines(session.transcript.metadata()):
+            for level, text in transcript.report_lines(session.transcript.metadata()):
                 self.report({level}, text)
         return {'FINISHED'}
 
@@ -46,7 +46,7 @@ class THREEDIFACE_OT_generate(_GenerationOperator, bpy.types.Operator):
     bl_label = "Generate Takes"
     bl_description = ("Animate the character's face and head from the speech audio: makes new takes "
                       "(one action each) for the whole clip, or the preview range when it is on")
-    mode = generation.GENERATE
+    mode = generate.GENERATE
 
 
 class THREEDIFACE_OT_regenerate_range(_GenerationOperator, bpy.types.Operator):
@@ -54,7 +54,7 @@ class THREEDIFACE_OT_regenerate_range(_GenerationOperator, bpy.types.Operator):
     bl_label = "Regenerate Range"
     bl_description = ("Remake a frame range of the active take as new takes: frames outside the range stay as "
                       "they are and your own keys inside it are kept exactly (preview range, else the range fields)")
-    mode = generation.REGENERATE
+    mode = generate.REGENERATE
 
 
 class THREEDIFACE_OT_cancel_generation(bpy.types.Operator):

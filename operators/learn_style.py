@@ -24,11 +24,13 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from .. import models_registry, workflow
+from ..app import models_folder
+from ..app.planning import audio_frames, clip_samples, intersect
+from ..app.scene import audio_placement, character_binding, chosen_model, preview_range, settings_of
+from ..app.stepped_session import SteppedSession
 from ..bridge.read import face_curves, read_motion, scene_fps
 from ..engine.core.errors import UserError
 from ..engine.core.safe_paths import check_folder_name, check_no_control_characters
-from ..stepped_session import SteppedSession
 from .modal_session import FrameRangeMixin, ModalSessionMixin
 
 MIN_SECONDS = 30.0  # issue 8 / paper Table 3: about 30 s is the least that gives a good style
@@ -43,7 +45,7 @@ PARAM_ITEMS = (
 
 @dataclass
 class LearnPlan:
-    model: models_registry.InstalledModel
+    model: models_folder.InstalledModel
     character: str
     style_name: str
     frames: tuple[int, int]
@@ -75,13 +77,13 @@ def make_plan(context: bpy.types.Context, style_name: str = "", params: str = "D
     from ..engine.speech.audio import SAMPLE_RATE, load_audio
 
     scene = context.scene
-    model = workflow.chosen_model(scene)
-    binding = workflow.character_binding(scene, model.layout, context.view_layer)
+    model = chosen_model(scene)
+    binding = character_binding(scene, model.layout, context.view_layer)
     fps = scene_fps(scene)
-    placement = workflow.audio_placement(scene)
+    placement = audio_placement(scene)
     samples = load_audio(placement.path)
-    window = frame_range or workflow.preview_range(scene) or (scene.frame_start, scene.frame_end)
-    first, last = workflow.intersect(workflow.audio_frames(placement, samples.shape[0], SAMPLE_RATE, fps),
+    window = frame_range or preview_range(scene) or (scene.frame_start, scene.frame_end)
+    first, last = intersect(audio_frames(placement, samples.shape[0], SAMPLE_RATE, fps),
                                      window, "frame range")
     seconds = (last - first + 1) / fps
     if seconds < MIN_SECONDS:
@@ -93,7 +95,7 @@ def make_plan(context: bpy.types.Context, style_name: str = "", params: str = "D
     name = style_name.strip() or f"{binding.mesh_obj.name} style"
     new_model_id(name)  # refused now, not after the training
     return LearnPlan(model, binding.mesh_obj.name, name, (first, last), seconds,
-                     workflow.clip_samples(samples, SAMPLE_RATE, placement, first, fps), face, params, steps, missing)
+                     clip_samples(samples, SAMPLE_RATE, placement, first, fps), face, params, steps, missing)
 
 
 # --- the user's model folders -----------------------------------------------------------------------
@@ -106,7 +108,7 @@ def _folder_id(name: str) -> str:
 
 def new_model_folder(name: str) -> Path:
     """A folder in the user models folder that does not exist yet, named after `name`."""
-    root = models_registry.user_models_folder()
+    root = models_folder.user_models_folder()
     base = _folder_id(name)
     candidate, n = root / base, 2
     while candidate.exists():
@@ -123,27 +125,27 @@ def new_model_id(name: str) -> str:
 def user_model_folder(model_id: str) -> Path:
     """The folder of an installed user model that Rename and Delete may act on: a plain folder
     (not a link) directly in the user models folder; the default model and other folders are refused."""
-    if not model_id or model_id == models_registry.DEFAULT_MODEL_ID or os.path.isabs(model_id):
+    if not model_id or model_id == models_folder.DEFAULT_MODEL_ID or os.path.isabs(model_id):
         raise UserError("Only models in the extension's user folder can be renamed or deleted, not the default model.")
     check_folder_name(model_id, "model id")  # no '../', no sub-folders: one entry of the models folder
-    if (models_registry.user_models_folder() / model_id).is_symlink():
+    if (models_folder.user_models_folder() / model_id).is_symlink():
         raise UserError(f"The model '{model_id}' is a link to another folder, so it is not renamed or deleted here; "
                         "remove the link in your file manager.")
-    folder = models_registry.user_model_path(model_id)
-    if not os.path.lexists(folder / models_registry.CARD_NAME):  # a damaged card may still be deleted
+    folder = models_folder.user_model_path(model_id)
+    if not os.path.lexists(folder / models_folder.CARD_NAME):  # a damaged card may still be deleted
         raise UserError(f"There is no installed model '{model_id}'.")
     return folder
 
 
 def _retarget_scenes(old_id: str, new_id: str) -> None:
     for scene in bpy.data.scenes:
-        if workflow.settings_of(scene).model_id == old_id:
-            workflow.settings_of(scene).model_id = new_id
+        if settings_of(scene).model_id == old_id:
+            settings_of(scene).model_id = new_id
 
 
 def _renamed_card(folder: Path, new_name: str) -> str:
     """The model card of `folder` with its name set to `new_name`, as JSON text."""
-    card = models_registry.read_card(folder)
+    card = models_folder.read_card(folder)
     if not isinstance(card, dict):
         raise UserError(f"The model card in {folder} is not a JSON object, so the model cannot be renamed.")
     return json.dumps(card | {"name": new_name}, indent=2)
@@ -164,7 +166,7 @@ def rename_user_model(model_id: str, new_name: str) -> str:
     if target != folder and os.path.lexists(target):
         raise UserError(f"There is already a model named '{target.name}'.")
     text = _renamed_card(folder, name)
-    pending = folder / f".{models_registry.CARD_NAME}.new"
+    pending = folder / f".{models_folder.CARD_NAME}.new"
     try:
         pending.unlink(missing_ok=True)  # a stale one, or a planted link, is never written through
         with open(pending, "x") as handle:
@@ -175,12 +177,12 @@ def rename_user_model(model_id: str, new_name: str) -> str:
         pending.unlink(missing_ok=True)
         raise UserError(f"The model '{model_id}' could not be renamed ({_failure(error)}); it is unchanged.") from None
     try:
-        os.replace(target / pending.name, target / models_registry.CARD_NAME)
+        os.replace(target / pending.name, target / models_folder.CARD_NAME)
     except OSError as error:
         raise UserError(f"The model '{model_id}' is now '{target.name}' but its card keeps the old name "
                         f"({_failure(error)}).") from None
     finally:  # the folder has its new name either way
-        models_registry.forget_loaded_models()
+        models_folder.forget_loaded_models()
         _retarget_scenes(model_id, target.name)
     return target.name
 
@@ -190,14 +192,14 @@ def delete_user_model(model_id: str) -> bool:
     trash folder in one rename, so the model is either still whole or gone from every list (and
     from every scene); trash that cannot be removed now is removed on a later listing."""
     folder = user_model_folder(model_id)
-    trash = folder.parent / f"{models_registry.TRASH_PREFIX}{uuid.uuid4().hex}"
+    trash = folder.parent / f"{models_folder.TRASH_PREFIX}{uuid.uuid4().hex}"
     try:
         folder.rename(trash)
     except OSError as error:
         raise UserError(f"The model '{model_id}' could not be deleted ({_failure(error)}); it is unchanged.") from None
-    models_registry.forget_loaded_models()
-    _retarget_scenes(model_id, models_registry.DEFAULT_MODEL_ID)
-    return models_registry.remove_trash(trash)
+    models_folder.forget_loaded_models()
+    _retarget_scenes(model_id, models_folder.DEFAULT_MODEL_ID)
+    return models_folder.remove_trash(trash)
 
 
 # --- the session --------------------------------------------------------------------------------
@@ -228,7 +230,7 @@ class LearnSession(SteppedSession):
         from ..engine.learning.reference_data import clip_from_arrays, split_held_out
 
         plan = self.plan
-        self._base = models_registry.load(plan.model)
+        self._base = models_folder.load(plan.model)
         train, val = split_held_out([clip_from_arrays(plan.samples, plan.face, plan.character)], VAL_FRACTION)
         chosen = {} if plan.params == 'DEFAULT' else {"params": plan.params}
         job = PersonaliseJob(self._base, train, val,
@@ -299,7 +301,7 @@ class THREEDIFACE_OT_learn_style(FrameRangeMixin, ModalSessionMixin, bpy.types.O
         except UserError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
-        workflow.settings_of(context.scene).model_id = model_id
+        settings_of(context.scene).model_id = model_id
         loss = report["val_loss"]
         self.report({'INFO'}, f"Learned '{report['style']}' from {sum(report['reference_s'].values()):.0f} s in "
                               f"{report['seconds']:.0f} s (held-out loss {loss['before']:.3f} -> {loss['best']:.3f}); "
@@ -311,7 +313,7 @@ _MODEL_ID_DESCRIPTION = "Installed model id (its folder name); empty: the scene'
 
 
 def _named_or_chosen(context, model_id: str) -> str:
-    return model_id or workflow.settings_of(context.scene).model_id
+    return model_id or settings_of(context.scene).model_id
 
 
 class THREEDIFACE_OT_rename_model(bpy.types.Operator):
@@ -327,7 +329,7 @@ class THREEDIFACE_OT_rename_model(bpy.types.Operator):
         self.model_id = _named_or_chosen(context, self.model_id)
         try:
             folder = user_model_folder(self.model_id)
-            self.new_name = self.new_name or models_registry.find_model(folder.name).name
+            self.new_name = self.new_name or models_folder.find_model(folder.name).name
         except UserError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}

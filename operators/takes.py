@@ -1,21 +1,10 @@
 """Activate, rename and delete takes (each take is an Action made by Generate or Regenerate Range)."""
 import bpy
 
-from .. import workflow
-from ..bridge.takes import check_local, delete_take, rename_take
+from ..app.takes import activate_take_named, delete_take_of_scene, rename_take, take_named_or_active
 from ..engine.core.errors import UserError
 
 _TAKE_DESCRIPTION = "Name of the take (action); empty: the character's active take"
-
-
-def _named_or_active_take(context, name: str) -> bpy.types.Action:
-    if name:
-        return workflow.find_take(name)
-    mesh = workflow.character_object(context.scene, context.view_layer)
-    action = workflow.assigned_take(mesh)
-    if action is None:
-        raise UserError(f"'{mesh.name}' has no active take.")
-    return action
 
 
 class THREEDIFACE_OT_activate_take(bpy.types.Operator):
@@ -28,7 +17,7 @@ class THREEDIFACE_OT_activate_take(bpy.types.Operator):
 
     def execute(self, context):
         try:
-            action = workflow.activate_take_named(context.scene, self.take)
+            action = activate_take_named(context.scene, self.take)
         except UserError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
@@ -47,7 +36,7 @@ class THREEDIFACE_OT_rename_take(bpy.types.Operator):
 
     def invoke(self, context, event):
         try:
-            self.take = _named_or_active_take(context, self.take).name
+            self.take = take_named_or_active(context, self.take).name
         except UserError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
@@ -59,7 +48,7 @@ class THREEDIFACE_OT_rename_take(bpy.types.Operator):
             self.report({'ERROR'}, "A take needs a name that is not empty.")
             return {'CANCELLED'}
         try:
-            action = _named_or_active_take(context, self.take)
+            action = take_named_or_active(context, self.take)
             old_name = action.name
             given = rename_take(action, self.new_name.strip())
         except UserError as error:
@@ -83,10 +72,9 @@ class THREEDIFACE_OT_delete_take(bpy.types.Operator):
 
     def execute(self, context):
         try:
-            action = _named_or_active_take(context, self.take)
+            action = take_named_or_active(context, self.take)
             name = action.name
-            check_local(action, "deleted")  # before the binding: a linked take's character is not in this file
-            delete_take(workflow.take_binding(action, context.scene), action)
+            delete_take_of_scene(context.scene, action)
         except UserError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}

@@ -1,7 +1,7 @@
 """The transcript's word markers: remove the ones it placed (the animator's own stay)."""
 import bpy
 
-from .. import transcript_workflow
+from ..app import transcript
 
 
 class THREEDIFACE_OT_clear_word_markers(bpy.types.Operator):
@@ -11,7 +11,7 @@ class THREEDIFACE_OT_clear_word_markers(bpy.types.Operator):
     bl_options = {'REGISTER', 'UNDO'}
 
     def execute(self, context):
-        removed = transcript_workflow.clear_word_markers(context.scene)
+        removed = transcript.clear_word_markers(context.scene)
         self.report({'INFO'}, f"Removed {removed} word marker{'' if removed == 1 else 's'}.")
         return {'FINISHED'}
 

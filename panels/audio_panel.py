@@ -1,7 +1,7 @@
 """Audio section: the speech file, the sound strip it plays from, and where it starts."""
 import bpy
 
-from .. import workflow
+from ..app.scene import audio_placement, settings_of
 from ..engine.core.errors import UserError
 from .sidebar import SidebarSection
 
@@ -13,7 +13,7 @@ class THREEDIFACE_PT_audio(SidebarSection, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         scene = context.scene
-        settings = workflow.settings_of(scene)
+        settings = settings_of(scene)
         layout.row().prop(settings, "audio_source", expand=True)
         row = layout.row(align=True)
         row.prop(settings, "audio_file", text="")
@@ -23,7 +23,7 @@ class THREEDIFACE_PT_audio(SidebarSection, bpy.types.Panel):
                 layout.prop_search(settings, "sound_strip", scene.sequence_editor, "strips_all", icon='SOUND')
             layout.operator("threediface.use_sound_strip", icon='SOUND')
         try:
-            placement = workflow.audio_placement(scene)
+            placement = audio_placement(scene)
         except UserError as error:
             layout.label(text=str(error), icon='ERROR')
             return

@@ -1,7 +1,7 @@
 """Character section: which mesh and armature are animated, and how the model's channels bind."""
 import bpy
 
-from .. import workflow
+from ..app.scene import character_binding, chosen_model, settings_of
 from ..engine.core.errors import UserError
 from .sidebar import SidebarSection, short_list
 
@@ -13,7 +13,7 @@ class THREEDIFACE_PT_character(SidebarSection, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         scene = context.scene
-        settings = workflow.settings_of(scene)
+        settings = settings_of(scene)
         row = layout.row(align=True)
         row.prop(settings, "character", text="")
         row.operator("threediface.use_selected_character", text="", icon='RESTRICT_SELECT_OFF')
@@ -27,12 +27,12 @@ class THREEDIFACE_PT_character(SidebarSection, bpy.types.Panel):
 def _draw_binding(layout, context):
     column = layout.column(align=True)
     try:
-        model = workflow.chosen_model(context.scene)
-        binding = workflow.character_binding(context.scene, model.layout, context.view_layer)
+        model = chosen_model(context.scene)
+        binding = character_binding(context.scene, model.layout, context.view_layer)
     except UserError as error:
         column.label(text=str(error), icon='ERROR')
         return
-    if workflow.settings_of(context.scene).character is None:
+    if settings_of(context.scene).character is None:
         column.label(text=f"Active object: {binding.mesh_obj.name}", icon='OUTLINER_OB_MESH')
     total = len(binding.layout.face) + len(binding.layout.head)
     column.label(text=f"{len(binding.mapped)}/{total} channels mapped",

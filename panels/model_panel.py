@@ -1,7 +1,7 @@
 """Model section: the model, its sampling settings, Generate and Regenerate Range."""
 import bpy
 
-from .. import workflow
+from ..app.scene import preview_range, settings_of
 from .sidebar import SidebarSection
 
 
@@ -12,7 +12,7 @@ class THREEDIFACE_PT_model(SidebarSection, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         scene = context.scene
-        settings = workflow.settings_of(scene)
+        settings = settings_of(scene)
         running = context.window_manager.threediface_run.running
         layout.prop(settings, "model", text="")
         column = layout.column(align=True)
@@ -23,7 +23,7 @@ class THREEDIFACE_PT_model(SidebarSection, bpy.types.Panel):
 
         generate = layout.column()
         generate.enabled = not running
-        preview = workflow.preview_range(scene)
+        preview = preview_range(scene)
         generate.operator("threediface.generate", icon='PLAY')
         if preview is not None:
             generate.label(text=f"Preview range {preview[0]}-{preview[1]} only", icon='PREVIEW_RANGE')

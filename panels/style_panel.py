@@ -1,7 +1,9 @@
 """Speaking Style section: learn the character's style as a new model; rename or delete your models."""
 import bpy
 
-from .. import models_registry, workflow
+from ..app import models_folder
+
+from ..app.scene import preview_range, settings_of
 from ..engine.core.errors import UserError
 from ..operators.learn_style import MIN_SECONDS
 from .sidebar import SidebarSection
@@ -16,18 +18,18 @@ class THREEDIFACE_PT_style(SidebarSection, bpy.types.Panel):
         layout = self.layout
         scene = context.scene
         running = context.window_manager.threediface_run.running
-        window = workflow.preview_range(scene) or (scene.frame_start, scene.frame_end)
+        window = preview_range(scene) or (scene.frame_start, scene.frame_end)
         column = layout.column()
         column.enabled = not running
         column.label(text=f"From frames {window[0]}-{window[1]} (at least {MIN_SECONDS:.0f} s with audio)",
-                     icon='PREVIEW_RANGE' if workflow.preview_range(scene) else 'TIME')
+                     icon='PREVIEW_RANGE' if preview_range(scene) else 'TIME')
         column.operator("threediface.learn_style", icon='OUTLINER_OB_ARMATURE')
-        model_id = workflow.settings_of(scene).model_id
+        model_id = settings_of(scene).model_id
         try:
-            chosen = models_registry.find_model(model_id)
+            chosen = models_folder.find_model(model_id)
         except UserError:
             return
-        if models_registry.is_user_model(chosen):
+        if models_folder.is_user_model(chosen):
             row = column.row(align=True)
             row.label(text=chosen.name, icon='USER')
             row.operator("threediface.rename_model", text="", icon='GREASEPENCIL')

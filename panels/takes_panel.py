@@ -1,7 +1,8 @@
 """Takes section: the character's takes (name, seed, s, made from which take); click one to play it."""
 import bpy
 
-from .. import workflow
+from ..app.scene import character_object, settings_of
+from ..app.takes import assigned_take, list_takes
 from ..bridge.takes import take_metadata
 from .sidebar import SidebarSection
 
@@ -27,9 +28,9 @@ class THREEDIFACE_UL_takes(bpy.types.UIList):
 
     def filter_items(self, context, data, propname):
         actions = getattr(data, propname)
-        mesh = workflow.character_object(context.scene, context.view_layer, required=False)
+        mesh = character_object(context.scene, context.view_layer, required=False)
         key = mesh.data.shape_keys if mesh is not None else None
-        takes = workflow.takes_of_key(key) if key is not None else []
+        takes = list_takes(key) if key is not None else []
         shown = {take.name for take in takes}
         flags = [self.bitflag_filter_item if action.name in shown else 0 for action in actions]
         # Oldest first: takes by serial, everything hidden after them.
@@ -47,13 +48,13 @@ class THREEDIFACE_PT_takes(SidebarSection, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        settings = workflow.settings_of(context.scene)
+        settings = settings_of(context.scene)
         row = layout.row()
         row.template_list("THREEDIFACE_UL_takes", "", bpy.data, "actions", settings, "take_index", rows=4)
         buttons = row.column(align=True)
         buttons.operator("threediface.rename_take", text="", icon='GREASEPENCIL')
         buttons.operator("threediface.delete_take", text="", icon='TRASH')
-        active = workflow.assigned_take(workflow.character_object(context.scene, context.view_layer, required=False))
+        active = assigned_take(character_object(context.scene, context.view_layer, required=False))
         if active is not None:
             layout.label(text=f"Playing: {active.name}", icon='PLAY')
 

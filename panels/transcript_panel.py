@@ -3,7 +3,9 @@ import os
 
 import bpy
 
-from .. import transcript_workflow, workflow
+from ..app import transcript
+from ..app.scene import audio_placement, character_object, settings_of
+from ..app.takes import assigned_take
 from ..bridge.takes import take_metadata
 from ..engine.core.errors import UserError
 from .sidebar import SidebarSection
@@ -12,7 +14,7 @@ from .sidebar import SidebarSection
 def _source_label(source: str | None) -> str:
     if source is None:
         return "No transcript: the takes come from the audio alone"
-    if source == transcript_workflow.FIELD_SOURCE:
+    if source == transcript.FIELD_SOURCE:
         return "Uses the text above"
     return f"Uses {os.path.basename(source)} beside the audio"
 
@@ -24,16 +26,16 @@ class THREEDIFACE_PT_transcript(SidebarSection, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         scene = context.scene
-        settings = workflow.settings_of(scene)
+        settings = settings_of(scene)
         layout.prop(settings, "transcript", text="")
         layout.prop(settings, "transcript_beside_audio")
         try:
-            audio_path = workflow.audio_placement(scene).path
+            audio_path = audio_placement(scene).path
         except UserError:
             audio_path = None  # the Audio section says why
-        source = transcript_workflow.chosen_source(settings, audio_path)
+        source = transcript.chosen_source(settings, audio_path)
         layout.label(text=_source_label(source), icon='INFO' if source is None else 'TEXT')
-        if source is not None and transcript_workflow.pocketsphinx_missing():
+        if source is not None and transcript.pocketsphinx_missing():
             layout.label(text="Needs pocketsphinx: Install Dependencies in the preferences", icon='ERROR')
 
         column = layout.column(align=True)
@@ -43,8 +45,8 @@ class THREEDIFACE_PT_transcript(SidebarSection, bpy.types.Panel):
         row.prop(settings, "transcript_rounding")
         row.prop(settings, "word_markers")
 
-        take = workflow.assigned_take(workflow.character_object(scene, context.view_layer, required=False))
-        lines = transcript_workflow.report_lines(take_metadata(take)) if take is not None else []
+        take = assigned_take(character_object(scene, context.view_layer, required=False))
+        lines = transcript.report_lines(take_metadata(take)) if take is not None else []
         if lines:
             box = layout.box()
             box.label(text=f"{take.name}:")

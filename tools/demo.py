@@ -3,7 +3,7 @@
 1. The model: the shipped default (assets/models/default). Until it is there, the demo says so
    and first trains a small stand-in in out/demo/model (a 40-utterance synthetic corpus, a short
    face and head training: about two minutes on two CPU cores, reused by later runs). The
-   stand-in shows the workflow, not lip-sync quality.
+   stand-in shows the animator's flow, not lip-sync quality.
 2. In a fresh Blender with the built extension installed as a user installs it: the demo head,
    assets/audio/demo_speech.wav as a sound strip, Generate (two takes), a jawOpen key set by
    script inside frames 30-60 of the first take, Regenerate Range 30-60, checks that the key is
@@ -52,9 +52,9 @@ bpy.ops.threediface.add_sound_strip(filepath=CLIP)
 lines = []
 started = time.perf_counter()
 bpy.ops.threediface.generate()
-workflow = addon.workflow
-first, second = workflow.takes_of_key(head.data.shape_keys)
-span = workflow.take_span(first)
+takes = addon.app.takes
+first, second = takes.list_takes(head.data.shape_keys)
+span = takes.take_span(first)
 lines.append(f"Generate: {first.name} and {second.name}, frames {span[0]}-{span[1]}, "
              f"{time.perf_counter() - started:.1f} s (model {settings.model})")
 
@@ -67,7 +67,7 @@ before = {fc.data_path + str(fc.array_index): [tuple(p.co) for p in fc.keyframe_
 settings.range_start, settings.range_end = EDIT_RANGE
 started = time.perf_counter()
 bpy.ops.threediface.regenerate_range()
-regenerated = workflow.assigned_take(head)
+regenerated = takes.assigned_take(head)
 bag = addon.bridge.action_compat.channelbag_for_slot(regenerated, regenerated.slots[0])
 after = {fc.data_path + str(fc.array_index): [tuple(p.co) for p in fc.keyframe_points] for fc in bag.fcurves}
 jaw = dict(after['key_blocks["jawOpen"].value0'])
@@ -77,7 +77,7 @@ lines.append(f"Regenerate Range {EDIT_RANGE[0]}-{EDIT_RANGE[1]}: {regenerated.na
              f"{time.perf_counter() - started:.1f} s; jawOpen at frame {KEY_FRAME} = {jaw[float(KEY_FRAME)]:.4f} "
              f"(keyed {KEY_VALUE}), frames outside the range unchanged: {outside_same}")
 bpy.ops.wm.save_as_mainfile(filepath=BLEND)
-lines.append(f"saved {BLEND} with takes: " + ", ".join(t.name for t in workflow.takes_of_key(key)))
+lines.append(f"saved {BLEND} with takes: " + ", ".join(t.name for t in takes.list_takes(key)))
 started = time.perf_counter()
 status = addon.cli.main(["preview", "--blend", BLEND, "--out-dir", OUT_DIR, "--frames", "12", "--size", "320"])
 lines.append(f"`blender --command threediface preview` exit {status}, {time.perf_counter() - started:.1f} s")

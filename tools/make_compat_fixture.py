@@ -91,7 +91,7 @@ frames, values, types = curves(bpy.data.actions[regenerated])[("KEY", JAW, 0)]
 bpy.ops.wm.save_as_mainfile(filepath=BLEND, compress=True)
 emit({
     "blender": bpy.app.version_string, "character": head.name, "armature": rig.name,
-    "takes": takes_of(head), "active": addon.workflow.assigned_take(head).name,
+    "takes": takes_of(head), "active": addon.app.takes.assigned_take(head).name,
     "parents": {name: bridge_takes.take_metadata(bpy.data.actions[name]).get("parent") for name in takes_of(head)},
     "take_frames": [float(frames[0]), float(frames[-1])],
     "key": {"frame": 30, "value": float(values[frames == 30][0]), "type": int(types[frames == 30][0])},

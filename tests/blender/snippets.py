@@ -51,7 +51,7 @@ import numpy as np
 from types import SimpleNamespace
 
 if TINY_MODEL:
-    shutil.copytree(TINY_MODEL, addon.models_registry.user_models_folder() / "tiny", dirs_exist_ok=True)
+    shutil.copytree(TINY_MODEL, addon.app.models_folder.user_models_folder() / "tiny", dirs_exist_ok=True)
 fcurve_io, compat, bridge_takes = addon.bridge.fcurve_io, addon.bridge.action_compat, addon.bridge.takes
 
 def call(operator, *args, **kwargs):
@@ -61,7 +61,7 @@ def call(operator, *args, **kwargs):
         return ["ERROR"], str(error).removeprefix("Error: ").strip()
 
 def takes_of(mesh):
-    return [a.name for a in addon.workflow.takes_of_key(mesh.data.shape_keys)]
+    return [a.name for a in addon.bridge.takes.list_takes(mesh.data.shape_keys)]
 """
 
 SCENE_PRELUDE = COMMON_PRELUDE + r"""

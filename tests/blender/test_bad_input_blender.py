@@ -122,8 +122,8 @@ _OPERATORS = r"""
 import soundfile
 out = {"cases": {}, "valid": {}, "midrun": {}}
 for name, folder in MODELS.items():
-    shutil.copytree(folder, addon.models_registry.user_models_folder() / name, dirs_exist_ok=True)
-gen = addon.generation
+    shutil.copytree(folder, addon.app.models_folder.user_models_folder() / name, dirs_exist_ok=True)
+gen = addon.app.generate
 BLEND, LIBRARY = FOLDER + "/scene.blend", FOLDER + "/library.blend"
 
 # A library file: a head and an action of the animator's, to link from.
@@ -491,7 +491,7 @@ def test_keys_come_back_exactly_for_every_rotation_mode_and_odd_shape_key_names(
 _BATCH = r"""
 import contextlib, io
 for name, folder in MODELS.items():
-    shutil.copytree(folder, addon.models_registry.user_models_folder() / name, dirs_exist_ok=True)
+    shutil.copytree(folder, addon.app.models_folder.user_models_folder() / name, dirs_exist_ok=True)
 IN, EMPTY = FOLDER + "/in.blend", FOLDER + "/empty.blend"
 scene = fresh_scene()
 head, rig = add_head()

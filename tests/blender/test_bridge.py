@@ -463,7 +463,7 @@ def test_animator_actions_are_untouched_kept_and_carried_over(tmp_path):
     assert {"AnimatorFace", "AnimatorBody", "Take 1"} <= set(actions.keys())
     assert {name: curve_snapshot(actions[name]) for name in before} == before
     binding = bind_character(bpy.data.objects["Face"], ARKIT_LAYOUT)
-    assert list_takes(binding) == [actions["Take 1"]] and active_take(binding) == actions["Take 1"]
+    assert list_takes(binding.key) == [actions["Take 1"]] and active_take(binding) == actions["Take 1"]
 
     # Deleting the active take puts the animator's actions back; theirs can't be deleted here.
     delete_take(binding, actions["Take 1"])
@@ -480,7 +480,7 @@ def test_take_list_activate_rename_delete(tmp_path):
     binding = bind_character(mesh, ARKIT_LAYOUT)
     takes = [write_take(binding, random_motion(10, 24.0, seed=s), 1, f"Take {s}", {"seed": s}) for s in (10, 2, 3)]
     write_take(bind_character(other_mesh, ARKIT_LAYOUT), random_motion(10, 24.0), 1, "Other take", {})
-    assert list_takes(binding) == takes  # creation order, only this character's
+    assert list_takes(binding.key) == takes  # creation order, only this character's
     assert active_take(binding) == takes[2]
 
     activate_take(binding, takes[0])
@@ -489,16 +489,16 @@ def test_take_list_activate_rename_delete(tmp_path):
     assert mesh.data.shape_keys.key_blocks["jawOpen"].value == pytest.approx(random_motion(10, 24.0, seed=10).face[0, JAW])
 
     assert rename_take(takes[1], "Favourite") == "Favourite"
-    assert [take_metadata(t)["seed"] for t in list_takes(binding)] == [10, 2, 3]
+    assert [take_metadata(t)["seed"] for t in list_takes(binding.key)] == [10, 2, 3]
     delete_take(binding, takes[1])  # inactive: nothing else changes
-    assert len(list_takes(binding)) == 2 and mesh.data.shape_keys.animation_data.action == takes[0]
-    assert all(is_take(t) and t.use_fake_user for t in list_takes(binding))
+    assert len(list_takes(binding.key)) == 2 and mesh.data.shape_keys.animation_data.action == takes[0]
+    assert all(is_take(t) and t.use_fake_user for t in list_takes(binding.key))
 
     path = str(tmp_path / "takes.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)
     bpy.ops.wm.open_mainfile(filepath=path)
     binding = bind_character(bpy.data.objects["Face"], ARKIT_LAYOUT)
-    assert [t.name for t in list_takes(binding)] == ["Take 10", "Take 3"]
+    assert [t.name for t in list_takes(binding.key)] == ["Take 10", "Take 3"]
 
 
 def test_a_failed_write_leaves_nothing_behind():

@@ -1,7 +1,7 @@
 """The dependency installer's pure rules: which requirement strings and package indexes pass, the
 fixed pip command they become, and the environment pip runs in.
 
-Runs in-process with the bpy module (dependencies.py imports bpy); nothing here starts pip or
+Runs in-process with the bpy module (app/dependencies.py imports bpy); nothing here starts pip or
 installs anything: test_security_deps_blender.py drives the installed extension.
 """
 import os

@@ -46,7 +46,7 @@ def registered():
             "own_classes_registered": [cls.is_registered for cls in own],
             "prefs": type(bpy.context.preferences.addons[ADDON_MODULE].preferences).__name__
                      if ADDON_MODULE in bpy.context.preferences.addons else None,
-            "site_packages_on_path": addon.dependencies.user_site_packages() in sys.path,
+            "site_packages_on_path": addon.app.dependencies.user_site_packages() in sys.path,
             "torch_loaded": "torch" in sys.modules}
 
 def operator_texts():
@@ -62,11 +62,11 @@ texts = operator_texts()
 panel_draw = drawn(addon.panels.main_panel.THREEDIFACE_PT_main.draw)
 prefs = bpy.context.preferences.addons[ADDON_MODULE].preferences
 prefs_draw = drawn(type(prefs).draw, {"wheel_dir": prefs.wheel_dir, "bl_rna": prefs.bl_rna})
-pinned = addon.dependencies.DEPENDENCIES
-addon.dependencies.DEPENDENCIES = pinned + (
-    addon.dependencies.Dependency("threediface_absent", "threediface_absent==1.0", "a test"),)
+pinned = addon.app.dependencies.DEPENDENCIES
+addon.app.dependencies.DEPENDENCIES = pinned + (
+    addon.app.dependencies.Dependency("threediface_absent", "threediface_absent==1.0", "a test"),)
 panel_draw_missing = drawn(addon.panels.main_panel.THREEDIFACE_PT_main.draw)
-addon.dependencies.DEPENDENCIES = pinned
+addon.app.dependencies.DEPENDENCIES = pinned
 
 bpy.ops.preferences.addon_disable(module=ADDON_MODULE)
 disabled = registered()
@@ -127,14 +127,14 @@ def test_install_enable_disable_enable_cycle():
 
 
 def test_pinned_dependencies_match_the_development_environment():
-    pins = run_in_blender("emit([d.requirement for d in addon.dependencies.DEPENDENCIES])")
+    pins = run_in_blender("emit([d.requirement for d in addon.app.dependencies.DEPENDENCIES])")
     dev_pins = set((REPO_ROOT / "requirements" / "dev.txt").read_text().split())
     assert pins and set(pins) <= dev_pins
 
 
 _INSTALLER = r"""
 import importlib, os, sys
-deps = addon.dependencies
+deps = addon.app.dependencies
 prefs = bpy.context.preferences.addons[ADDON_MODULE].preferences
 outcome = {"online_access": bpy.app.online_access}
 
@@ -200,7 +200,7 @@ before = "torch" in sys.modules
 bpy.ops.threediface.check_device()
 import torch
 expected = "cuda" if torch.cuda.is_available() else "mps" if torch.backends.mps.is_available() else "cpu"
-emit({"before": before, "device": addon.dependencies.checked_compute_device().kind, "expected": expected})
+emit({"before": before, "device": addon.app.dependencies.checked_compute_device().kind, "expected": expected})
 """
 
 
@@ -213,7 +213,7 @@ def test_check_device_names_the_device_torch_would_use():
 _THREADS = r"""
 import torch
 prefs = bpy.context.preferences.addons[ADDON_MODULE].preferences
-registry = addon.models_registry
+registry = addon.app.models_folder
 model = registry.find_model("default")
 torch.set_num_threads(2)
 out = {"default_pref": prefs.cpu_threads}

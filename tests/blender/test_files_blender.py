@@ -42,10 +42,10 @@ out = {"settings": {"model_id": settings.model_id, "takes": settings.takes, "see
                     "sound_strip": settings.sound_strip, "audio_file": settings.audio_file,
                     "range": [settings.range_start, settings.range_end],
                     "character": settings.character.name if settings.character else None},
-       "takes": takes_of(head), "active": addon.workflow.assigned_take(head).name,
+       "takes": takes_of(head), "active": addon.app.takes.assigned_take(head).name,
        "parents": {name: bridge_takes.take_metadata(bpy.data.actions[name]).get("parent") for name in takes_of(head)},
        "own": [[a.name, a.use_fake_user] for a in bpy.data.actions if not bridge_takes.is_take(a)],
-       "strip_audio": addon.workflow.audio_placement(scene).path}
+       "strip_audio": addon.app.scene.audio_placement(scene).path}
 active = bpy.data.actions[out["active"]]
 frames, values, types = curves(active)[("KEY", JAW, 0)]
 out["key"] = [float(values[frames == 30][0]), int(types[frames == 30][0])]
@@ -60,11 +60,11 @@ out["outside_equal"] = all(np.array_equal(v[1][(v[0] < 25) | (v[0] > 35)], after
 out["key_after"] = float(after[("KEY", JAW, 0)][1][after[("KEY", JAW, 0)][0] == 30][0])
 out["neck_mode_curves"] = sorted({k[1] for k in after if k[0] == "OBJECT"})
 out["activate"] = call(bpy.ops.threediface.activate_take, take="Keeper")
-out["active_after"] = addon.workflow.assigned_take(head).name
+out["active_after"] = addon.app.takes.assigned_take(head).name
 out["generate"] = call(bpy.ops.threediface.generate)
 out["takes_after"] = takes_of(head)
 settings.audio_source = "FILE"  # the saved "//compat_speech.wav" field, relative to this copy
-out["file_audio"] = addon.workflow.audio_placement(scene).path
+out["file_audio"] = addon.app.scene.audio_placement(scene).path
 settings.audio_source = "STRIP"
 bpy.ops.wm.save_as_mainfile(filepath=RESAVED)
 emit(out)
@@ -75,9 +75,9 @@ bpy.ops.wm.open_mainfile(filepath=RESAVED)
 scene = bpy.context.scene
 head = bpy.data.objects[M["character"]]
 strip = scene.sequence_editor.strips_all[scene.threediface.sound_strip]
-emit({"takes": takes_of(head), "active": addon.workflow.assigned_take(head).name,
+emit({"takes": takes_of(head), "active": addon.app.takes.assigned_take(head).name,
       "seed": scene.threediface.seed, "range": [scene.threediface.range_start, scene.threediface.range_end],
-      "strip_path": strip.sound.filepath, "audio": addon.workflow.audio_placement(scene).path,
+      "strip_path": strip.sound.filepath, "audio": addon.app.scene.audio_placement(scene).path,
       "own": [a.name for a in bpy.data.actions if not bridge_takes.is_take(a)]})
 """
 
@@ -165,7 +165,7 @@ addon = sys.modules[ADDON_MODULE]
 user_folder = bpy.utils.extension_path_user(ADDON_MODULE, create=False)
 
 phase[0] = "set up"
-shutil.copytree(TINY_MODEL, addon.models_registry.user_models_folder() / "tiny")
+shutil.copytree(TINY_MODEL, addon.app.models_folder.user_models_folder() / "tiny")
 bpy.ops.wm.read_homefile(use_empty=True)
 scene = bpy.context.scene
 scene.render.fps = 24
@@ -192,13 +192,13 @@ files_after = listing()
 phase[0] = "installer, online access off"
 refused = ""
 try:
-    addon.dependencies.start_install(["threediface-probe==1.0"])
+    addon.app.dependencies.start_install(["threediface-probe==1.0"])
 except addon.engine.core.errors.UserError as error:
     refused = str(error)
 phase[0] = "installer, online access on"
 bpy.context.preferences.system.use_online_access = True
-run = addon.dependencies.start_install(["threediface-probe==1.0"], index_url="https://127.0.0.1:9/simple")
-addon.dependencies.cancel_install(run)
+run = addon.app.dependencies.start_install(["threediface-probe==1.0"], index_url="https://127.0.0.1:9/simple")
+addon.app.dependencies.cancel_install(run)
 changed = sorted(path for path, stamp in files_after.items() if files_before.get(path) != stamp)
 emit({"events": events, "changed": changed, "user_folder": user_folder, "batch": batch_status, "refused": refused,
       "extensions_folder": bpy.utils.user_resource("EXTENSIONS"),

@@ -390,9 +390,9 @@ def settings(vertex_model, tmp_path):
 
 
 def run_session(mode, frame_range=None):
-    from threediface import generation
+    from threediface.app import generate
 
-    session = generation.start_session(generation.make_plan(bpy.context, mode, frame_range))
+    session = generate.start_session(generate.make_plan(bpy.context, mode, frame_range))
     try:
         session.advance()
         takes = session.finish()
@@ -411,7 +411,7 @@ def head_only_vertices(head, rig, frame):
 
 @pytest.mark.parametrize("made_by", ["3diface", "official"])
 def test_a_vertex_model_generates_on_a_flame_head_through_the_fit(model, settings, made_by):
-    from threediface import generation, models_registry
+    from threediface.app import generate, models_folder
     from threediface.bridge.takes import take_metadata
     from threediface.engine.generation.pipeline import GenerationJob, GenerationRequest, run
     from threediface.engine.generation.sampling import SampleSettings
@@ -424,9 +424,9 @@ def test_a_vertex_model_generates_on_a_flame_head_through_the_fit(model, setting
     binding = bind_character(head, flame_layout(4))
     undriven = "follow no bone" in binding.report()
     assert undriven == (made_by == "official")
-    plan = generation.make_plan(bpy.context, generation.GENERATE)
+    plan = generate.make_plan(bpy.context, generate.GENERATE)
     assert plan.layout == flame_layout(4) and plan.model.layout.kind == "vertex"
-    session, (take,) = run_session(generation.GENERATE)
+    session, (take,) = run_session(generate.GENERATE)
     info = take_metadata(take)
     assert info["layout_kind"] == "flame" and info["model_space"] == "vertex" and info["flame_fit_frames"] == 72
     lines = [text for _, text in session.report_lines()]
@@ -435,7 +435,7 @@ def test_a_vertex_model_generates_on_a_flame_head_through_the_fit(model, setting
 
     # The same job in the engine: the head, as Blender deforms it, reproduces the model's
     # vertices up to exactly the fit error the take reports.
-    job = GenerationJob(models_registry.load(plan.model),
+    job = GenerationJob(models_folder.load(plan.model),
                         GenerationRequest(plan.samples, plan.fps, plan.n_frames, SampleSettings(takes=1, seed=1, steps=4)))
     vertices = run(job)[0].face.reshape(72, -1, 3)
     rms = [np.sqrt((np.linalg.norm(head_only_vertices(head, rig, f + 1) - neutral - vertices[f], axis=1) ** 2).mean())

@@ -55,7 +55,7 @@ call(bpy.ops.threediface.add_sound_strip, filepath=SPEECH, frame_start=1)
 out["not_animated"] = call(bpy.ops.threediface.learn_style)
 
 # The character's own animation: a take with a wide jaw on every syllable and a broad smile.
-layout = addon.models_registry.find_model("tiny").layout
+layout = addon.app.models_folder.find_model("tiny").layout
 binding = addon.bridge.binding.bind_character(head, layout)
 t = np.arange(816) / 24.0
 face = np.zeros((816, len(layout.face)), np.float32)
@@ -78,18 +78,18 @@ out["mismatch"] = call(bpy.ops.threediface.learn_style)
 scene.threediface.character = head
 
 # Cancel: a session stepped a little and closed leaves nothing behind.
-before = sorted(p.name for p in addon.models_registry.user_models_folder().iterdir())
+before = sorted(p.name for p in addon.app.models_folder.user_models_folder().iterdir())
 session = learn.start_session(learn.make_plan(bpy.context, "Cancelled", "DEFAULT", 50))
 session.advance(0.0); session.advance(0.0); session.advance(0.0)
 out["cancel_running"] = learn._running is session and not session.done
 session.close()
-out["cancel_left"] = [sorted(p.name for p in addon.models_registry.user_models_folder().iterdir()) == before,
+out["cancel_left"] = [sorted(p.name for p in addon.app.models_folder.user_models_folder().iterdir()) == before,
                       learn._running is None]
 
 out["learn"] = call(bpy.ops.threediface.learn_style, style_name="Bob's Style", params="style_out", steps=4)
 out["chosen"] = scene.threediface.model_id
-out["listed"] = [m.name for m in addon.models_registry.installed_models()]
-folder = addon.models_registry.user_models_folder() / out["chosen"]
+out["listed"] = [m.name for m in addon.app.models_folder.installed_models()]
+folder = addon.app.models_folder.user_models_folder() / out["chosen"]
 card = json.loads((folder / "card.json").read_text())
 out["card"] = {"name": card["name"], "styles": card["styles"], "default_style": card["default_style"],
                "base": card["base_model"]["styles"], "frames": card["personalisation"]["frames"],
@@ -105,23 +105,23 @@ out["panel"] = {"texts": layout.texts, "operators": layout.operators}
 
 out["rename_default"] = call(bpy.ops.threediface.rename_model, model_id="default", new_name="x")
 out["rename"] = call(bpy.ops.threediface.rename_model, new_name="Bobby")
-out["after_rename"] = [scene.threediface.model_id, addon.models_registry.find_model("Bobby").name]
+out["after_rename"] = [scene.threediface.model_id, addon.app.models_folder.find_model("Bobby").name]
 out["delete"] = call(bpy.ops.threediface.delete_model, model_id="Bobby")
-out["after_delete"] = [scene.threediface.model_id, [m.id for m in addon.models_registry.installed_models()]]
+out["after_delete"] = [scene.threediface.model_id, [m.id for m in addon.app.models_folder.installed_models()]]
 emit(out)
 """
 
 _REUSE = r"""
-shutil.copytree(SAVED, addon.models_registry.user_models_folder() / "Bob")
+shutil.copytree(SAVED, addon.app.models_folder.user_models_folder() / "Bob")
 scene, head = fresh_scene()
 call(bpy.ops.threediface.add_sound_strip, filepath=SPEECH, frame_start=1)
 scene.frame_end = 96
 scene.threediface.model_id = "Bob"
-out = {"listed": [m.id for m in addon.models_registry.installed_models()]}
+out = {"listed": [m.id for m in addon.app.models_folder.installed_models()]}
 out["generate"] = call(bpy.ops.threediface.generate)
-takes = addon.workflow.takes_of_key(head.data.shape_keys)
+takes = addon.bridge.takes.list_takes(head.data.shape_keys)
 out["takes"] = [addon.bridge.takes.take_metadata(a)["model"] for a in takes]
-model = addon.models_registry.load(addon.models_registry.find_model("Bob"))
+model = addon.app.models_folder.load(addon.app.models_folder.find_model("Bob"))
 out["styles"] = [model.default_style, len(model.styles)]
 emit(out)
 """

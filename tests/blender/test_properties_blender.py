@@ -26,7 +26,7 @@ import traceback
 import soundfile
 from hypothesis import HealthCheck, Phase, given, note, settings, strategies as st
 
-gen = addon.generation
+gen = addon.app.generate
 ARKIT = list(addon.engine.core.channels.ARKIT_SPEECH_CHANNELS)
 ROTATION = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
 BASE = FOLDER + "/base.blend"

@@ -96,7 +96,7 @@ import contextlib, importlib, io, os, sys
 sys.path.insert(0, TESTS_FOLDER)
 from fs_fingerprint import tree_changes, tree_state
 
-deps = addon.dependencies
+deps = addon.app.dependencies
 prefs = bpy.context.preferences.addons[ADDON_MODULE].preferences
 user_root = os.environ["BLENDER_USER_RESOURCES"]
 extension_folder = os.path.relpath(bpy.utils.extension_path_user(deps.ADDON_PACKAGE), user_root)

@@ -42,7 +42,7 @@ import contextlib, io, subprocess, sys
 sys.path.insert(0, TESTS)
 from fs_fingerprint import tree_changes, tree_state
 USER = os.environ["BLENDER_USER_RESOURCES"]
-models = addon.models_registry.user_models_folder()
+models = addon.app.models_folder.user_models_folder()
 
 def trees():
     return {"user": tree_state(USER), "tree": tree_state(TREE)}
@@ -150,7 +150,7 @@ for label, operator, model_id, new_name in (("delete_a_link_out", "delete_model"
                                             ("rename_to_a_control_character", "rename_model", "tiny", "Bob\nAlice"),
                                             ("rename_onto_a_link", "rename_model", "tiny", "alias")):
     attempt(label, operator, model_id=model_id, **({"new_name": new_name} if new_name else {}))
-out["listed"] = sorted(m.id for m in addon.models_registry.installed_models())
+out["listed"] = sorted(m.id for m in addon.app.models_folder.installed_models())
 
 # Item 10 and 13: a take linked from another file, a library-override head.
 def linked_take():
@@ -203,7 +203,7 @@ if lock(locked):
             reports[0][1] if reports else "",
             changes(before, trees()), fingerprint() == scene_before, file_state(BLEND) == disk]
         out["locked_still_chosen"] = [scene.threediface.model_id,
-                                      "locked" in [m.id for m in addon.models_registry.installed_models()]]
+                                      "locked" in [m.id for m in addon.app.models_folder.installed_models()]]
     finally:
         unlock(locked)
 scene = reopen("stubborn")
@@ -214,13 +214,13 @@ if lock(stubborn):
         status, reports = delete_with_reports("stubborn")
         trash = [p.name for p in models.iterdir() if p.name.startswith(".trash-")]
         out["stubborn"] = {"status": status, "reports": reports, "chosen": scene.threediface.model_id,
-                           "listed": sorted(m.id for m in addon.models_registry.installed_models()),
+                           "listed": sorted(m.id for m in addon.app.models_folder.installed_models()),
                            "trash": [sorted(os.listdir(models / t)) for t in trash]}
     finally:
         for path in [stubborn] + [str(models / t / "sub" / "kept.bin") for t in trash]:  # where it lies now
             if os.path.exists(path):
                 unlock(path)
-    addon.models_registry.installed_models()  # a later listing removes the trash
+    addon.app.models_folder.installed_models()  # a later listing removes the trash
     out["stubborn"]["trash_after_listing"] = sorted(p.name for p in models.iterdir() if p.name.startswith("."))
 
 # A damaged model can still be deleted, and only its own folder goes.

@@ -76,7 +76,7 @@ def fresh_scene(fps):
     return scene, bpy.data.objects["3DiFACE_DemoHead"]
 
 def newest_take(head):
-    return addon.workflow.takes_of_key(head.data.shape_keys)[-1]
+    return addon.bridge.takes.list_takes(head.data.shape_keys)[-1]
 
 def face_curves(action, names=CHANNELS):
     # channel -> {scene frame: value} of the take's shape-key curves
@@ -135,7 +135,7 @@ for fps, offset in ((24, 0.0), (30, 0.25)):
         bpy.ops.ed.undo()
         scene = bpy.context.scene
         result["after_undo"] = [markers(scene), len(scene.threediface.word_marker_record),
-                                len(addon.workflow.takes_of_key(bpy.data.objects["3DiFACE_DemoHead"].data.shape_keys))]
+                                len(addon.bridge.takes.list_takes(bpy.data.objects["3DiFACE_DemoHead"].data.shape_keys))]
     out[str(fps)] = result
 emit(out)
 """
@@ -228,7 +228,7 @@ def run(text):
 out["audio_only"] = run("")
 out["aligned"] = run(TEXT)
 # The UI's path: the modal operator's first timer tick aligns, the progress line says so first.
-session = addon.generation.start_session(addon.generation.make_plan(bpy.context, "generate"))
+session = addon.app.generate.start_session(addon.app.generate.make_plan(bpy.context, "generate"))
 out["session"] = [session.status]
 session.advance(0.0)
 out["session"] += [session.status, session.transcript.used]

@@ -89,7 +89,7 @@ before_generate = snapshot()
 out["generate"] = call(bpy.ops.threediface.generate, 'EXEC_DEFAULT', True)
 t1, t2 = takes_of(head)
 out["takes"] = [t1, t2]
-out["active_after_generate"] = bridge_takes.active_take(addon.workflow.take_binding(bpy.data.actions[t1], scene)).name
+out["active_after_generate"] = bridge_takes.active_take(addon.app.takes.take_binding(bpy.data.actions[t1], scene)).name
 out["meta"] = [bridge_takes.take_metadata(bpy.data.actions[t]) for t in (t1, t2)]
 jaw1 = curves(bpy.data.actions[t1])[("KEY", JAW, 0)]
 out["frames"] = [float(jaw1[0][0]), float(jaw1[0][-1]), len(jaw1[0])]
@@ -137,7 +137,7 @@ out["source_untouched"] = curve_bytes(bpy.data.actions[t1]) == keyed_t1
 out["own_untouched"] = all(curve_bytes(bpy.data.actions[n]) == c for n, c in own.items())
 out["own_kept_with_fake_user"] = all(bpy.data.actions[n].use_fake_user for n in own)
 out["regen_meta"] = bridge_takes.take_metadata(bpy.data.actions[t3])
-out["active_after_regenerate"] = addon.workflow.assigned_take(head).name
+out["active_after_regenerate"] = addon.app.takes.assigned_take(head).name
 
 # The take list as drawn (filtered to this character, oldest first) with the active take highlighted.
 layout = RecordingLayout()
@@ -149,7 +149,7 @@ bpy.ops.wm.save_as_mainfile(filepath=SAVED, copy=True)
 # Ctrl+Z: first the regenerated takes go, then the generated ones, back to the set-up file.
 bpy.ops.ed.undo()
 head = bpy.data.objects["3DiFACE_DemoHead"]
-out["after_undo_1"] = [takes_of(head), addon.workflow.assigned_take(head).name,
+out["after_undo_1"] = [takes_of(head), addon.app.takes.assigned_take(head).name,
                        curve_bytes(bpy.data.actions[t1]) == keyed_t1]
 bpy.ops.ed.undo()  # back past the script's keys (they had their own undo step)
 out["after_undo_2"] = [takes_of(bpy.data.objects["3DiFACE_DemoHead"]), curve_bytes(bpy.data.actions[t1]) != keyed_t1]
@@ -217,7 +217,7 @@ head = bpy.data.objects["3DiFACE_DemoHead"]
 out = {"settings": [settings.character.name if settings.character else None, settings.model_id, settings.seed,
                     settings.takes, settings.steps, settings.audio_source, settings.sound_strip,
                     settings.range_start, settings.range_end, settings.model],
-       "takes": takes_of(head), "active": addon.workflow.assigned_take(head).name}
+       "takes": takes_of(head), "active": addon.app.takes.assigned_take(head).name}
 t1, t2 = out["takes"][:2]
 out["activate"] = call(bpy.ops.threediface.activate_take, take=t2)
 before = curves(bpy.data.actions[t2])
@@ -271,7 +271,7 @@ for fps in (24, 25, 29.97, 30, 60):
                   meta_fps=bridge_takes.take_metadata(take)["fps"], scene_fps=scene.render.fps / scene.render.fps_base)
     # Preview range: only those frames, with the audio cut to match.
     scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 20, 40
-    plan = addon.generation.make_plan(bpy.context, "generate")
+    plan = addon.app.generate.make_plan(bpy.context, "generate")
     offset = round((20 - start) / (scene.render.fps / scene.render.fps_base) * SAMPLE_RATE)
     result["plan"] = [plan.clip_first, plan.clip_last, bool(np.array_equal(plan.samples[:4000], samples[offset:offset + 4000]))]
     # Regenerate 25-30 of the take around a key at 27: exact at this frame rate too.
@@ -339,7 +339,7 @@ head, rig = add_head()
 bpy.ops.threediface.add_sound_strip(filepath=CLIP)
 settings = scene.threediface
 settings.steps = 8
-generation = addon.generation
+generation = addon.app.generate
 before = snapshot()
 session = generation.start_session(generation.make_plan(bpy.context, generation.GENERATE))
 for _ in range(4):  # what modal() does on each timer tick, with a tiny time budget
@@ -556,7 +556,7 @@ bpy.ops.wm.open_mainfile(filepath=f"{FOLDER}/regen.blend")
 head = bpy.data.objects["3DiFACE_DemoHead"]
 names = takes_of(head)
 out["takes"] = [bridge_takes.take_metadata(bpy.data.actions[n]) for n in names]
-out["active"] = addon.workflow.assigned_take(head).name
+out["active"] = addon.app.takes.assigned_take(head).name
 sheet = bpy.data.images.load(f"{FOLDER}/preview/contact_sheet.png")
 out["sheet"] = list(sheet.size)
 pixels = np.empty(sheet.size[0] * sheet.size[1] * 4, np.float32)
@@ -618,7 +618,7 @@ class Operator:
                                    generate.THREEDIFACE_OT_generate._end, generate.THREEDIFACE_OT_generate._finish)
     def __init__(self):
         self.reports = []
-        self._session = addon.generation.start_session(addon.generation.make_plan(bpy.context, "generate"))
+        self._session = addon.app.generate.start_session(addon.app.generate.make_plan(bpy.context, "generate"))
         self._timer = wm.event_timer_add(0.05, window=bpy.context.window)
         state.running = True
     def report(self, kind, text):
@@ -637,7 +637,7 @@ out["mouse"] = sorted(op.modal(bpy.context, event("MOUSEMOVE")))
 out["other_timer"] = sorted(op.modal(bpy.context, event("TIMER", None)))
 out["esc"] = sorted(op.modal(bpy.context, event("ESC")))
 out["esc_reports"] = op.reports
-out["after_esc"] = [snapshot() == before, state.running, addon.generation.running_session() is None]
+out["after_esc"] = [snapshot() == before, state.running, addon.app.generate.running_session() is None]
 
 op = Operator()
 op.modal(bpy.context, event("TIMER", op._timer))
@@ -655,7 +655,7 @@ while True:
         break
 out["ticks"], out["fractions"], out["finish_reports"] = ticks, fractions, op.reports
 out["takes"] = takes_of(head)
-out["after_finish"] = [state.running, addon.generation.running_session() is None]
+out["after_finish"] = [state.running, addon.app.generate.running_session() is None]
 emit(out)
 """
 

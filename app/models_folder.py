@@ -2,7 +2,7 @@
 
 - "default": the model shipped with the extension in assets/models/default.
 - Installed models: every folder with a card.json under the extension's user folder
-  bpy.utils.extension_path_user(__package__, path="models") (it survives extension upgrades);
+  bpy.utils.extension_path_user(ADDON_PACKAGE, path="models") (it survives extension upgrades);
   the folder name is the model's id. A relative id never names anything outside that folder
   (engine.core.safe_paths.resolve_inside), whether it comes from an operator or a saved .blend;
   hidden names (a deleted model's trash folder among them) are not models.
@@ -22,13 +22,14 @@ from pathlib import Path
 
 import bpy
 
-from . import preferences
-from .engine.core.channels import ChannelLayout
-from .engine.core.errors import UserError
-from .engine.core.safe_paths import regular_file, resolve_inside
+from ..engine.core.channels import ChannelLayout
+from ..engine.core.errors import UserError
+from ..engine.core.safe_paths import regular_file, resolve_inside
+from .dependencies import cpu_threads
+from .extension import ADDON_FOLDER, ADDON_PACKAGE
 
 DEFAULT_MODEL_ID = "default"
-DEFAULT_MODEL_FOLDER = Path(__file__).resolve().parent / "assets" / "models" / "default"
+DEFAULT_MODEL_FOLDER = ADDON_FOLDER / "assets" / "models" / "default"
 CARD_NAME = "card.json"  # engine.models.checkpoint.CARD_NAME, repeated here so listing stays torch-free
 WEIGHTS_NAME = "weights.safetensors"
 MAX_CARD_BYTES = 16 * 2**20  # a card holds a few kB of names and statistics
@@ -45,7 +46,7 @@ class InstalledModel:
 
 
 def user_models_folder() -> Path:
-    return Path(bpy.utils.extension_path_user(__package__, path="models", create=True))
+    return Path(bpy.utils.extension_path_user(ADDON_PACKAGE, path="models", create=True))
 
 
 def user_model_path(model_id: str) -> Path:
@@ -163,9 +164,9 @@ def load(model: InstalledModel):
     Sets torch's CPU thread count from the preferences first (every job loads its model here)."""
     import torch  # only when a model is really needed: never at Blender start
 
-    from .engine.models.checkpoint import load_model
+    from ..engine.models.checkpoint import load_model
 
-    if threads := preferences.cpu_threads():
+    if threads := cpu_threads():
         torch.set_num_threads(threads)
     folder = model.folder.resolve()
     key = _change_key(folder)

@@ -20,10 +20,11 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from . import workflow
-from .bridge import audio_strip
-from .engine.core.errors import UserError
-from .engine.core.safe_paths import check_writable_folder
+from ..bridge import audio_strip
+from ..engine.core.errors import UserError
+from ..engine.core.safe_paths import check_writable_folder
+from .scene import audio_placement, character_object, settings_of
+from .takes import assigned_take, take_span
 
 CONTACT_SHEET_NAME = "contact_sheet.png"
 VIDEO_NAME = "preview.mp4"
@@ -32,8 +33,8 @@ _MARGIN = 1.6  # the moving part of the character (the face) fills 1 / _MARGIN o
 
 
 def _preview_frames(scene: bpy.types.Scene, mesh: bpy.types.Object) -> tuple[int, int]:
-    take = workflow.assigned_take(mesh)
-    return workflow.take_span(take) if take is not None else (scene.frame_start, scene.frame_end)
+    take = assigned_take(mesh)
+    return take_span(take) if take is not None else (scene.frame_start, scene.frame_end)
 
 
 def _moving_vertices(mesh: bpy.types.Object) -> np.ndarray:
@@ -184,12 +185,12 @@ def render_preview(scene: bpy.types.Scene, out_dir: str | os.PathLike, *, frames
     """Write out_dir/contact_sheet.png (`frames` frames) and out_dir/preview.mp4 (with audio)."""
     if frames < 1 or columns < 1 or size < 16:
         raise UserError("The preview needs at least 1 frame, 1 column and 16 pixels.")
-    mesh = workflow.character_object(scene)
+    mesh = character_object(scene)
     if mesh.data.shape_keys is None:
         raise UserError(f"'{mesh.name}' has no shape keys, so there is no face to preview.")
     first, last = _preview_frames(scene, mesh)
-    settings = workflow.settings_of(scene)
-    file_audio = workflow.audio_placement(scene) if settings.audio_source == 'FILE' and settings.audio_file else None
+    settings = settings_of(scene)
+    file_audio = audio_placement(scene) if settings.audio_source == 'FILE' and settings.audio_file else None
     out_dir, work, made = _make_out_dir(out_dir)
     copy = scene.copy()  # a linked copy: the same objects and strips, its own settings
     camera = None

@@ -5,7 +5,7 @@ the animator's keys as constraints, the transcript) and checks it, raising UserE
 sentence.
 start_session() turns a plan into the one GenerationSession that may run at a time:
 advance() steps the engine (the model is loaded, lazily importing torch, on the first step),
-finish() writes the takes, close() releases the slot. With a transcript (transcript_workflow.py)
+finish() writes the takes, close() releases the slot. With a transcript (app/transcript.py)
 the first step aligns it and merges its lip constraints into the animator's; whatever goes
 wrong there only leaves the run audio-only, with the reason in session.transcript.
 The operators drive a session: execute() drains it at once (background mode, scripts, the
@@ -20,24 +20,29 @@ of a FLAME head (an official add-on head) drivers where they have none.
 """
 from __future__ import annotations
 
-from contextlib import contextmanager
 from dataclasses import dataclass
 
 import bpy
 import numpy as np
 
-from . import models_registry, transcript_workflow, workflow
-from .bridge import action_compat
-from .bridge.binding import Binding, bind_character
-from .bridge.flame_rig import add_pose_drivers, read_basis
-from .bridge.read import read_constraints, scene_fps
-from .bridge.takes import TAKE_PROPERTY, activate_take, is_take, write_take
-from .engine.core.channels import ChannelLayout
-from .engine.core.errors import UserError
-from .engine.core.motion import Constraints
-from .engine.flame.drive import FlameDrive, drive_all
-from .engine.flame.fit import FlameFit
+from ..bridge import action_compat
+from ..bridge.binding import Binding, bind_character
+from ..bridge.flame_rig import add_pose_drivers, read_basis
+from ..bridge.read import read_constraints, scene_fps
+from ..bridge.takes import TAKE_PROPERTY, activate_take, is_take, write_take
+from ..engine.core.channels import ChannelLayout
+from ..engine.core.errors import UserError
+from ..engine.core.motion import Constraints
+from ..engine.flame.drive import FlameDrive, drive_all
+from ..engine.flame.fit import FlameFit
+from . import models_folder
+from .extension import engine_imports
+from .planning import AudioPlacement, audio_frames, clip_samples, intersect
+from .scene import audio_placement, character_binding, chosen_model, preview_range, regenerate_range, settings_of
 from .stepped_session import SteppedSession
+from .takes import source_take, take_span
+from .transcript import TranscriptOutcome, TranscriptPlan, plan_transcript, replace_word_markers, transcript_outcome
+
 
 GENERATE = "generate"
 REGENERATE = "regenerate"
@@ -49,12 +54,12 @@ class Plan:
     scene_name: str
     mesh_name: str
     armature_name: str | None
-    model: models_registry.InstalledModel
+    model: models_folder.InstalledModel
     fps: float
     clip_first: int  # scene frames clip_first..clip_last, both included
     clip_last: int
     samples: np.ndarray  # mono 16 kHz, sample 0 at the time of frame clip_first
-    audio: workflow.AudioPlacement
+    audio: AudioPlacement
     takes: int
     seed: int
     guidance: float
@@ -63,7 +68,7 @@ class Plan:
     source_take: str | None = None  # REGENERATE: the take the new ones are made from
     edit_range: tuple[int, int] | None = None  # REGENERATE: the frames remade
     targets: tuple = ()  # what the binding drove when planned (binding_targets); checked before writing
-    transcript: transcript_workflow.TranscriptPlan | None = None  # None: none given
+    transcript: TranscriptPlan | None = None  # None: none given
     drive: FlameDrive | None = None  # a vertex-space model on a FLAME head: constraints are FLAME's
 
     @property
@@ -76,51 +81,41 @@ class Plan:
         return self.drive.layout if self.drive is not None else self.model.layout
 
 
-@contextmanager
-def engine_imports():
-    """Turn a missing optional package (torch, soundfile, ...) into one sentence for the user."""
-    try:
-        yield
-    except ModuleNotFoundError as error:
-        raise UserError(f"The Python package '{error.name}' is missing: install the dependencies in the "
-                        "3DiFACE preferences (Edit > Preferences > Add-ons > 3DiFACE).") from None
-
-
 def make_plan(context: bpy.types.Context, mode: str, frame_range: tuple[int, int] | None = None) -> Plan:
     """Everything a run needs, read from the scene now. `frame_range` overrides the scene's ranges."""
     with engine_imports():
-        from .engine.speech.audio import SAMPLE_RATE, load_audio  # soundfile and soxr, no torch
+        from ..engine.speech.audio import SAMPLE_RATE, load_audio  # soundfile and soxr, no torch
 
     scene = context.scene
-    settings = workflow.settings_of(scene)
-    model = workflow.chosen_model(scene)
-    binding = workflow.character_binding(scene, model.layout, context.view_layer)
+    settings = settings_of(scene)
+    model = chosen_model(scene)
+    binding = character_binding(scene, model.layout, context.view_layer)
     drive = None
     if model.layout.kind == "vertex":
         drive = FlameDrive(read_basis(binding), binding.layout)
         drive.check_model(model.layout, binding.mesh_obj.name)
     fps = scene_fps(scene)
-    placement = workflow.audio_placement(scene)
+    placement = audio_placement(scene)
     samples = load_audio(placement.path)
-    audio_span = workflow.audio_frames(placement, samples.shape[0], SAMPLE_RATE, fps)
+    audio_span = audio_frames(placement, samples.shape[0], SAMPLE_RATE, fps)
     extra = {}
     if mode == GENERATE:
-        window = frame_range or workflow.preview_range(scene)
-        clip = workflow.intersect(audio_span, window, "frame range" if frame_range else "preview range")
+        window = frame_range or preview_range(scene)
+        clip = intersect(audio_span, window, "frame range" if frame_range else "preview range")
     else:
-        source = workflow.source_take(scene, binding)
-        clip = workflow.take_span(source)
-        edit_range = frame_range or workflow.regenerate_range(scene)
-        workflow.intersect(clip, edit_range, "range")
+        source = source_take(scene, binding)
+        clip = take_span(source)
+        edit_range = frame_range or regenerate_range(scene)
+        intersect(clip, edit_range, "range")
         extra = dict(source_take=source.name, edit_range=tuple(edit_range),
                      constraints=read_constraints(binding, clip[0], clip[1], *edit_range, scene=scene))
     return Plan(
         mode=mode, scene_name=scene.name, mesh_name=binding.mesh_obj.name,
         armature_name=binding.armature_obj.name if binding.armature_obj is not None else None,
         model=model, fps=fps, clip_first=clip[0], clip_last=clip[1], targets=binding_targets(binding),
-        samples=workflow.clip_samples(samples, SAMPLE_RATE, placement, clip[0], fps), audio=placement,
+        samples=clip_samples(samples, SAMPLE_RATE, placement, clip[0], fps), audio=placement,
         takes=settings.takes, seed=settings.seed, guidance=settings.guidance, steps=settings.steps,
-        transcript=transcript_workflow.plan_transcript(scene, placement, samples, audio_span), drive=drive,
+        transcript=plan_transcript(scene, placement, samples, audio_span), drive=drive,
         **extra)
 
 
@@ -145,7 +140,7 @@ class GenerationSession(SteppedSession):
         self.plan = plan
         self.fraction = 0.0
         self.status = "Aligning the transcript" if plan.transcript is not None else "Loading the model"
-        self.transcript: transcript_workflow.TranscriptOutcome | None = None
+        self.transcript: TranscriptOutcome | None = None
         self.fits: list[FlameFit] | None = None  # plan.drive: the FLAME fit of each take
         self._written: tuple[list[str], list[str]] = ([], [])  # take names, pose keys given drivers
         self._motions = None
@@ -157,17 +152,17 @@ class GenerationSession(SteppedSession):
         if plan.drive is not None and constraints is not None:
             constraints = plan.drive.vertex_constraints(constraints)
         if plan.transcript is not None:
-            self.transcript = transcript_workflow.transcript_outcome(
+            self.transcript = transcript_outcome(
                 plan.transcript, plan.model.layout.face, plan.fps, plan.clip_first, plan.n_frames,
                 constraints, plan.edit_range)
             constraints = self.transcript.constraints
             self.status = "Loading the model"
             yield
         with engine_imports():
-            from .engine.generation.pipeline import GenerationJob, GenerationRequest  # torch, on the first step only
-            from .engine.generation.sampling import SampleSettings
+            from ..engine.generation.pipeline import GenerationJob, GenerationRequest  # torch, on the first step only
+            from ..engine.generation.sampling import SampleSettings
 
-            model = models_registry.load(plan.model)
+            model = models_folder.load(plan.model)
         settings = SampleSettings(takes=plan.takes, seed=plan.seed, guidance=plan.guidance, steps=plan.steps)
         job = GenerationJob(model, GenerationRequest(plan.samples, plan.fps, plan.n_frames, settings, constraints))
         self.status = "Listening to the audio"
@@ -240,7 +235,7 @@ def _resolve_binding(plan: Plan) -> tuple[bpy.types.Scene, Binding]:
     return scene, binding
 
 
-def _metadata(plan: Plan, k: int, transcript: transcript_workflow.TranscriptOutcome | None,
+def _metadata(plan: Plan, k: int, transcript: TranscriptOutcome | None,
               fit: FlameFit | None) -> dict:
     info = {"mode": plan.mode, "seed": plan.seed + k, "guidance": plan.guidance, "steps": plan.steps,
             "model": plan.model.id, "layout_kind": plan.layout.kind,
@@ -276,7 +271,7 @@ def _restore(assignments: list[tuple], *, fake_users: bool) -> None:
             action.use_fake_user = fake_user
 
 
-def _write_takes(plan: Plan, motions, transcript: transcript_workflow.TranscriptOutcome | None,
+def _write_takes(plan: Plan, motions, transcript: TranscriptOutcome | None,
                  fits: list[FlameFit] | None) -> tuple[list[bpy.types.Action], list[str]]:
     """The takes written, and the pose-corrective keys given drivers (FLAME heads)."""
     scene, binding = _resolve_binding(plan)
@@ -306,6 +301,6 @@ def _write_takes(plan: Plan, motions, transcript: transcript_workflow.Transcript
         raise
     activate_take(binding, written[0])
     if transcript is not None:  # a run with a transcript replaces our markers, also by none
-        transcript_workflow.replace_word_markers(scene, transcript.markers)
+        replace_word_markers(scene, transcript.markers)
     driven = add_pose_drivers(binding.key, binding.armature_obj) if binding.has_jaw else []
     return written, driven

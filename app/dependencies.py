@@ -20,9 +20,13 @@ from pathlib import Path
 
 import bpy
 
-from .engine.core.errors import UserError
+from ..engine.core.errors import UserError
+from .extension import ADDON_PACKAGE
 
-ADDON_PACKAGE = __package__
+# One thread measured fastest on the CPU (make bench: 3-4x faster than two on a 2-core machine):
+# the networks are small 1-D convolutions, so extra threads mostly wait for each other, and
+# Blender's own threads (playback, depsgraph) want the cores too.
+DEFAULT_CPU_THREADS = 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -415,3 +419,10 @@ def run_cli(args: list[str]) -> int:
         print(f"{status.dependency.import_name:12} {status.version or absent}{where}")
     print(f"site-packages: {user_site_packages()}")
     return 2 if missing_dependencies() else 0
+
+
+def cpu_threads() -> int:
+    """The CPU Threads preference; its default where the extension is not registered (0: leave
+    PyTorch's own setting)."""
+    addon = bpy.context.preferences.addons.get(ADDON_PACKAGE)
+    return addon.preferences.cpu_threads if addon is not None else DEFAULT_CPU_THREADS

@@ -8,7 +8,7 @@ Frames: the engine aligns the whole audio file, whose first sample plays at scen
 `audio_start_frame` (fractional with a sound offset). The aligned times are moved onto the
 clip's grid before the engine turns phones into constraints (its frame 0 is time 0): clip
 frame k is scene frame clip_first + k, at file time (clip_first + k - audio_start_frame) / fps,
-the mapping workflow.clip_samples uses for the samples. So the closures land on the right scene
+the mapping clip_samples uses for the samples. So the closures land on the right scene
 frames wherever the strip starts and whatever part of the clip is generated, and a preview
 range or a Regenerate Range still aligns the whole text against the whole file.
 
@@ -37,9 +37,10 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from . import workflow
-from .engine.core.motion import Constraints
-from .engine.speech.transcript_constraints import TranscriptSettings, resolve_transcript
+from ..engine.core.motion import Constraints
+from ..engine.speech.transcript_constraints import TranscriptSettings, resolve_transcript
+from .planning import AudioPlacement
+from .scene import settings_of
 
 FIELD_SOURCE = "the Transcript field"
 
@@ -94,10 +95,10 @@ def engine_settings(settings) -> TranscriptSettings:
                               rounding=settings.transcript_rounding)
 
 
-def plan_transcript(scene: bpy.types.Scene, placement: workflow.AudioPlacement, samples: np.ndarray,
+def plan_transcript(scene: bpy.types.Scene, placement: AudioPlacement, samples: np.ndarray,
                     audio_frames: tuple[int, int]) -> TranscriptPlan | None:
     """The run's transcript, or None when there is none (the run is then exactly as without)."""
-    settings = workflow.settings_of(scene)
+    settings = settings_of(scene)
     source = chosen_source(settings, placement.path)
     if source is None:
         return None
@@ -127,7 +128,7 @@ def _shifted(alignment, seconds: float):
 
 def _align(plan: TranscriptPlan):
     """(Alignment or None, message). Never raises: the transcript must not stop a run."""
-    from .engine.speech.alignment import FALLBACK, align_transcript
+    from ..engine.speech.alignment import FALLBACK, align_transcript
 
     try:
         outcome = align_transcript(plan.samples, plan.text)
@@ -141,8 +142,8 @@ def transcript_outcome(plan: TranscriptPlan, channels: tuple[str, ...], fps: flo
                        edit_range: tuple[int, int] | None = None) -> TranscriptOutcome:
     """Align the transcript and merge its lip constraints (clip frames clip_first.. on `channels`)
     into `existing` (the animator's), inside `edit_range` only when one is given."""
-    from .engine.speech.alignment import FALLBACK
-    from .engine.speech.transcript_constraints import has_lip_channels, lip_constraints, merge_constraints, word_markers
+    from ..engine.speech.alignment import FALLBACK
+    from ..engine.speech.transcript_constraints import has_lip_channels, lip_constraints, merge_constraints, word_markers
 
     if plan.text is None:
         return TranscriptOutcome(existing, False, plan.message, plan.source)
@@ -170,7 +171,7 @@ def transcript_outcome(plan: TranscriptPlan, channels: tuple[str, ...], fps: flo
 
 def clear_word_markers(scene: bpy.types.Scene) -> int:
     """Remove the markers the transcript placed (still named and placed as recorded); how many."""
-    record = workflow.settings_of(scene).word_marker_record
+    record = settings_of(scene).word_marker_record
     wanted = Counter((item.name, item.frame) for item in record)
     removed = 0
     for marker in list(scene.timeline_markers):
@@ -186,7 +187,7 @@ def clear_word_markers(scene: bpy.types.Scene) -> int:
 def replace_word_markers(scene: bpy.types.Scene, markers) -> None:
     """Our markers from an earlier run go, `markers` ((word, frame) pairs) come."""
     clear_word_markers(scene)
-    record = workflow.settings_of(scene).word_marker_record
+    record = settings_of(scene).word_marker_record
     for word, frame in markers:
         scene.timeline_markers.new(word, frame=frame)
         item = record.add()

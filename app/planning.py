@@ -1,0 +1,59 @@
+"""The rules of a run that need no Blender: where the audio sits on the scene's frames, which
+frames a clip covers, and how a frame range meets it. app/scene.py reads the scene; these
+functions compute with what it read, so tests/app checks them without Blender.
+
+- Audio: a sound strip plays sample 0 of its file at scene frame
+  `strip.frame_start + strip.sound_offset * fps` (bridge/audio_strip.py) and only on the frames
+  the strip plays; a plain file starts at the scene's start frame (frame_start).
+- The clip: the scene frames whose time lies inside the audio, frame f at audio time
+  (f - audio_start_frame) / fps.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..engine.core.errors import UserError
+
+_EPS = 1e-6
+
+
+@dataclass(frozen=True)
+class AudioPlacement:
+    path: str
+    start_frame: float  # scene frame where the file's first sample plays
+    play_first: int | None  # a strip plays frames play_first..play_last only
+    play_last: int | None
+    label: str  # for messages and take metadata
+
+
+def audio_frames(placement: AudioPlacement, n_samples: int, sample_rate: float, fps: float) -> tuple[int, int]:
+    """First and last scene frame (inclusive) that the audio covers and plays on."""
+    first = math.ceil(placement.start_frame - _EPS)
+    end = placement.start_frame + n_samples / sample_rate * fps  # time of the end, in frames
+    last = max(first, math.ceil(end - _EPS) - 1)
+    if placement.play_first is not None:
+        first, last = max(first, placement.play_first), min(last, placement.play_last)
+    if last < first:
+        raise UserError(f"The audio of {placement.label} plays on no scene frame.")
+    return first, last
+
+
+def clip_samples(samples: np.ndarray, sample_rate: float, placement: AudioPlacement, clip_first: int,
+                 fps: float) -> np.ndarray:
+    """The samples from the time of scene frame `clip_first` on (silence before the audio starts)."""
+    offset = round((clip_first - placement.start_frame) / fps * sample_rate)
+    if offset >= 0:
+        return samples[offset:]
+    return np.concatenate([np.zeros(-offset, samples.dtype), samples])
+
+
+def intersect(span: tuple[int, int], window: tuple[int, int] | None, what: str) -> tuple[int, int]:
+    if window is None:
+        return span
+    first, last = max(span[0], window[0]), min(span[1], window[1])
+    if last < first:
+        raise UserError(f"The {what} {window[0]}-{window[1]} does not overlap the clip's frames {span[0]}-{span[1]}.")
+    return first, last
