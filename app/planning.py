@@ -18,6 +18,8 @@ import numpy as np
 from ..engine.core.errors import UserError
 
 _EPS = 1e-6
+# Learn Style's least reference: issue 8 / paper Table 3, about 30 s is the least that gives a good style
+MIN_SECONDS = 30.0
 
 
 @dataclass(frozen=True)

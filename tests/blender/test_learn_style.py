@@ -33,7 +33,7 @@ def speech(tmp_path_factory) -> Path:
 
 _PRELUDE = COMMON_PRELUDE + r"""
 import json
-learn = addon.operators.learn_style
+learn = addon.app.learn_style
 
 def fresh_scene():
     bpy.ops.wm.read_homefile(use_empty=True)
