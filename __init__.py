@@ -5,7 +5,7 @@ the engine loads it on first use.
 """
 import bpy
 
-from . import cli, operators, panels, preferences, properties
+from . import batch_command, operators, panels, preferences, properties
 from .app import dependencies
 
 # Registration order: preferences and property groups first (operators read them), panels last
@@ -18,11 +18,11 @@ def register():
     for cls in _classes:
         bpy.utils.register_class(cls)
     properties.attach()
-    cli.register()
+    batch_command.register()
 
 
 def unregister():
-    cli.unregister()
+    batch_command.unregister()
     properties.detach()
     for cls in reversed(_classes):
         bpy.utils.unregister_class(cls)

@@ -3,3 +3,10 @@ models folder, transcripts, previews, dependencies. The UI (operators/, panels/,
 modules) imports only this package; it reads and writes the scene through bridge/ and computes
 with engine/.
 """
+from ..engine.core.errors import UserError
+from ..engine.core.safe_paths import check_writable_folder
+from .extension import ADDON_PACKAGE, engine_imports
+
+# The few plain names the UI needs beside the use-case modules (no bpy, no torch: tests/app and
+# Blender's start-up import this package).
+__all__ = ["ADDON_PACKAGE", "UserError", "check_writable_folder", "engine_imports"]

@@ -387,40 +387,6 @@ def install(requirements: list[str] | None = None, *, wheel_dir: str = "", index
     return finish_install(run)
 
 
-def run_cli(args: list[str]) -> int:
-    """`blender --command threediface deps [--install [--wheels DIR] [--index-url URL] [PACKAGE ...]]`.
-
-    Exit status: 0 when every required dependency is present, 2 when some are missing, 1 when
-    installing failed or an argument was refused (before pip ran).
-    """
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="blender --command threediface deps", allow_abbrev=False,
-                                     description="Show or install the optional Python packages 3DiFACE needs.")
-    parser.add_argument("--install", action="store_true", help="install the pinned packages (or the PACKAGEs named)")
-    parser.add_argument("--wheels", default="", metavar="DIR", help="install offline from a folder of wheels "
-                        "(anything else in it is skipped, never built)")
-    parser.add_argument("--index-url", default="", metavar="URL",
-                        help="https package index instead of PyPI (needs Blender's online access)")
-    parser.add_argument("packages", nargs="*", help="requirements instead of the pinned set, like soxr==0.5.0.post1")
-    # Unknown options come back as entries, refused below like any bad requirement (never given to pip).
-    options, unknown = parser.parse_known_args(args)
-    try:
-        for entry in unknown:
-            validated_requirement(entry)
-        if options.install:
-            print(install(options.packages or None, wheel_dir=options.wheels, index_url=options.index_url))
-    except UserError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 1
-    for status in dependency_report():
-        where = " (extension folder)" if status.in_extension_folder else ""
-        absent = "missing (optional)" if status.dependency.optional else "missing"
-        print(f"{status.dependency.import_name:12} {status.version or absent}{where}")
-    print(f"site-packages: {user_site_packages()}")
-    return 2 if missing_dependencies() else 0
-
-
 def cpu_threads() -> int:
     """The CPU Threads preference; its default where the extension is not registered (0: leave
     PyTorch's own setting)."""

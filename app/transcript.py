@@ -37,10 +37,12 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
+from ..engine.core.errors import UserError
 from ..engine.core.motion import Constraints
 from ..engine.speech.transcript_constraints import TranscriptSettings, resolve_transcript
 from .planning import AudioPlacement
-from .scene import settings_of
+from .extension import engine_imports
+from .scene import audio_placement, settings_of
 
 FIELD_SOURCE = "the Transcript field"
 
@@ -214,3 +216,17 @@ def report_lines(info: dict) -> list[tuple[str, str]]:
 def pocketsphinx_missing() -> bool:
     # find_spec only: importing the aligner on a redraw would cost a second.
     return importlib.util.find_spec("pocketsphinx") is None
+
+
+def transcript_argument(scene: bpy.types.Scene, value: str) -> tuple[str, str | None]:
+    """A --transcript argument's text (a file's content for a file; empty when it cannot be read)
+    and the note that says why, for the batch command."""
+    from ..engine.speech.transcript_constraints import resolve_transcript
+
+    try:
+        audio_path = audio_placement(scene).path
+    except UserError:
+        audio_path = None  # the run itself says what is wrong with the audio
+    with engine_imports():  # it imports the audio libraries
+        text, note = resolve_transcript(value, audio_path)
+    return text or "", note

@@ -508,7 +508,7 @@ os.mkdir(FOLDER + "/a-folder.blend")
 def run(argv):
     stdout, stderr = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
-        status = addon.cli.main(argv)
+        status = addon.batch_command.main(argv)
     return status, stdout.getvalue(), stderr.getvalue()
 
 out = {}
@@ -542,8 +542,8 @@ BATCH_CASES = {
     "model_other_layout": (_GENERATE + ["--model", "other_layout"], "face channels match"),
     "steps_zero": (_GENERATE + ["--steps", "0"], "--steps must be between 1 and 1000, not 0"),
     "steps_huge": (_GENERATE + ["--steps", "50000"], "--steps must be between 1 and 1000, not 50000"),
-    "s_negative": (_GENERATE + ["--s", "-0.5"], "--s must be between 0.0 and 10.0, not -0.5"),
-    "s_not_a_number": (_GENERATE + ["--s", "nan"], "--s must be between 0.0 and 10.0, not nan"),
+    "s_negative": (_GENERATE + ["--s", "-0.5"], "--guidance must be between 0.0 and 10.0, not -0.5"),
+    "s_not_a_number": (_GENERATE + ["--s", "nan"], "--guidance must be between 0.0 and 10.0, not nan"),
     "seed_negative": (_GENERATE + ["--seed", "-1"], "--seed must be between 0 and 2147483647, not -1"),
     "seed_too_big": (_GENERATE + ["--seed", str(2**31)], "--seed must be between 0 and 2147483647"),
     "takes_zero": (_GENERATE + ["--takes", "0"], "--takes must be between 1 and 16, not 0"),

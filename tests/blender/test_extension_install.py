@@ -236,7 +236,7 @@ def test_the_cpu_threads_preference_sets_torchs_threads_when_a_model_loads():
 
 _CLI = r"""
 import contextlib, io
-cli = addon.cli
+cli = addon.batch_command
 
 def run(argv):
     out = io.StringIO()

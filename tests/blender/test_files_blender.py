@@ -185,7 +185,7 @@ phase[0] = "save"
 bpy.ops.wm.save_mainfile()
 phase[0] = "batch"
 with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-    batch_status = addon.cli.main(["generate", "--blend", PROJECT + "/scene.blend", "--out", OUT + "/batch.blend",
+    batch_status = addon.batch_command.main(["generate", "--blend", PROJECT + "/scene.blend", "--out", OUT + "/batch.blend",
                                    "--takes", "1", "--steps", "1"])
 files_after = listing()
 

@@ -111,7 +111,7 @@ def operator(packages=""):
 def command(*args):
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        status = addon.cli.main(["deps", *args])
+        status = addon.batch_command.main(["deps", *args])
     return status, out.getvalue(), err.getvalue()
 
 def outside_state():

@@ -356,7 +356,7 @@ for name in ("contact_sheet.png", "preview.mp4"):
 def run(argv):
     stdout, stderr = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
-        status = addon.cli.main(argv)
+        status = addon.batch_command.main(argv)
     return status, stderr.getvalue()
 
 out = {}

@@ -287,7 +287,7 @@ out["after_reload"] = [call(bpy.ops.threediface.generate), markers(scene), len(s
 
 # The batch command: --transcript auto (the .txt beside the audio), then a wrong text.
 from importlib import import_module
-cli = import_module(ADDON_MODULE + ".cli")
+cli = import_module(ADDON_MODULE + ".batch_command")
 def batch(argv):
     text = io.StringIO()
     with contextlib.redirect_stdout(text), contextlib.redirect_stderr(text):

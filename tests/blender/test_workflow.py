@@ -529,7 +529,7 @@ def test_gltf_export_keeps_the_active_takes_shape_key_and_neck_animation(tiny_mo
 
 _BATCH = r"""
 import contextlib, io
-cli = addon.cli
+cli = addon.batch_command
 def run(argv):
     text = io.StringIO()
     with contextlib.redirect_stdout(text), contextlib.redirect_stderr(text):

@@ -1,8 +1,12 @@
-"""Batch sub-commands: the Generate and Regenerate Range operators run on a .blend, and a preview.
+"""`blender --command threediface <command> ...`: the extension's batch entry and its sub-commands.
+
+The id is the extension id because Blender accepts only Python identifiers as command ids
+("3diface" is refused). The sub-commands run the Generate and Regenerate Range operators on a
+.blend, render a preview, and show or install the dependencies:
 
     blender --command threediface generate --blend IN.blend --out OUT.blend [--audio FILE]
         [--audio-start FRAME] [--character MESH] [--armature RIG] [--model ID|FOLDER]
-        [--takes K] [--seed S] [--s GUIDANCE] [--steps N] [--range A B]
+        [--takes K] [--seed S] [--guidance S] [--steps N] [--range A B]
         [--transcript TEXT|FILE|auto] [--transcript-strength X] [--transcript-span SECONDS]
         [--[no-]transcript-rounding] [--[no-]word-markers]
     blender --command threediface regenerate --blend IN.blend --out OUT.blend --range A B
@@ -28,13 +32,9 @@ import sys
 
 import bpy
 
-from .app import transcript
-from .app.extension import engine_imports
-from .app.scene import audio_placement, settings_of
-from .app.takes import activate_take_named
-from .bridge.takes import take_metadata
-from .engine.core.errors import UserError
-from .engine.core.safe_paths import check_writable_folder
+from .app import UserError, check_writable_folder, dependencies, transcript
+from .app.scene import settings_of
+from .app.takes import activate_take_named, take_metadata
 
 
 def _parser(command: str, description: str) -> argparse.ArgumentParser:
@@ -53,7 +53,8 @@ def _generation_parser(command: str, description: str) -> argparse.ArgumentParse
     parser.add_argument("--model", help="'default', an installed model's name, or a model folder")
     parser.add_argument("--takes", type=int, help="number of takes")
     parser.add_argument("--seed", type=int, help="seed of the first take (take k uses seed + k)")
-    parser.add_argument("--s", type=float, dest="guidance", help="guidance scale s")
+    parser.add_argument("--guidance", "--s", type=float, dest="guidance",
+                        help="guidance (the paper's scale s; --s is the older name)")
     parser.add_argument("--steps", type=int, help="denoising steps")
     parser.add_argument("--range", type=int, nargs=2, metavar=("A", "B"), help="frame range A..B")
     parser.add_argument("--transcript", metavar="TEXT|FILE|auto",
@@ -94,7 +95,10 @@ def _apply_settings(args) -> None:
         start = {} if args.audio_start is None else {"frame_start": args.audio_start}
         _call(bpy.ops.threediface.add_sound_strip, filepath=os.path.abspath(args.audio), **start)
     if args.transcript is not None:  # after the audio: "auto" reads the .txt beside it
-        settings.transcript = _transcript_text(scene, args.transcript)
+        text, note = transcript.transcript_argument(scene, args.transcript)
+        if note:
+            print(f"warning: {note}", file=sys.stderr)
+        settings.transcript = text
     given = {"strength": args.transcript_strength, "span_s": args.transcript_span}
     wanted = dataclasses.replace(transcript.engine_settings(settings),
                                  **{name: value for name, value in given.items() if value is not None})
@@ -105,22 +109,7 @@ def _apply_settings(args) -> None:
             setattr(settings, name, getattr(args, name))
 
 
-def _transcript_text(scene: bpy.types.Scene, value: str) -> str:
-    """--transcript's text (a file's content for a file), empty when it cannot be read (a warning says why)."""
-    from .engine.speech.transcript_constraints import resolve_transcript
-
-    try:
-        audio_path = audio_placement(scene).path
-    except UserError:
-        audio_path = None  # the run itself says what is wrong with the audio
-    with engine_imports():  # it imports the audio libraries
-        text, note = resolve_transcript(value, audio_path)
-    if note:
-        print(f"warning: {note}", file=sys.stderr)
-    return text or ""
-
-
-_FLAGS = {"takes": "--takes", "seed": "--seed", "guidance": "--s", "steps": "--steps"}
+_FLAGS = {"takes": "--takes", "seed": "--seed", "guidance": "--guidance", "steps": "--steps"}
 
 
 def _in_range(settings, name: str, value):
@@ -227,3 +216,84 @@ def preview_cli(argv: list[str]) -> int:
                                   columns=args.columns)
     print(f"wrote {sheet} and {video}")
     return 0
+
+
+def deps_command(args: list[str]) -> int:
+    """`blender --command threediface deps [--install [--wheels DIR] [--index-url URL] [PACKAGE ...]]`.
+
+    Exit status: 0 when every required dependency is present, 2 when some are missing, 1 when
+    installing failed or an argument was refused (before pip ran).
+    """
+    parser = argparse.ArgumentParser(prog="blender --command threediface deps", allow_abbrev=False,
+                                     description="Show or install the optional Python packages 3DiFACE needs.")
+    parser.add_argument("--install", action="store_true", help="install the pinned packages (or the PACKAGEs named)")
+    parser.add_argument("--wheels", default="", metavar="DIR", help="install offline from a folder of wheels "
+                        "(anything else in it is skipped, never built)")
+    parser.add_argument("--index-url", default="", metavar="URL",
+                        help="https package index instead of PyPI (needs Blender's online access)")
+    parser.add_argument("packages", nargs="*", help="requirements instead of the pinned set, like soxr==0.5.0.post1")
+    # Unknown options come back as entries, refused below like any bad requirement (never given to pip).
+    options, unknown = parser.parse_known_args(args)
+    try:
+        for entry in unknown:
+            dependencies.validated_requirement(entry)
+        if options.install:
+            print(dependencies.install(options.packages or None, wheel_dir=options.wheels, index_url=options.index_url))
+    except UserError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 1
+    for status in dependencies.dependency_report():
+        where = " (extension folder)" if status.in_extension_folder else ""
+        absent = "missing (optional)" if status.dependency.optional else "missing"
+        print(f"{status.dependency.import_name:12} {status.version or absent}{where}")
+    print(f"site-packages: {dependencies.user_site_packages()}")
+    return 2 if dependencies.missing_dependencies() else 0
+
+
+# name -> (function, one-line help). The function takes the remaining arguments (list[str]) and
+# returns an exit status. Add a sub-command with one line here.
+SUBCOMMANDS = {
+    "deps": (deps_command, "show the optional Python packages; --install installs them"),
+    "generate": (generate_cli, "open a .blend, make takes from speech audio, save it"),
+    "regenerate": (regenerate_cli, "open a .blend, remake a frame range of a take around the keys, save it"),
+    "preview": (preview_cli, "render a contact sheet (PNG) and a video with the audio (MP4) of a take"),
+}
+
+COMMAND_ID = "threediface"
+
+
+def usage() -> str:
+    width = max(len(name) for name in SUBCOMMANDS)
+    lines = [f"usage: blender --command {COMMAND_ID} <command> [options]", "", "commands:"]
+    lines += [f"  {name:{width}}  {help_text}" for name, (_, help_text) in SUBCOMMANDS.items()]
+    lines += ["", f"Run `blender --command {COMMAND_ID} <command> --help` for a command's options."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    if not argv or argv[0] in {"-h", "--help", "help"}:
+        print(usage())
+        return 0 if argv else 1
+    name, *rest = argv
+    if name not in SUBCOMMANDS:
+        print(f"error: unknown command {name!r}\n\n{usage()}", file=sys.stderr)
+        return 1
+    try:
+        return SUBCOMMANDS[name][0](rest)
+    except SystemExit as exit_request:  # argparse exits on --help and bad options
+        return exit_request.code if isinstance(exit_request.code, int) else 1
+
+
+_handle = None
+
+
+def register() -> None:
+    global _handle
+    _handle = bpy.utils.register_cli_command(COMMAND_ID, main)
+
+
+def unregister() -> None:
+    global _handle
+    if _handle is not None:
+        bpy.utils.unregister_cli_command(_handle)
+        _handle = None
