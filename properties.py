@@ -12,10 +12,10 @@ import os
 import bpy
 
 from .app import models_folder
+from .app import UserError
+from .app import TranscriptSettings
 from .app.scene import character_object
 from .app.takes import activate_take_named, assigned_take
-from .engine.core.errors import UserError
-from .engine.speech.transcript_constraints import TranscriptSettings
 
 _MAX_SEED = 2**31 - 1
 

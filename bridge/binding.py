@@ -23,7 +23,7 @@ named (exactly, then ignoring case) one of NECK_BONE_NAMES, else the bone contai
 FLAME layouts (engine.flame.layout) also carry the jaw rotation (jaw_rot_x/y/z): those channels
 bind to the armature's jaw bone (found like the neck bone, among JAW_BONE_NAMES / "jaw"), never
 to shape keys, and are written as that bone's rotation in its own rotation mode. FLAME heads
-built by character/flame_head.py and by the official FLAME add-on (mesh FLAME-<gender>,
+built by bridge/flame_head.py and by the official FLAME add-on (mesh FLAME-<gender>,
 Exp1..ExpK keys, parented to an armature with bones root, neck, jaw, left_eye, right_eye) bind
 this way with no settings; flame_head_mesh() finds the mesh when its armature is selected.
 A vertex-space model (layout kind "vertex") binds to a FLAME head through the head's own FLAME

@@ -4,7 +4,7 @@ Pose correctives: Pose{9(j-1) + 3a + b + 1} = (R_j - I)[a, b] for j = neck, jaw,
 right_eye (FLAME's pose feature), R_j the bone's local rotation. Each is a driver reading the
 bone's local rotation as a quaternion; the expressions are polynomials Blender's simple-
 expression evaluator runs without Python, so they update in the viewport, in background
-renders and with auto-run scripts off. character/flame_head.py builds heads with them; heads
+renders and with auto-run scripts off. bridge/flame_head.py builds heads with them; heads
 made by the official FLAME add-on set these keys by an operator instead (from the same local
 rotations), and add_pose_drivers gives them the same drivers, only on Pose keys that have
 neither a driver nor an f-curve (what the user made stays as it is).

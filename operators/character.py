@@ -1,8 +1,9 @@
 """The character: pick it from the selection and report how the model's channels bind to it."""
 import bpy
 
+from ..app import UserError
 from ..app.scene import character_binding, character_object, chosen_model, settings_of
-from ..engine.core.errors import UserError
+from .reporting import reports_user_errors
 
 
 class THREEDIFACE_OT_use_selected_character(bpy.types.Operator):
@@ -34,13 +35,10 @@ class THREEDIFACE_OT_binding_report(bpy.types.Operator):
     bl_description = ("Report which of the model's channels drive a shape key or the neck bone of the "
                       "character, and which are missing, before anything runs")
 
+    @reports_user_errors
     def execute(self, context):
-        try:
-            model = chosen_model(context.scene)
-            binding = character_binding(context.scene, model.layout, context.view_layer)
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
+        model = chosen_model(context.scene)
+        binding = character_binding(context.scene, model.layout, context.view_layer)
         self.report({'INFO'}, f"Model {model.name}. " + " ".join(binding.report().splitlines()))
         return {'FINISHED'}
 

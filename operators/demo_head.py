@@ -1,7 +1,7 @@
 """Add the procedural demo head (the default model's own character) to the scene."""
 import bpy
 
-from ..character.demo_head import build_demo_head
+from ..app.characters import add_demo_head
 from .added_head import select_added_head
 
 
@@ -17,7 +17,7 @@ class THREEDIFACE_OT_add_demo_head(bpy.types.Operator):
         return context.mode == 'OBJECT'
 
     def execute(self, context):
-        head, rig = build_demo_head(context, location=context.scene.cursor.location.copy())
+        head, rig = add_demo_head(context, context.scene.cursor.location.copy())
         return select_added_head(self, context, head, rig)
 
 

@@ -2,8 +2,8 @@
 import bpy
 
 from ..app import dependencies
-from ..engine.core.errors import UserError
 from ..preferences import addon_preferences
+from .reporting import reports_user_errors
 
 
 def _redraw_everywhere(context: bpy.types.Context) -> None:
@@ -37,33 +37,24 @@ class THREEDIFACE_OT_install_dependencies(bpy.types.Operator):
             index_url=prefs.index_url.strip(),
         )
 
+    @reports_user_errors
     def _finish(self, context, run: dependencies.PipInstall) -> set[str]:
         _redraw_everywhere(context)
-        try:
-            message = dependencies.finish_install(run)
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
+        message = dependencies.finish_install(run)
         self.report({'INFO'}, message)
         return {'FINISHED'}
 
+    @reports_user_errors
     def execute(self, context):
         # Scripts and background mode: the whole install, synchronously.
-        try:
-            run = self._start(context)
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
+        run = self._start(context)
         run.wait()
         return self._finish(context, run)
 
+    @reports_user_errors
     def invoke(self, context, event):
         # Interactive: pip runs in a child process, polled on a timer, so Blender stays responsive.
-        try:
-            self._run = self._start(context)
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
+        self._run = self._start(context)
         self._timer = context.window_manager.event_timer_add(0.5, window=context.window)
         context.window_manager.modal_handler_add(self)
         _redraw_everywhere(context)
@@ -92,12 +83,9 @@ class THREEDIFACE_OT_check_device(bpy.types.Operator):
                       "(CUDA, Apple MPS or CPU)")
     bl_options = {'REGISTER'}
 
+    @reports_user_errors
     def execute(self, context):
-        try:
-            device = dependencies.check_compute_device()
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
+        device = dependencies.check_compute_device()
         _redraw_everywhere(context)
         self.report({'INFO'}, f"3DiFACE computes on {device.kind}: {device.description}.")
         return {'FINISHED'}

@@ -2,11 +2,10 @@
 import bpy
 from bpy_extras.io_utils import ImportHelper
 
-from ..character.flame_head import build_flame_head, head_name_for
-from ..engine.core.errors import UserError
-from ..engine.flame.layout import MAX_EXPRESSIONS
-from ..engine.flame.model import load_flame
+from ..app import MAX_EXPRESSIONS, MAX_IDENTITY_SHAPES
+from ..app.characters import add_flame_head
 from .added_head import select_added_head
+from .reporting import reports_user_errors
 
 
 class THREEDIFACE_OT_add_flame_head(bpy.types.Operator, ImportHelper):
@@ -22,22 +21,16 @@ class THREEDIFACE_OT_add_flame_head(bpy.types.Operator, ImportHelper):
         default=MAX_EXPRESSIONS, min=0, max=MAX_EXPRESSIONS)
     shapes: bpy.props.IntProperty(
         name="Identity Shapes", description="Identity shape keys to add (Shape1..ShapeN)",
-        default=300, min=0, max=300)
+        default=MAX_IDENTITY_SHAPES, min=0, max=MAX_IDENTITY_SHAPES)
 
     @classmethod
     def poll(cls, context):
         return context.mode == 'OBJECT'
 
+    @reports_user_errors
     def execute(self, context):
-        path = bpy.path.abspath(self.filepath)
-        try:
-            model = load_flame(path)  # before touching the scene: a refused file changes nothing
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
-        head, rig = build_flame_head(context, model, n_expression=self.expressions, n_shape=self.shapes,
-                                     name=head_name_for(path), location=context.scene.cursor.location.copy(),
-                                     source=path)
+        head, rig = add_flame_head(context, bpy.path.abspath(self.filepath), self.expressions, self.shapes,
+                                   context.scene.cursor.location.copy())
         return select_added_head(self, context, head, rig)
 
 

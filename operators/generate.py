@@ -7,8 +7,8 @@ cancelled run has written nothing.
 import bpy
 
 from ..app import generate, transcript
-from ..engine.core.errors import UserError
 from .modal_session import FrameRangeMixin, ModalSessionMixin, run_state
+from .reporting import reports_user_errors
 
 
 class _GenerationOperator(FrameRangeMixin, ModalSessionMixin):
@@ -18,19 +18,13 @@ class _GenerationOperator(FrameRangeMixin, ModalSessionMixin):
     mode = generate.GENERATE
     _cancelled_message = "Generation cancelled: nothing was changed."
 
+    @reports_user_errors(cancelled=None)
     def _start(self, context):
-        try:
-            return generate.start_session(generate.make_plan(context, self.mode, self._explicit_range()))
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return None
+        return generate.start_session(generate.make_plan(context, self.mode, self._explicit_range()))
 
+    @reports_user_errors
     def _finish(self, context, session) -> set[str]:
-        try:
-            takes = session.finish()
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
+        takes = session.finish()
         self.report({'INFO'}, f"Made {len(takes)} take{'s' if len(takes) > 1 else ''}: "
                               + ", ".join(take.name for take in takes))
         for level, text in session.report_lines():  # a vertex-space model's FLAME fit error, drivers added

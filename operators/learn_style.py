@@ -12,8 +12,8 @@ from ..app.learn_style import PARAM_ITEMS, LearnSession, make_plan, start_sessio
 from ..app.planning import MIN_SECONDS
 from ..app.scene import settings_of
 from ..app.user_models import delete_user_model, rename_user_model, user_model_folder
-from ..engine.core.errors import UserError
 from .modal_session import FrameRangeMixin, ModalSessionMixin
+from .reporting import reports_user_errors
 
 
 class THREEDIFACE_OT_learn_style(FrameRangeMixin, ModalSessionMixin, bpy.types.Operator):
@@ -32,20 +32,14 @@ class THREEDIFACE_OT_learn_style(FrameRangeMixin, ModalSessionMixin, bpy.types.O
                                  "part stops improving)", default=600, min=1, max=20000)
     _cancelled_message = "Learn Style cancelled: no model was saved."
 
+    @reports_user_errors(cancelled=None)
     def _start(self, context) -> LearnSession | None:
-        try:
-            return start_session(make_plan(context, self.style_name, self.params, self.steps,
-                                           self._explicit_range()))
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return None
+        return start_session(make_plan(context, self.style_name, self.params, self.steps,
+                                       self._explicit_range()))
 
+    @reports_user_errors
     def _finish(self, context, session: LearnSession) -> set[str]:
-        try:
-            model_id, report = session.finish()
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
+        model_id, report = session.finish()
         settings_of(context.scene).model_id = model_id
         loss = report["val_loss"]
         self.report({'INFO'}, f"Learned '{report['style']}' from {sum(report['reference_s'].values()):.0f} s in "
@@ -70,22 +64,16 @@ class THREEDIFACE_OT_rename_model(bpy.types.Operator):
     model_id: bpy.props.StringProperty(name="Model", description=_MODEL_ID_DESCRIPTION, options={'SKIP_SAVE'})
     new_name: bpy.props.StringProperty(name="New Name", description="The model's new name")
 
+    @reports_user_errors
     def invoke(self, context, event):
         self.model_id = _named_or_chosen(context, self.model_id)
-        try:
-            folder = user_model_folder(self.model_id)
-            self.new_name = self.new_name or models_folder.find_model(folder.name).name
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
+        folder = user_model_folder(self.model_id)
+        self.new_name = self.new_name or models_folder.find_model(folder.name).name
         return context.window_manager.invoke_props_dialog(self)
 
+    @reports_user_errors
     def execute(self, context):
-        try:
-            new_id = rename_user_model(_named_or_chosen(context, self.model_id), self.new_name)
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
+        new_id = rename_user_model(_named_or_chosen(context, self.model_id), self.new_name)
         self.report({'INFO'}, f"Renamed the model to '{new_id}'")
         return {'FINISHED'}
 
@@ -101,13 +89,10 @@ class THREEDIFACE_OT_delete_model(bpy.types.Operator):
     def invoke(self, context, event):
         return context.window_manager.invoke_confirm(self, event)
 
+    @reports_user_errors
     def execute(self, context):
         model_id = _named_or_chosen(context, self.model_id)
-        try:
-            all_gone = delete_user_model(model_id)
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
+        all_gone = delete_user_model(model_id)
         if all_gone:
             self.report({'INFO'}, f"Deleted the model '{model_id}'")
         else:

@@ -8,7 +8,8 @@ it finishes or ESC / the Cancel button stops it. Both end in the same _finish().
 """
 import bpy
 
-from ..engine.core.errors import UserError
+from ..app import UserError
+from .reporting import report_error
 
 _TIMER_SECONDS = 0.05
 _STEP_BUDGET_SECONDS = 0.1  # engine work per timer tick: the UI stays responsive between ticks
@@ -64,7 +65,7 @@ class ModalSessionMixin:
             session.advance()
             return self._finish(context, session)
         except UserError as error:
-            self.report({'ERROR'}, str(error))
+            report_error(self, error)
             return {'CANCELLED'}
         finally:
             session.close()
@@ -104,7 +105,7 @@ class ModalSessionMixin:
             done = self._session.advance(_STEP_BUDGET_SECONDS)
         except UserError as error:
             self._end(context)
-            self.report({'ERROR'}, str(error))
+            report_error(self, error)
             return {'CANCELLED'}
         state = run_state(context)
         state.progress, state.status = self._session.fraction, self._session.status

@@ -2,7 +2,7 @@
 import bpy
 
 from ..app.takes import activate_take_named, delete_take_of_scene, rename_take, take_named_or_active
-from ..engine.core.errors import UserError
+from .reporting import reports_user_errors
 
 _TAKE_DESCRIPTION = "Name of the take (action); empty: the character's active take"
 
@@ -15,12 +15,9 @@ class THREEDIFACE_OT_activate_take(bpy.types.Operator):
 
     take: bpy.props.StringProperty(name="Take", description="Name of the take (action) to activate")
 
+    @reports_user_errors
     def execute(self, context):
-        try:
-            action = activate_take_named(context.scene, self.take)
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
+        action = activate_take_named(context.scene, self.take)
         self.report({'INFO'}, f"Active take: {action.name}")
         return {'FINISHED'}
 
@@ -34,26 +31,20 @@ class THREEDIFACE_OT_rename_take(bpy.types.Operator):
     take: bpy.props.StringProperty(name="Take", description=_TAKE_DESCRIPTION, options={'SKIP_SAVE'})
     new_name: bpy.props.StringProperty(name="New Name", description="The take's new name")
 
+    @reports_user_errors
     def invoke(self, context, event):
-        try:
-            self.take = take_named_or_active(context, self.take).name
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
+        self.take = take_named_or_active(context, self.take).name
         self.new_name = self.new_name or self.take
         return context.window_manager.invoke_props_dialog(self)
 
+    @reports_user_errors
     def execute(self, context):
         if not self.new_name.strip():
             self.report({'ERROR'}, "A take needs a name that is not empty.")
             return {'CANCELLED'}
-        try:
-            action = take_named_or_active(context, self.take)
-            old_name = action.name
-            given = rename_take(action, self.new_name.strip())
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
+        action = take_named_or_active(context, self.take)
+        old_name = action.name
+        given = rename_take(action, self.new_name.strip())
         self.report({'INFO'}, f"Renamed {old_name} to {given}")
         return {'FINISHED'}
 
@@ -70,14 +61,11 @@ class THREEDIFACE_OT_delete_take(bpy.types.Operator):
     def invoke(self, context, event):
         return context.window_manager.invoke_confirm(self, event)
 
+    @reports_user_errors
     def execute(self, context):
-        try:
-            action = take_named_or_active(context, self.take)
-            name = action.name
-            delete_take_of_scene(context.scene, action)
-        except UserError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
+        action = take_named_or_active(context, self.take)
+        name = action.name
+        delete_take_of_scene(context.scene, action)
         self.report({'INFO'}, f"Deleted take {name}")
         return {'FINISHED'}
 

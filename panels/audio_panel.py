@@ -1,8 +1,8 @@
 """Audio section: the speech file, the sound strip it plays from, and where it starts."""
 import bpy
 
+from ..app import UserError
 from ..app.scene import audio_placement, settings_of
-from ..engine.core.errors import UserError
 from .sidebar import SidebarSection
 
 

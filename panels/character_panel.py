@@ -1,8 +1,8 @@
 """Character section: which mesh and armature are animated, and how the model's channels bind."""
 import bpy
 
+from ..app import UserError
 from ..app.scene import character_binding, chosen_model, settings_of
-from ..engine.core.errors import UserError
 from .sidebar import SidebarSection, short_list
 
 

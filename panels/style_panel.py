@@ -3,9 +3,9 @@ import bpy
 
 from ..app import models_folder
 
+from ..app import UserError
 from ..app.planning import MIN_SECONDS
 from ..app.scene import preview_range, settings_of
-from ..engine.core.errors import UserError
 from .sidebar import SidebarSection
 
 

@@ -3,7 +3,7 @@ import bpy
 
 from ..app.scene import character_object, settings_of
 from ..app.takes import assigned_take, list_takes
-from ..bridge.takes import take_metadata
+from ..app.takes import take_metadata
 from .sidebar import SidebarSection
 
 

@@ -4,10 +4,10 @@ import os
 import bpy
 
 from ..app import transcript
+from ..app import UserError
 from ..app.scene import audio_placement, character_object, settings_of
 from ..app.takes import assigned_take
-from ..bridge.takes import take_metadata
-from ..engine.core.errors import UserError
+from ..app.takes import take_metadata
 from .sidebar import SidebarSection
 
 

@@ -17,8 +17,9 @@ import bpy
 import numpy as np
 from mathutils import Euler, Quaternion, Vector
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from character.demo_head import build_demo_head  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+import in_process  # noqa: E402,F401  (the repository root as the package `threediface`)
+from threediface.bridge.demo_head import build_demo_head  # noqa: E402
 
 FACE_TARGET = Vector((0.0, -0.05, 0.176))
 HEAD_TARGET = Vector((0.0, 0.0, 0.19))

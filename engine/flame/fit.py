@@ -50,7 +50,7 @@ class JawExpressionBasis:
     def from_flame(cls, model: FlameModel, n_expression: int = 100, shape=None, *,
                    joints_follow_expression: bool = True) -> "JawExpressionBasis":
         """The basis of a FLAME model with identity `shape`; joints_follow_expression=False keeps
-        the joint where the neutral head puts it, as the heads of character/flame_head.py do."""
+        the joint where the neutral head puts it, as the heads of bridge/flame_head.py do."""
         if not 1 <= n_expression <= model.n_expression:
             raise ValueError(f"fit 1 to {model.n_expression} expression coefficients, not {n_expression}")
         neutral = rest_vertices(model, shape)

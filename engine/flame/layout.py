@@ -3,7 +3,7 @@
 Expression channels carry the names of the shape keys the official FLAME Blender add-on
 creates (Exp1..Exp100, no zero padding), so they bind to its heads and ours by name. The jaw
 is an axis-angle vector in radians in FLAME's model frame, which is the jaw bone's rest frame
-on the heads we build (character/flame_head.py); the bridge writes it to the jaw bone.
+on the heads we build (bridge/flame_head.py); the bridge writes it to the jaw bone.
 Torch-free: Blender imports this at binding time.
 """
 from __future__ import annotations
@@ -13,6 +13,7 @@ import numpy as np
 from ..core.channels import ChannelLayout
 
 MAX_EXPRESSIONS = 100  # FLAME's expression space (the last 100 columns of shapedirs)
+MAX_IDENTITY_SHAPES = 300  # FLAME's identity space (the first 300 columns of shapedirs)
 JAW_CHANNELS: tuple[str, ...] = ("jaw_rot_x", "jaw_rot_y", "jaw_rot_z")
 
 

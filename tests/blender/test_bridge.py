@@ -138,7 +138,7 @@ def test_importing_the_bridge_does_not_import_torch():
     import subprocess
 
     script = (
-        f"import sys; sys.path.insert(0, {str(REPO_ROOT / 'tests' / 'blender')!r}); import in_process; "
+        f"import sys; sys.path.insert(0, {str(REPO_ROOT / 'tests')!r}); import in_process; "
         "import threediface.bridge.takes, threediface.bridge.read, threediface.bridge.audio_strip; "
         "print('torch' in sys.modules)"
     )

@@ -17,7 +17,7 @@ pytestmark = pytest.mark.blender
 import in_process  # noqa: E402,F401  (the repository root as the package `threediface`)
 
 from threediface.character import demo_head_geometry  # noqa: E402
-from threediface.character.demo_head import build_demo_head, lip_aperture_mm  # noqa: E402
+from threediface.bridge.demo_head import build_demo_head, lip_aperture_mm  # noqa: E402
 from threediface.engine.core.channels import ARKIT_SPEECH_CHANNELS  # noqa: E402
 from threediface.operators.demo_head import THREEDIFACE_OT_add_demo_head  # noqa: E402
 

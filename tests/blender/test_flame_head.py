@@ -21,7 +21,7 @@ from threediface.bridge.binding import bind_character, binding_layout, flame_hea
 from threediface.bridge.flame_rig import add_pose_drivers, pose_key_name, undriven_pose_keys  # noqa: E402
 from threediface.bridge.read import read_constraints, read_motion  # noqa: E402
 from threediface.bridge.takes import write_take  # noqa: E402
-from threediface.character.flame_head import build_flame_head  # noqa: E402
+from threediface.bridge.flame_head import build_flame_head  # noqa: E402
 from threediface.engine.core.channels import ChannelLayout  # noqa: E402
 from threediface.engine.core.errors import UserError  # noqa: E402
 from threediface.engine.core.motion import Motion  # noqa: E402

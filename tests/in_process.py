@@ -8,7 +8,7 @@ import sys
 import types
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 if "threediface" not in sys.modules:
     _package = types.ModuleType("threediface")

@@ -11,8 +11,8 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
-from .demo_head_geometry import BONES, MATERIALS, DemoHeadGeometry, build_geometry
-from .eyes import EYE_PARTS
+from ..character.demo_head_geometry import BONES, MATERIALS, DemoHeadGeometry, build_geometry
+from ..character.eyes import EYE_PARTS
 
 MESH_NAME = "3DiFACE_DemoHead"
 RIG_SUFFIX = "_Rig"

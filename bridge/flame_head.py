@@ -27,8 +27,8 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
-from ..bridge.flame_rig import add_pose_drivers, pose_key_name
-from ..engine.flame.layout import expression_name, shape_name
+from .flame_rig import add_pose_drivers, pose_key_name
+from ..engine.flame.layout import MAX_EXPRESSIONS, MAX_IDENTITY_SHAPES, expression_name, shape_name
 from ..engine.flame.model import JOINT_NAMES, FlameModel, regressed_joints
 
 RIG_SUFFIX = "_Rig"
@@ -105,7 +105,8 @@ def _add_shape_keys(obj, neutral: np.ndarray, named_dirs) -> None:
         block.value = 0.0
 
 
-def build_flame_head(context_or_scene, model: FlameModel, *, n_expression: int = 100, n_shape: int = 300,
+def build_flame_head(context_or_scene, model: FlameModel, *, n_expression: int = MAX_EXPRESSIONS,
+                     n_shape: int = MAX_IDENTITY_SHAPES,
                      name: str = "FLAME-generic", location=(0.0, 0.0, 0.0), source: str = ""):
     """Build a FLAME head into the context's active collection (or a scene's master collection).
 
