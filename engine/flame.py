@@ -13,7 +13,6 @@ frame of FLAME's model space, composed along the kinematic tree. Pure numpy; tor
 """
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,12 +20,23 @@ import numpy as np
 
 from .errors import UserError
 from .flame_layout import MAX_EXPRESSIONS
+from .safe_npz import load_npz
 from .safe_pickle import ChumpyArray, SparseMatrix, load_pickle
 
 JOINT_NAMES: tuple[str, ...] = ("root", "neck", "jaw", "left_eye", "right_eye")
 ROOT, NECK, JAW, LEFT_EYE, RIGHT_EYE = range(5)
 REQUIRED_KEYS = ("v_template", "f", "shapedirs", "posedirs", "J_regressor", "weights", "kintree_table")
 _SMALL_ANGLE = 1e-4  # below it, Rodrigues' coefficients use their Taylor series
+
+# What a file may make us read or allocate. Real FLAME models have 5023 vertices, 9976 faces and
+# up to 400 identity + 400 expression components: shapedirs, the largest array, is 96 MiB as
+# float64 and whole files stay under 300 MiB; the bounds leave several times that headroom.
+MAX_FLAME_VERTICES = 100_000
+MAX_FLAME_FACES = 200_000
+MAX_FLAME_COMPONENTS = 2_000  # identity + expression
+MAX_FLAME_FILE_BYTES = 1 << 30  # a pickle on disk
+MAX_FLAME_ENTRY_BYTES = 512 << 20  # one array of an .npz, unpacked
+MAX_FLAME_TOTAL_BYTES = 1 << 30  # all arrays of an .npz, unpacked
 
 
 @dataclass(frozen=True)
@@ -69,7 +79,8 @@ class FlameModel:
 def load_flame(path: str | Path) -> FlameModel:
     """Read a FLAME model file (.pkl 2020/2023 or .npz); refuses anything else with a UserError."""
     path = Path(path)
-    raw = _read_npz(path) if path.suffix.lower() == ".npz" else load_pickle(path, "FLAME model")
+    raw = (load_npz(path, "FLAME model", MAX_FLAME_ENTRY_BYTES, MAX_FLAME_TOTAL_BYTES) if path.suffix.lower() == ".npz"
+           else load_pickle(path, "FLAME model", MAX_FLAME_FILE_BYTES))
     if not isinstance(raw, dict):
         raise UserError(f"{path.name} is not a FLAME model file (it holds no named arrays).")
     missing = [key for key in REQUIRED_KEYS if key not in raw]
@@ -86,26 +97,17 @@ def save_npz(model: FlameModel, path: str | Path) -> Path:
     return path
 
 
-def _read_npz(path: Path) -> dict:
-    if not path.is_file():
-        raise UserError(f"The FLAME model {path} does not exist.")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            return {key: data[key] for key in data.files}
-    except ValueError:
-        raise UserError(f"The FLAME model {path} was refused: it stores Python objects, which a data file never needs.") from None
-    except (OSError, zipfile.BadZipFile, EOFError):
-        raise UserError(f"The FLAME model {path} is damaged or not an .npz file.") from None
-
-
 def _as_array(value, key: str, path: Path) -> np.ndarray:
     """Plain numbers of one entry: chumpy arrays give their values, sparse matrices go dense."""
     if isinstance(value, ChumpyArray):
         if "x" not in value.state:
             raise UserError(f"{path.name} stores {key} as a chumpy expression, not as values; export it with plain arrays.")
         value = value.x
-    elif isinstance(value, SparseMatrix) or hasattr(value, "toarray"):
-        value = value.toarray()
+    elif isinstance(value, SparseMatrix):
+        try:
+            value = value.toarray()
+        except ValueError as error:
+            raise UserError(f"{path.name} is not a usable FLAME model: {key} is a damaged sparse matrix ({error}).") from None
     try:
         array = np.asarray(value)
     except (TypeError, ValueError):
@@ -120,8 +122,8 @@ def _checked_model(a: dict[str, np.ndarray], path: Path) -> FlameModel:
         raise UserError(f"{path.name} is not a usable FLAME model: {what}.")
 
     v = a["v_template"]
-    if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] < 3:
-        fail(f"v_template has shape {v.shape}, not (V, 3)")
+    if v.ndim != 2 or v.shape[1] != 3 or not 3 <= v.shape[0] <= MAX_FLAME_VERTICES:
+        fail(f"v_template has shape {v.shape}, not (V, 3) with 3 to {MAX_FLAME_VERTICES} vertices")
     n_vertices = v.shape[0]
     kintree = a["kintree_table"]
     if kintree.ndim != 2 or kintree.shape != (2, len(JOINT_NAMES)):
@@ -132,9 +134,12 @@ def _checked_model(a: dict[str, np.ndarray], path: Path) -> FlameModel:
     for key, shape in expected.items():
         if a[key].shape[:len(shape)] != shape or a[key].ndim != (3 if key in ("shapedirs", "posedirs") else 2):
             fail(f"{key} has shape {a[key].shape}, which does not fit {n_vertices} vertices and {n_joints} joints")
-    if a["shapedirs"].shape[2] < MAX_EXPRESSIONS:
-        fail(f"shapedirs has {a['shapedirs'].shape[2]} components, fewer than FLAME's {MAX_EXPRESSIONS} expressions")
+    if not MAX_EXPRESSIONS <= a["shapedirs"].shape[2] <= MAX_FLAME_COMPONENTS:
+        fail(f"shapedirs has {a['shapedirs'].shape[2]} components, not between FLAME's {MAX_EXPRESSIONS} "
+             f"expressions and {MAX_FLAME_COMPONENTS}")
     faces = a["f"]
+    if faces.ndim == 2 and not 1 <= faces.shape[0] <= MAX_FLAME_FACES:
+        fail(f"f has {faces.shape[0]} faces, not between 1 and {MAX_FLAME_FACES}")
     if faces.ndim != 2 or faces.shape[1] != 3 or faces.dtype.kind not in "iu" or faces.min() < 0 or faces.max() >= n_vertices:
         fail("f is not a (F, 3) array of vertex indices")
     floats = {key: a[key].astype(np.float64) for key in ("v_template", "shapedirs", "posedirs", "J_regressor", "weights")}

@@ -1,11 +1,11 @@
 """Reading pickles from user-supplied paths without letting them run code.
 
 FLAME model files, VOCASET and HDTF ship as pickles. Plain `pickle.load` executes whatever a
-file asks for, so we unpickle with an allow-list: numpy arrays and dtypes, scipy sparse
-matrices, and a stand-in for chumpy arrays (FLAME 2020 files hold chumpy objects; we only need
+file asks for, so we unpickle with an allow-list: numpy arrays and dtypes, and inert stand-ins
+for scipy sparse matrices and chumpy arrays (FLAME 2020 files hold chumpy objects; we only need
 their values). Anything else is refused with a clear message and nothing from the file runs.
-Where scipy is not installed (Blender ships numpy only), sparse matrices load as SparseMatrix
-stand-ins that hold their pickled state and convert to dense arrays.
+Sparse matrices never become scipy objects (scipy trusts their index arrays): SparseMatrix holds
+the pickled state and builds the dense array from its checked parts.
 """
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import UserError
+from .safe_paths import regular_file
 
 
 class ChumpyArray:
@@ -32,8 +33,19 @@ class ChumpyArray:
         return np.asarray(self.state.get("x"))
 
 
+# Bounds on a sparse matrix read from a file, far above FLAME's J_regressor (5 x 5023, about
+# 1,000 non-zeros): what a crafted file can make us allocate.
+MAX_SPARSE_CELLS = 1 << 26  # dense elements (64 Mi, 512 MiB as float64)
+MAX_SPARSE_NNZ = 1 << 24
+
+
 class SparseMatrix:
-    """A scipy sparse matrix read without scipy: its pickled state; `toarray()` gives the values."""
+    """What a scipy sparse matrix in a pickle becomes: an inert holder of its pickled state.
+
+    No scipy object is ever built from a file: scipy trusts its index arrays, so a crafted matrix
+    whose indices point outside its shape writes out of bounds (a crash). `toarray()` builds the
+    dense matrix from the state's parts after checking every one of them.
+    """
 
     format = ""
 
@@ -41,36 +53,80 @@ class SparseMatrix:
         self.state = {}
 
     def __setstate__(self, state):
-        self.state = dict(state)
+        self.state = dict(state) if isinstance(state, dict) else {}
 
     @property
     def shape(self) -> tuple[int, int]:
-        return tuple(int(n) for n in self.state.get("_shape", self.state.get("shape")))
+        return _sparse_shape(self.state)
 
     def toarray(self) -> np.ndarray:
+        """The dense matrix; ValueError (one sentence) when a part is missing or out of range."""
         state = self.state
-        out = np.zeros(self.shape, np.asarray(state["data"]).dtype)
+        shape = _sparse_shape(state)
+        data = _part(state, "data", "iuf")
+        if data.size > MAX_SPARSE_NNZ:
+            raise ValueError(f"it holds {data.size} stored values, more than the {MAX_SPARSE_NNZ} allowed")
         if self.format == "coo":
-            rows, cols = state["coords"] if "coords" in state else (state["row"], state["col"])
+            rows, cols = _coo_indices(state)
         else:
-            indptr = np.asarray(state["indptr"], np.int64)
-            major = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
-            minor = np.asarray(state["indices"], np.int64)
-            rows, cols = (minor, major) if self.format == "csc" else (major, minor)
-        np.add.at(out, (np.asarray(rows, np.int64), np.asarray(cols, np.int64)), state["data"])  # duplicates add up, as in scipy
+            rows, cols = _compressed_indices(state, self.format, shape)
+        if not rows.size == cols.size == data.size:
+            raise ValueError(f"its index arrays and its data disagree in length ({rows.size}, {cols.size}, {data.size})")
+        if rows.size and not (0 <= rows.min() and rows.max() < shape[0] and 0 <= cols.min() and cols.max() < shape[1]):
+            raise ValueError(f"its indices point outside its shape {shape}")
+        out = np.zeros(shape, data.dtype)
+        np.add.at(out, (rows, cols), data)  # duplicates add up, as in scipy
         return out
+
+
+def _sparse_shape(state: dict) -> tuple[int, int]:
+    raw = state.get("_shape", state.get("shape"))
+    try:
+        shape = tuple(int(n) for n in raw)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError("it has no valid shape") from None
+    if len(shape) != 2 or min(shape) < 0:
+        raise ValueError(f"its shape {raw} is not two non-negative sizes")
+    if shape[0] * shape[1] > MAX_SPARSE_CELLS:
+        raise ValueError(f"its shape {shape} has more than {MAX_SPARSE_CELLS} cells")
+    return shape
+
+
+def _part(state: dict, key: str, kinds: str = "iu") -> np.ndarray:
+    """One 1-D part of the state whose dtype kind is in `kinds` (indices: integers, as int64)."""
+    if key not in state:
+        raise ValueError(f"it has no {key}")
+    try:
+        part = np.asarray(state[key])
+    except (TypeError, ValueError):
+        part = None
+    if part is None or part.ndim != 1 or part.dtype.kind not in kinds:
+        raise ValueError(f"its {key} is not a 1-D array of {'indices' if kinds == 'iu' else 'numbers'}")
+    return part.astype(np.int64) if kinds == "iu" else part
+
+
+def _coo_indices(state: dict) -> tuple[np.ndarray, np.ndarray]:
+    if "coords" in state:
+        coords = state["coords"]
+        if not isinstance(coords, (tuple, list)) or len(coords) != 2:
+            raise ValueError("its coords are not a pair of index arrays")
+        state = {"row": coords[0], "col": coords[1]}
+    return _part(state, "row"), _part(state, "col")
+
+
+def _compressed_indices(state: dict, fmt: str, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) of a csr/csc matrix from its indptr and indices, after checking indptr."""
+    indptr, minor = _part(state, "indptr"), _part(state, "indices")
+    n_major = shape[1] if fmt == "csc" else shape[0]
+    if indptr.size != n_major + 1 or indptr[0] != 0 or indptr[-1] != minor.size or (np.diff(indptr) < 0).any():
+        raise ValueError(f"its indptr does not describe {n_major} {'columns' if fmt == 'csc' else 'rows'} "
+                         f"of {minor.size} stored values")
+    major = np.repeat(np.arange(n_major, dtype=np.int64), np.diff(indptr))
+    return (minor, major) if fmt == "csc" else (major, minor)
 
 
 _SPARSE_STAND_INS = {f"{fmt}_matrix": type(f"{fmt.upper()}Matrix", (SparseMatrix,), {"format": fmt})
                      for fmt in ("csc", "csr", "coo")}
-
-
-def _sparse_class(name: str):
-    try:
-        import scipy.sparse
-    except ImportError:
-        return _SPARSE_STAND_INS[name]
-    return getattr(scipy.sparse, name)
 
 
 def _numpy_reconstruct(*args):
@@ -103,7 +159,7 @@ class _RestrictedUnpickler(pickle.Unpickler):
         if (module, name) in _NUMPY:
             return _NUMPY[(module, name)]
         if module in _SPARSE_MODULES and name in _SPARSE_NAMES:
-            return _sparse_class(name)
+            return _SPARSE_STAND_INS[name]
         if module in _CHUMPY_MODULES:
             return ChumpyArray
         if (module, name) in _BUILTINS:
@@ -122,12 +178,14 @@ def _reconstructor(cls, base, state):
     raise pickle.UnpicklingError(f"reconstructing {cls!r} is not allowed")
 
 
-def load_pickle(path: str | Path, what: str = "file"):
-    """Load a pickle with the allow-list; a refused or broken file is one UserError sentence."""
-    path = Path(path)
-    if not path.is_file():
-        raise UserError(f"The {what} {path} does not exist.")
-    data = path.read_bytes()
+def load_pickle(path: str | Path, what: str = "file", max_bytes: int | None = None):
+    """Load a pickle with the allow-list; a refused, broken or oversized file (above `max_bytes`),
+    or a path that is not a regular file, is one UserError sentence."""
+    path = regular_file(path, what, max_bytes)
+    try:
+        data = path.read_bytes()
+    except OSError as error:
+        raise UserError(f"The {what} '{path}' could not be read ({error.strerror or error}).") from None
     try:
         # latin1 reads numpy arrays pickled by Python 2 (FLAME 2020, VOCASET).
         return _RestrictedUnpickler(io.BytesIO(data), encoding="latin1").load()

@@ -20,7 +20,7 @@ from engine.flame_drive import FlameDrive
 from engine.flame_fit import JawExpressionBasis, fit_basis, fit_expression_jaw, fit_frames
 from engine.flame_layout import JAW_CHANNELS, flame_layout, jaw_columns, join_face, split_face
 from engine.motion import Constraints, Motion
-from engine.safe_pickle import ChumpyArray, load_pickle
+from engine.safe_pickle import ChumpyArray, SparseMatrix, load_pickle
 from tests.synthetic_flame import synthetic_flame, write_2020_pickle, write_2023_pickle, write_npz
 
 
@@ -57,7 +57,9 @@ def test_fixture_files_have_the_flame_layout(files):
     assert {k: raw[k].x.shape for k in shapes} == shapes
     assert raw["f"].shape == (9976, 3) and raw["f"].dtype == np.uint32
     assert raw["posedirs"].shape == (5023, 3, 36) and raw["weights"].shape == (5023, 5)
-    assert scipy.sparse.isspmatrix_csc(raw["J_regressor"]) and raw["J_regressor"].shape == (5, 5023)
+    # Never a scipy object (scipy trusts a file's indices): an inert stand-in with the same values.
+    assert isinstance(raw["J_regressor"], SparseMatrix) and not scipy.sparse.issparse(raw["J_regressor"])
+    assert raw["J_regressor"].format == "csc" and raw["J_regressor"].shape == (5, 5023)
     assert raw["kintree_table"].tolist() == [[4294967295, 0, 1, 1, 1], [0, 1, 2, 3, 4]]
 
 

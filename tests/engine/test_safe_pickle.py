@@ -16,7 +16,7 @@ def test_numpy_and_sparse_content_loads(tmp_path):
     path.write_bytes(pickle.dumps(data, protocol=2))
     back = load_pickle(path)
     assert np.array_equal(back["v"], data["v"]) and back["f"].dtype == np.uint32
-    assert (back["J"] != data["J"]).nnz == 0 and back["n"] == np.float32(2.5) and back["nested"] == data["nested"]
+    assert np.array_equal(back["J"].toarray(), data["J"].toarray()) and back["n"] == np.float32(2.5) and back["nested"] == data["nested"]
 
 
 def test_code_in_a_crafted_pickle_never_runs(tmp_path):
