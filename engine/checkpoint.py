@@ -15,15 +15,19 @@ import numpy as np
 import torch
 
 from .channels import ChannelLayout
+from .card_schema import CardError, check_card
 from .errors import UserError
 from .model import Normaliser, TalkingHeadModel, face_unet, head_unet
 from .encoders import build_encoder
+from .safe_paths import resolve_inside
 from .timing import MODEL_FPS
 
 FORMAT = "3diface-model"
 FORMAT_VERSION = 1
 CARD_NAME = "card.json"
 WEIGHTS_NAME = "weights.safetensors"
+# The denoisers a card may describe (face + head); the default model's have 1.3 million.
+MAX_NETWORK_PARAMETERS = 50_000_000
 
 
 def _sha256(path: Path) -> str:
@@ -104,25 +108,22 @@ def load_model(folder: str | os.PathLike) -> TalkingHeadModel:
     folder = Path(folder)
     card = read_card(folder)
     try:
-        layout = ChannelLayout.from_json(card["layout"])
-        styles = list(card["styles"])
-        if not styles:
-            raise UserError(f"The model card in {folder} names no speaking style.")
-        encoder = build_encoder(card["encoder"])
-        face = face_unet(len(layout.face), encoder.out_dim, len(styles),
-                         **{k: v for k, v in card["face"]["config"].items()
-                            if k not in ("in_dim", "out_dim", "audio_dim", "n_styles")})
-        head = None
-        if card.get("head"):
-            head = head_unet(encoder.out_dim, **{k: v for k, v in card["head"]["config"].items()
-                                                 if k not in ("in_dim", "out_dim", "audio_dim", "n_styles")})
+        check_card(card)
+    except CardError as error:
+        raise UserError(f"The model card in {folder} is invalid: {error}.") from None
+    styles = list(card["styles"])
+    if not styles:
+        raise UserError(f"The model card in {folder} names no speaking style.")
+    _check_network_size(card, folder)
+    try:
+        layout, encoder, face, head = _networks(card)
         face_norm = Normaliser.from_json(card["face"]["norm"])
         head_norm = Normaliser.from_json(card["head"]["norm"]) if head is not None else Normaliser.identity(3)
     except UserError:
         raise
     except (KeyError, TypeError, ValueError):
         raise UserError(f"The model card in {folder} is incomplete or inconsistent.") from None
-    tensors = _load_tensors(folder / card.get("weights", WEIGHTS_NAME), card.get("weights_sha256"))
+    tensors = _load_tensors(weights_path(folder, card), card.get("weights_sha256"))
     default_style = card.get("default_style") or styles[0]
     if default_style not in styles:
         raise UserError(f"The model card in {folder} is incomplete or inconsistent.")
@@ -139,6 +140,50 @@ def load_model(folder: str | os.PathLike) -> TalkingHeadModel:
     if not (_fits(face_norm, len(layout.face)) and _fits(head_norm, 3)):
         raise UserError(f"The normalisation statistics in {folder} do not fit its channel layout.")
     return model.eval()
+
+
+def _networks(card: dict, encoder=None):
+    """The card's channel layout and untrained networks; `encoder` replaces building the card's own."""
+    layout = ChannelLayout.from_json(card["layout"])
+    encoder = encoder if encoder is not None else build_encoder(card["encoder"])
+    ignored = ("in_dim", "out_dim", "audio_dim", "n_styles")  # the layout and the encoder fix them
+    face = face_unet(len(layout.face), encoder.out_dim, len(card["styles"]),
+                     **{k: v for k, v in card["face"]["config"].items() if k not in ignored})
+    head = None
+    if card.get("head"):
+        head = head_unet(encoder.out_dim, **{k: v for k, v in card["head"]["config"].items() if k not in ignored})
+    return layout, encoder, face, head
+
+
+class _SizeProbe:
+    """Stands in for the encoder when the denoisers are sized: the schema bounds a mel encoder
+    (at most 34 million parameters), a wav2vec2 encoder's size is its folder's."""
+
+    def __init__(self, out_dim: int):
+        self.out_dim = out_dim
+
+
+def _check_network_size(card: dict, folder: Path) -> None:
+    """Build the denoisers on torch's meta device (no memory) and refuse a card whose parameters
+    exceed MAX_NETWORK_PARAMETERS, before the real networks are allocated."""
+    probe = _SizeProbe(card["encoder"].get("out_dim", 64))
+    try:
+        with torch.device("meta"):
+            networks = [m for m in _networks(card, probe)[1:] if isinstance(m, torch.nn.Module)]
+    except UserError:
+        raise
+    except (KeyError, TypeError, ValueError, RuntimeError):
+        raise UserError(f"The model card in {folder} is incomplete or inconsistent.") from None
+    count = sum(p.numel() for m in networks for p in m.parameters())
+    if count > MAX_NETWORK_PARAMETERS:
+        raise UserError(f"The model card in {folder} describes networks of {count / 1e6:.0f} million parameters, "
+                        f"more than the {MAX_NETWORK_PARAMETERS / 1e6:.0f} million allowed.")
+
+
+def weights_path(folder: Path, card: dict) -> Path:
+    """The card's weights file, which must lie inside the model folder (the message never says
+    whether a refused path exists)."""
+    return resolve_inside(folder, card.get("weights", WEIGHTS_NAME), "model weights file named by the card")
 
 
 def _fits(norm: Normaliser, size: int) -> bool:
