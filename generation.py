@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from . import models_registry, transcript_workflow, workflow
+from . import models_registry, preferences, transcript_workflow, workflow
 from .bridge import action_compat
 from .bridge.binding import Binding, bind_character
 from .bridge.flame_rig import add_pose_drivers, read_basis
@@ -101,7 +101,7 @@ def make_plan(context: bpy.types.Context, mode: str, frame_range: tuple[int, int
         drive.check_model(model.layout, binding.mesh_obj.name)
     fps = scene_fps(scene)
     placement = workflow.audio_placement(scene)
-    samples = load_audio(placement.path)
+    samples = load_audio(placement.path, max_seconds=preferences.max_audio_seconds())
     audio_span = workflow.audio_frames(placement, samples.shape[0], SAMPLE_RATE, fps)
     extra = {}
     if mode == GENERATE:

@@ -21,6 +21,16 @@ def cpu_threads() -> int:
     return addon.preferences.cpu_threads if addon is not None else DEFAULT_CPU_THREADS
 
 
+# As engine.audio.MAX_AUDIO_SECONDS (the UI layer does not import the engine): 30 minutes.
+DEFAULT_MAX_AUDIO_MINUTES = 30.0
+
+
+def max_audio_seconds() -> float:
+    """The Maximum Audio Length preference in seconds; its default where the extension is not registered."""
+    addon = bpy.context.preferences.addons.get(__package__)
+    return 60.0 * (addon.preferences.max_audio_minutes if addon is not None else DEFAULT_MAX_AUDIO_MINUTES)
+
+
 def draw_dependency_status(layout: bpy.types.UILayout, *, details: bool) -> None:
     """The dependency report, shared by the preferences (details) and the sidebar panel (summary)."""
     run = dependencies.running_install()
@@ -73,6 +83,12 @@ class THREEDIFACE_AddonPreferences(bpy.types.AddonPreferences):
                      "core). One measured fastest: the networks are small, so more threads mostly wait"),
         default=DEFAULT_CPU_THREADS, min=0, max=256,
     )
+    max_audio_minutes: bpy.props.FloatProperty(
+        name="Maximum Audio Length",
+        description=("Longer audio (in minutes) is refused before it is decoded: an hour of speech takes "
+                     "minutes and gigabytes of memory to animate"),
+        default=DEFAULT_MAX_AUDIO_MINUTES, min=0.1, max=24 * 60.0, soft_max=240.0, precision=1,
+    )
 
     def draw(self, context):
         layout = self.layout
@@ -81,6 +97,7 @@ class THREEDIFACE_AddonPreferences(bpy.types.AddonPreferences):
         draw_dependency_status(box, details=True)
         box.label(text=f"Installed into: {dependencies.user_site_packages()}")
         layout.prop(self, "cpu_threads")
+        layout.prop(self, "max_audio_minutes")
         column = layout.column()
         column.prop(self, "wheel_dir")
         column.prop(self, "index_url")

@@ -15,8 +15,17 @@ import soundfile
 import soxr
 
 from .errors import UserError
+from .safe_paths import regular_file
 
 SAMPLE_RATE = 16000
+
+# The longest audio read unless the caller allows more (Blender: the Maximum Audio Length
+# preference; command line: --max-audio-minutes). A file's header is checked against it before
+# decoding: a small file at a low sample rate can otherwise expand to gigabytes at 16 kHz.
+MAX_AUDIO_SECONDS = 30 * 60
+# Decoded audio lies in [-1, 1]; far beyond it the features overflow (1e30 squared is inf in
+# float32), so such samples are refused as damaged audio instead of blamed on the model.
+MAX_SAMPLE_MAGNITUDE = 1000.0
 
 # The shortest audio that still covers one motion frame at the model's 30 fps.
 _MIN_FRAMES_PER_SECOND = 30
@@ -24,19 +33,15 @@ _MIN_FRAMES_PER_SECOND = 30
 _READ_BLOCK_FRAMES = 1 << 18
 
 
-def load_audio(path, target_rate: int = SAMPLE_RATE) -> np.ndarray:
-    """Decode an audio file to float32 mono samples at `target_rate`."""
+def load_audio(path, target_rate: int = SAMPLE_RATE, max_seconds: float = MAX_AUDIO_SECONDS) -> np.ndarray:
+    """Decode an audio file to float32 mono samples at `target_rate`; at most `max_seconds` long."""
     path = Path(path)
     source = f"Audio file '{path}'"
-    if not path.exists():
-        raise UserError(f"{source} does not exist.")
-    if path.is_dir():
-        raise UserError(f"'{path}' is a folder, not an audio file.")
-    if path.stat().st_size == 0:
-        raise UserError(f"{source} is empty (0 bytes).")
+    regular_file(path, "audio file")
     try:
         with soundfile.SoundFile(str(path)) as audio_file:
-            conditioner = _MonoConditioner(audio_file.samplerate, target_rate, source)
+            _check_length(audio_file.frames, audio_file.samplerate, max_seconds, source)
+            conditioner = _MonoConditioner(audio_file.samplerate, target_rate, source, max_seconds)
             for block in audio_file.blocks(_READ_BLOCK_FRAMES, dtype="float32", always_2d=True):
                 conditioner.feed(block)
     except soundfile.LibsndfileError as error:
@@ -48,18 +53,38 @@ def load_audio(path, target_rate: int = SAMPLE_RATE) -> np.ndarray:
     return conditioner.finish()
 
 
-def prepare_samples(samples, sample_rate, target_rate: int = SAMPLE_RATE, source: str = "The audio") -> np.ndarray:
+def prepare_samples(samples, sample_rate, target_rate: int = SAMPLE_RATE, source: str = "The audio",
+                    max_seconds: float = MAX_AUDIO_SECONDS) -> np.ndarray:
     """Check, mix to mono and resample in-memory samples, shaped (S,) or (S, channels).
 
     Integer samples are scaled to [-1, 1) as audio files store them. `source` names the audio
-    in error messages.
+    in error messages; it may last at most `max_seconds`.
     """
     samples = np.asarray(samples)
     if samples.ndim not in (1, 2):
         raise UserError(f"{source} must be a 1-D (samples) or 2-D (samples, channels) array, not {samples.ndim}-D.")
-    conditioner = _MonoConditioner(sample_rate, target_rate, source)
+    conditioner = _MonoConditioner(sample_rate, target_rate, source, max_seconds)
+    _check_length(samples.shape[0], conditioner.sample_rate, max_seconds, source)
     conditioner.feed(samples)
     return conditioner.finish()
+
+
+def _check_length(n_samples: int, sample_rate: float, max_seconds: float, source: str) -> None:
+    """One sentence with the length, the limit and where to raise it when the audio is too long."""
+    _check_rate(sample_rate, source)
+    seconds = audio_duration_s(n_samples, sample_rate)
+    if seconds > max_seconds:
+        raise UserError(f"{source} lasts {_minutes(seconds)}, longer than the limit of {_minutes(max_seconds)} "
+                        "(raise Maximum Audio Length in the 3DiFACE preferences, or --max-audio-minutes).")
+
+
+def _check_rate(sample_rate, source: str) -> None:
+    if not (np.isfinite(sample_rate) and sample_rate > 0):
+        raise UserError(f"{source} has an invalid sample rate ({sample_rate}).")
+
+
+def _minutes(seconds: float) -> str:
+    return f"{seconds / 60:.4g} minutes"
 
 
 def audio_duration_s(n_samples: int, sample_rate: float) -> float:
@@ -75,11 +100,11 @@ def frame_count(n_samples: int, sample_rate: float, fps: float) -> int:
 class _MonoConditioner:
     """Mixes blocks to mono, rejects non-finite samples and resamples them as one continuous stream."""
 
-    def __init__(self, sample_rate, target_rate, source: str):
-        if not (np.isfinite(sample_rate) and sample_rate > 0):
-            raise UserError(f"{source} has an invalid sample rate ({sample_rate}).")
+    def __init__(self, sample_rate, target_rate, source: str, max_seconds: float = MAX_AUDIO_SECONDS):
+        _check_rate(sample_rate, source)
         self.sample_rate = float(sample_rate)
         self.source = source
+        self.max_seconds = max_seconds
         self.n_input = 0
         self._parts: list[np.ndarray] = []
         self._stream = None
@@ -90,7 +115,13 @@ class _MonoConditioner:
         mono = _to_mono_float32(block, self.source)
         if not np.isfinite(mono).all():
             raise UserError(f"{self.source} contains NaN or infinite samples.")
+        peak = float(np.abs(mono).max(initial=0.0))
+        if peak > MAX_SAMPLE_MAGNITUDE:
+            raise UserError(f"{self.source} is damaged: it holds samples as large as {peak:.3g}, "
+                            "where audio lies between -1 and 1.")
         self.n_input += mono.shape[0]
+        # Headers may understate the length (or give none): the decoded samples are checked too.
+        _check_length(self.n_input, self.sample_rate, self.max_seconds, self.source)
         self._parts.append(mono if self._stream is None else self._stream.resample_chunk(mono))
 
     def finish(self) -> np.ndarray:

@@ -4,6 +4,7 @@
                                   [--seed S] [--guidance s] [--steps N] [--style NAME]
                                   [--transcript TEXT|FILE|auto] [--transcript-strength 1]
                                   [--transcript-span 0.02] [--transcript-rounding]
+                                  [--max-audio-minutes 30]
      --transcript pins the lip closures of P, B, M (and the tuck of F, V) at the times a forced
      alignment finds; "auto" reads AUDIO's .txt (speech.wav -> speech.txt). A transcript that
      cannot be aligned is reported and ignored: the takes then come from the audio alone.
@@ -33,7 +34,7 @@ DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "assets" / "models" / "
 
 
 def _generate(args) -> int:
-    from .audio import SAMPLE_RATE, load_audio
+    from .audio import MAX_AUDIO_SECONDS, SAMPLE_RATE, load_audio
     from .checkpoint import load_model
     from .export import check_output_path, write_takes
     from .pipeline import GenerationJob, GenerationRequest, run
@@ -44,8 +45,11 @@ def _generate(args) -> int:
     check_output_path(args.out)
     if not (math.isfinite(args.fps) and args.fps > 0):
         raise UserError("The scene frame rate must be a positive number (--fps).")
+    minutes = MAX_AUDIO_SECONDS / 60 if args.max_audio_minutes is None else args.max_audio_minutes
+    if not (math.isfinite(minutes) and minutes > 0):
+        raise UserError("The maximum audio length must be a positive number of minutes (--max-audio-minutes).")
     model = load_model(args.model)
-    samples = load_audio(args.audio)
+    samples = load_audio(args.audio, max_seconds=60 * minutes)
     n = frames_for_duration(samples.shape[0] / SAMPLE_RATE, args.fps)
     limit = {} if args.guidance_limit is None else {"guidance_limit": args.guidance_limit}
     settings = SampleSettings(takes=args.takes, seed=args.seed, guidance=args.guidance,
@@ -216,6 +220,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default 0.8; 1: every step, as the paper)")
     g.add_argument("--steps", type=int, default=10, help="sampling steps; 0 = the full 1000-step DDPM")
     g.add_argument("--style", default=None)
+    g.add_argument("--max-audio-minutes", type=float, default=None,
+                   help="refuse longer audio (default 30); checked from the file header before decoding")
     g.add_argument("--transcript", default=None, metavar="TEXT_OR_FILE",
                    help="what is said (text, a .txt file, or 'auto' for the .txt beside AUDIO): pins lip closures")
     g.add_argument("--transcript-strength", type=float, default=1.0,

@@ -26,9 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .audio import SAMPLE_RATE, load_audio
+from .audio import MAX_AUDIO_SECONDS, SAMPLE_RATE, load_audio
 from .channels import ChannelLayout
 from .errors import UserError
+from .safe_npz import load_npz
+from .safe_paths import regular_file
 from .timing import MODEL_FPS, frames_for_duration, resample_frames
 from .training import Clip
 
@@ -36,13 +38,18 @@ AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".mp3")
 MOTION_SUFFIXES = (".npz", ".json", ".csv")
 PROTOCOLS = {"vocaset": (60.0, 30.0, 30.0)}  # train, val, test seconds
 _MAX_TAIL_S = 0.5  # motion may outlast its audio by this much (a trailing frame or two)
+# What a motion file may make us read: a take's face is (frames, channels) numbers; 30 minutes at
+# 60 fps of FLAME's 15,069 vertex channels as float32 is 6 GiB, of 103 FLAME channels 45 MiB.
+MAX_MOTION_FILE_BYTES = 1 << 30
+MIN_MOTION_FPS = 1.0
+MAX_MOTION_FPS = 1000.0
 
 
 def _motion_npz(path: Path) -> tuple[float, list[str], np.ndarray]:
+    data = load_npz(path, "motion file", MAX_MOTION_FILE_BYTES, MAX_MOTION_FILE_BYTES)
     try:
-        with np.load(path, allow_pickle=False) as data:
-            face, names, fps = data["face"], [str(c) for c in data["face_channels"]], float(data["fps"])
-    except (KeyError, ValueError, OSError) as error:
+        face, names, fps = data["face"], [str(c) for c in data["face_channels"]], float(data["fps"])
+    except (KeyError, ValueError, TypeError) as error:
         raise UserError(f"{path.name} is not a motion .npz (it needs face, face_channels and fps).") from error
     return fps, names, face[0] if face.ndim == 3 else face
 
@@ -76,6 +83,7 @@ def _motion_csv(path: Path, layout: ChannelLayout) -> tuple[float, list[str], np
 def read_motion_file(path: Path, layout: ChannelLayout) -> np.ndarray:
     """The face of a motion file as (T, F) in `layout`'s channel order on the 30 fps model grid."""
     suffix = path.suffix.lower()
+    regular_file(path, "motion file", MAX_MOTION_FILE_BYTES)
     fps, names, face = (_motion_npz(path) if suffix == ".npz" else _motion_json(path) if suffix == ".json"
                         else _motion_csv(path, layout))
     face = np.asarray(face, np.float64)
@@ -83,6 +91,12 @@ def read_motion_file(path: Path, layout: ChannelLayout) -> np.ndarray:
         raise UserError(f"The face values in {path.name} do not match its list of face channels.")
     if not (fps > 0 and np.isfinite(fps)):
         raise UserError(f"{path.name} has no valid frame rate.")
+    # The resampled frames are allocated from T / fps seconds: bound both before that.
+    if not MIN_MOTION_FPS <= fps <= MAX_MOTION_FPS:
+        raise UserError(f"{path.name} has a frame rate of {fps:.4g} fps, outside {MIN_MOTION_FPS:g} to {MAX_MOTION_FPS:g}.")
+    if face.shape[0] / fps > MAX_AUDIO_SECONDS:
+        raise UserError(f"{path.name} lasts {face.shape[0] / fps / 60:.4g} minutes, longer than the longest audio "
+                        f"({MAX_AUDIO_SECONDS / 60:.4g} minutes).")
     missing = [c for c in layout.face if c not in names]
     if missing:
         shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")

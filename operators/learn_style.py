@@ -24,7 +24,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from .. import models_registry, workflow
+from .. import models_registry, preferences, workflow
 from ..bridge.read import face_curves, read_motion, scene_fps
 from ..engine.errors import UserError
 from ..stepped_session import SteppedSession
@@ -78,7 +78,7 @@ def make_plan(context: bpy.types.Context, style_name: str = "", params: str = "D
     binding = workflow.character_binding(scene, model.layout, context.view_layer)
     fps = scene_fps(scene)
     placement = workflow.audio_placement(scene)
-    samples = load_audio(placement.path)
+    samples = load_audio(placement.path, max_seconds=preferences.max_audio_seconds())
     window = frame_range or workflow.preview_range(scene) or (scene.frame_start, scene.frame_end)
     first, last = workflow.intersect(workflow.audio_frames(placement, samples.shape[0], SAMPLE_RATE, fps),
                                      window, "frame range")
