@@ -151,7 +151,8 @@ def _encode(text: str, encoding: str = "latin1") -> bytes:
 
 
 _BUILTINS = {("builtins", "set"): set, ("builtins", "frozenset"): frozenset, ("builtins", "slice"): slice,
-             ("__builtin__", "set"): set, ("_codecs", "encode"): _encode}
+             ("__builtin__", "set"): set, ("_codecs", "encode"): _encode,
+             ("builtins", "bytes"): bytes, ("__builtin__", "bytes"): bytes}  # bytes(): an empty array's data
 
 
 class _RestrictedUnpickler(pickle.Unpickler):

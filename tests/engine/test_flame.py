@@ -318,3 +318,83 @@ def test_flame_layout_names_and_columns():
     assert [np.array_equal(a, b) for a, b in zip(split_face(layout, join_face(layout, expression, jaw)), (expression, jaw))] == [True, True]
     with pytest.raises(ValueError):
         flame_layout(101)
+
+
+# --- Crafted files: bounded before anything is allocated, one sentence each ----------------------
+
+def _npz_with_member(path, arrays, name, header_shape, payload=b"\0" * 64):
+    """An .npz of `arrays` plus member `name` whose .npy header declares `header_shape` (float64)."""
+    import io
+    import zipfile
+
+    np.savez(path, **{k: (v.toarray() if hasattr(v, "toarray") else v) for k, v in arrays.items() if k != name})
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False, "shape": header_shape})
+    with zipfile.ZipFile(path, "a") as archive:
+        archive.writestr(f"{name}.npy", header.getvalue() + payload)
+    return path
+
+
+def test_an_npz_entry_declaring_a_terabyte_shape_is_refused_from_its_header(small_arrays, tmp_path):
+    path = _npz_with_member(tmp_path / "tera.npz", small_arrays, "shapedirs", (10**9, 3, 400))
+    with pytest.raises(UserError, match=r"entry shapedirs declares the shape \(1000000000, 3, 400\)") as caught:
+        load_flame(path)
+    assert "\n" not in str(caught.value)
+    # A shape within the budget but beyond the bytes the member holds is damage, not a 28 MB allocation.
+    path = _npz_with_member(tmp_path / "short.npz", small_arrays, "shapedirs", (3000, 3, 400))
+    with pytest.raises(UserError, match="declares more values than it holds"):
+        load_flame(path)
+
+
+def test_a_small_npz_that_unpacks_to_more_than_the_budget_is_refused_before_decompressing(small_arrays, tmp_path,
+                                                                                            monkeypatch):
+    import engine.flame
+
+    # The real budgets are 512 MiB per entry and 1 GiB in all; 4 and 16 MiB make the same point
+    # with 32 MiB of zeros that take 32 KiB on disk.
+    monkeypatch.setattr(engine.flame, "MAX_FLAME_ENTRY_BYTES", 4 << 20)
+    monkeypatch.setattr(engine.flame, "MAX_FLAME_TOTAL_BYTES", 16 << 20)
+    arrays = {k: (v.toarray() if hasattr(v, "toarray") else v) for k, v in small_arrays.items()}
+    plain = tmp_path / "plain.npz"
+    np.savez_compressed(plain, **arrays)
+    bomb = tmp_path / "bomb.npz"
+    np.savez_compressed(bomb, **arrays, padding=np.zeros(4 << 20))
+    assert bomb.stat().st_size - plain.stat().st_size < 64 << 10
+    with pytest.raises(UserError, match=r"entry padding unpacks to 32 MiB, more than the 4 MiB allowed"):
+        load_flame(bomb)
+    many = tmp_path / "many.npz"
+    np.savez_compressed(many, **arrays, **{f"pad{i}": np.zeros(3 << 17) for i in range(6)})  # 3 MiB each
+    with pytest.raises(UserError, match=r"it unpacks to \d+ MiB, more than the 16 MiB allowed"):
+        load_flame(many)
+
+
+def test_degenerate_and_crafted_model_files_are_one_sentence(small_arrays, tmp_path):
+    arrays = small_arrays
+    no_data = arrays["J_regressor"].copy()
+    del no_data.__dict__["data"]
+    out_of_range = arrays["J_regressor"].copy()
+    out_of_range.indices[3] = 10**8  # scipy's toarray would write far outside the matrix
+    cases = {
+        "zero_faces": ({**arrays, "f": np.zeros((0, 3), np.uint32)}, "f has 0 faces, not between 1 and 200000"),
+        "no_data": ({**arrays, "J_regressor": no_data}, r"J_regressor is a damaged sparse matrix \(it has no data\)"),
+        "out_of_range": ({**arrays, "J_regressor": out_of_range}, "J_regressor is a damaged sparse matrix "
+                                                                  r"\(its indices point outside its shape \(5, 246\)\)"),
+        "too_many_components": ({**arrays, "shapedirs": np.zeros((246, 3, 2001))}, "shapedirs has 2001 components"),
+    }
+    for name, (content, message) in cases.items():
+        path = tmp_path / f"{name}.pkl"
+        path.write_bytes(pickle.dumps(content, protocol=2))
+        with pytest.raises(UserError, match=message) as caught:
+            load_flame(path)
+        assert "\n" not in str(caught.value) and str(caught.value).endswith(".")
+
+
+def test_a_flame_path_that_is_a_fifo_or_a_link_to_a_device_says_so(tmp_path):
+    fifo = tmp_path / "generic_model.pkl"
+    os.mkfifo(fifo)
+    zero = tmp_path / "flame.npz"
+    zero.symlink_to("/dev/zero")
+    with pytest.raises(UserError, match="is a named pipe"):
+        load_flame(fifo)
+    with pytest.raises(UserError, match="is a device"):
+        load_flame(zero)

@@ -6,7 +6,7 @@ import pytest
 import scipy.sparse
 
 from engine.errors import UserError
-from engine.safe_pickle import ChumpyArray, load_pickle
+from engine.safe_pickle import ChumpyArray, SparseMatrix, load_pickle
 
 
 def test_numpy_and_sparse_content_loads(tmp_path):
@@ -51,3 +51,60 @@ def test_missing_and_damaged_files(tmp_path):
     bad.write_bytes(pickle.dumps({"a": np.zeros(100)})[:40])
     with pytest.raises(UserError, match="damaged"):
         load_pickle(bad)
+
+
+# --- Sparse matrices: never scipy objects, dense only from checked parts -------------------------
+
+def _round_trip(matrix, tmp_path):
+    path = tmp_path / "sparse.pkl"
+    path.write_bytes(pickle.dumps(matrix, protocol=2))
+    return load_pickle(path)
+
+
+@pytest.mark.parametrize("fmt", ["csc", "csr", "coo"])
+def test_sparse_matrices_stay_inert_stand_ins_with_the_same_values(tmp_path, fmt):
+    dense = np.array([[0.0, 2.0, 0.0, 1.5], [3.0, 0.0, 0.0, 0.0], [0.0, 0.0, 4.0, 0.25]])
+    back = _round_trip(getattr(scipy.sparse, f"{fmt}_matrix")(dense), tmp_path)
+    assert isinstance(back, SparseMatrix) and not scipy.sparse.issparse(back) and back.format == fmt
+    assert back.shape == (3, 4) and np.array_equal(back.toarray(), dense)
+
+
+def _damaged_csc(change):
+    """A 3 x 4 csc matrix whose pickled parts `change(attributes)` edits, as a crafted file would."""
+    matrix = scipy.sparse.csc_matrix(np.array([[1.0, 0, 0, 2], [0, 3, 0, 0], [0, 0, 4, 0]]))
+    change(matrix.__dict__)
+    return matrix
+
+
+DAMAGED_SPARSE = {
+    "index_beyond_the_rows": (lambda d: d["indices"].__setitem__(1, 10**9), "indices point outside its shape"),
+    "negative_index": (lambda d: d["indices"].__setitem__(0, -5), "indices point outside its shape"),
+    "indptr_decreasing": (lambda d: d.update(indptr=np.array([0, 3, 1, 3, 4])), "indptr does not describe 4 columns"),
+    "indptr_too_short": (lambda d: d.update(indptr=np.array([0, 1, 2])), "indptr does not describe 4 columns"),
+    "indptr_end_not_nnz": (lambda d: d.update(indptr=np.array([0, 1, 2, 3, 40])), "indptr does not describe"),
+    "no_data": (lambda d: d.pop("data"), "it has no data"),
+    "data_too_short": (lambda d: d.update(data=np.ones(2)), "disagree in length"),
+    "data_not_numbers": (lambda d: d.update(data=np.array(["a", "b", "c", "d"])), "data is not a 1-D array of numbers"),
+    "negative_shape": (lambda d: d.update(_shape=(-3, 4)), "not two non-negative sizes"),
+    "terabyte_shape": (lambda d: d.update(_shape=(10**7, 10**7)), "more than 67108864 cells"),
+}
+
+
+@pytest.mark.parametrize("kind", DAMAGED_SPARSE)
+def test_a_crafted_sparse_matrix_is_refused_before_anything_is_written(tmp_path, kind):
+    change, fragment = DAMAGED_SPARSE[kind]
+    back = _round_trip(_damaged_csc(change), tmp_path)
+    with pytest.raises(ValueError, match=fragment):
+        back.toarray()
+
+
+def test_pickle_paths_that_are_not_regular_files_say_what_they_are(tmp_path):
+    fifo = tmp_path / "model.pkl"
+    os.mkfifo(fifo)  # opening it would block forever
+    loop = tmp_path / "loop.pkl"
+    loop.symlink_to(loop)
+    zero = tmp_path / "zero.pkl"
+    zero.symlink_to("/dev/zero")  # reading it never ends
+    for path, fragment in ((fifo, "named pipe"), (loop, "points back to itself"), (zero, "is a device")):
+        with pytest.raises(UserError, match=fragment):
+            load_pickle(path, "FLAME model")
