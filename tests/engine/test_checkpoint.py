@@ -1,4 +1,5 @@
 import json
+import re
 
 import pytest
 import torch
@@ -116,3 +117,78 @@ def test_a_pickle_named_like_weights_is_never_executed(tmp_path, saved):
     with pytest.raises(UserError):
         load_model(folder)
     assert not marker.exists()
+
+
+# --- The card's schema: checked before any network is built -----------------------------------
+
+def _edit(folder, change):
+    card = json.loads((folder / "card.json").read_text())
+    change(card)
+    (folder / "card.json").write_text(json.dumps(card))
+
+
+BAD_CARDS = {
+    "weights_a_number": (lambda c: c.update(weights=7), "weights is 7, not text"),
+    "weights_null": (lambda c: c.update(weights=None), "weights is null, not text"),
+    "weights_absolute": (lambda c: c.update(weights="/etc/passwd"), "weights is an absolute path"),
+    "negative_blocks": (lambda c: c["face"]["config"].update(res_blocks=-2), "face.config.res_blocks is -2, less than 0"),
+    "zero_channels": (lambda c: c["head"]["config"].update(ch=0), "head.config.ch is 0, less than 1"),
+    "channels_as_text": (lambda c: c["face"]["config"].update(ch="64"), "face.config.ch is '64', not a whole number"),
+    "huge_channels": (lambda c: c["face"]["config"].update(ch=10**7), "face.config.ch is 10000000, more than 1024"),
+    "absurd_levels": (lambda c: c["face"]["config"].update(mults=[2] * 40), "face.config.mults has 40 entries"),
+    "huge_encoder": (lambda c: c["encoder"].update(channels=10**6), "encoder.channels is 1000000, more than 512"),
+    "short_norm": (lambda c: c["face"]["norm"]["mean"].pop(), "face.norm.mean has 2 values, but the layout has 3"),
+    "norm_of_text": (lambda c: c["head"]["norm"].update(std=["a", "b", "c"]), "head.norm.std holds something"),
+    "layout_a_list": (lambda c: c.update(layout=[1, 2]), "layout is [1, 2], not a JSON object"),
+    "no_face_channels": (lambda c: c["layout"].update(face=[]), "layout.face has 0 channels"),
+    "fps_tiny": (lambda c: c.update(fps=1e-9), "fps is 1e-09, but this engine runs models at 30 fps"),
+    "sampler_steps": (lambda c: c.update(sampler={"steps": 10**9}), "sampler.steps is 1000000000, more than 1000"),
+    "styles_not_a_list": (lambda c: c.update(styles="a"), "styles is 'a', not a list"),
+}
+
+
+@pytest.mark.parametrize("kind", BAD_CARDS)
+def test_a_bad_card_field_is_one_sentence_naming_it_before_any_network_is_built(saved, monkeypatch, kind):
+    import engine.checkpoint
+
+    _, folder = saved
+    change, fragment = BAD_CARDS[kind]
+    _edit(folder, change)
+    monkeypatch.setattr(engine.checkpoint, "_networks", lambda *a: pytest.fail("a network was built"))
+    with pytest.raises(UserError, match=re.escape(fragment)) as caught:
+        load_model(folder)
+    message = str(caught.value)
+    assert message.startswith(f"The model card in {folder} is invalid: ") and message.endswith(".")
+    assert "\n" not in message
+
+
+def test_a_card_describing_a_giant_network_is_sized_on_the_meta_device_only(saved, monkeypatch):
+    import engine.checkpoint
+
+    _, folder = saved
+    _edit(folder, lambda c: c["face"]["config"].update(ch=1024, mults=[16, 16]))  # 14 billion parameters
+    devices = []
+    build = engine.checkpoint._networks
+
+    def spy(*args):
+        devices.append(torch.empty(0).device.type)
+        return build(*args)
+
+    monkeypatch.setattr(engine.checkpoint, "_networks", spy)
+    with pytest.raises(UserError, match=r"describes networks of \d+ million parameters, more than the 50 million"):
+        load_model(folder)
+    assert devices == ["meta"], "the real networks were built"
+
+
+def test_the_weights_path_stays_inside_the_model_folder_and_the_refusal_hides_existence(saved, tmp_path):
+    _, folder = saved
+    secret = tmp_path / "secret.safetensors"
+    secret.write_bytes((folder / "weights.safetensors").read_bytes())  # loadable, were it allowed
+    (folder / "link.safetensors").symlink_to(secret)
+    messages = []
+    for name in ("../secret.safetensors", "../nothing-here.safetensors", "link.safetensors"):
+        _edit(folder, lambda c: (c.pop("weights_sha256", None), c.update(weights=name)))
+        with pytest.raises(UserError, match="is outside") as caught:
+            load_model(folder)
+        messages.append(str(caught.value).replace(name, "NAME"))
+    assert messages[0] == messages[1] == messages[2], messages
