@@ -1,4 +1,6 @@
 """Audio front end: formats, channel mixing, resampling quality and every user error."""
+import os
+import re
 import time
 import tracemalloc
 
@@ -230,3 +232,71 @@ def test_twenty_minutes_load_with_bounded_memory(tmp_path):
     assert peak < 2.5 * samples.nbytes
     assert seconds < 30
     assert abs(peak_frequency(samples[: 10 * SAMPLE_RATE], SAMPLE_RATE) - 220.0) <= 0.2
+
+
+# --- Length limit, absurd samples, paths that are not regular files ------------------------------
+
+def test_a_small_file_declaring_two_hours_is_refused_from_its_header_before_decoding(tmp_path, monkeypatch):
+    import engine.audio
+
+    path = tmp_path / "long.wav"
+    soundfile.write(path, np.zeros(2 * 3600 * 100, np.int16), 100, subtype="PCM_16")  # 1.4 MB, 2 hours at 100 Hz
+    assert path.stat().st_size < 1.5e6
+    monkeypatch.setattr(engine.audio._MonoConditioner, "feed", lambda *a: pytest.fail("decoding started"))
+    started = time.perf_counter()
+    with pytest.raises(UserError) as caught:
+        load_audio(path)
+    assert time.perf_counter() - started < 1.0
+    assert_one_sentence_naming(caught.value, str(path))
+    assert "lasts 120 minutes, longer than the limit of 30 minutes" in str(caught.value)
+    assert "Maximum Audio Length" in str(caught.value) and "--max-audio-minutes" in str(caught.value)
+
+
+def test_the_length_limit_is_a_parameter_for_files_and_arrays(tmp_path):
+    path = tmp_path / "two_seconds.wav"
+    soundfile.write(path, sine(200.0, 8000, 2.0), 8000)
+    with pytest.raises(UserError, match="lasts 0.03333 minutes, longer than the limit of 0.01667 minutes"):
+        load_audio(path, max_seconds=1.0)
+    assert load_audio(path, max_seconds=3.0).shape == (2 * SAMPLE_RATE,)
+    with pytest.raises(UserError, match="The take lasts 0.03333 minutes, longer than the limit of 0.01667"):
+        prepare_samples(sine(200.0, 8000, 2.0), 8000, source="The take", max_seconds=1.0)
+
+
+def test_decoded_samples_are_held_to_the_limit_even_when_a_header_understates_the_length():
+    from engine.audio import _MonoConditioner
+
+    conditioner = _MonoConditioner(16000, SAMPLE_RATE, "The stream", max_seconds=1.5)
+    conditioner.feed(np.zeros(16000, np.float32))
+    with pytest.raises(UserError, match="The stream lasts 0.03333 minutes"):
+        conditioner.feed(np.zeros(16000, np.float32))
+
+
+def test_samples_of_absurd_size_are_damaged_audio_not_a_model_problem(tmp_path):
+    path = tmp_path / "huge.wav"
+    samples = sine(200.0, SAMPLE_RATE, 1.0)
+    samples[100] = 1e30
+    soundfile.write(path, samples, SAMPLE_RATE, subtype="FLOAT")
+    with pytest.raises(UserError, match="is damaged: it holds samples as large as 1e[+]30") as caught:
+        load_audio(path)
+    assert_one_sentence_naming(caught.value, str(path))
+    loud = tmp_path / "loud.wav"
+    soundfile.write(loud, sine(200.0, SAMPLE_RATE, 1.0, amplitude=4.0), SAMPLE_RATE, subtype="FLOAT")
+    assert np.abs(load_audio(loud)).max() > 3.9  # clipping-level float audio is still audio
+
+
+def test_an_audio_path_that_is_not_a_regular_file_gets_its_true_sentence(tmp_path):
+    fifo = tmp_path / "speech.wav"
+    os.mkfifo(fifo)  # soundfile would wait on it forever
+    loop = tmp_path / "loop.wav"
+    loop.symlink_to(loop)
+    zero = tmp_path / "zero.wav"
+    zero.symlink_to("/dev/zero")
+    dangling = tmp_path / "gone.wav"
+    dangling.symlink_to(tmp_path / "deleted.wav")
+    for path, fragment in ((fifo, "is a named pipe (FIFO), not a regular file"),
+                           (loop, "is a link that points back to itself"),
+                           (zero, "is a device, not a regular file"),
+                           (dangling, "is a link to something that does not exist")):
+        with pytest.raises(UserError, match=re.escape(fragment)) as caught:
+            load_audio(path)
+        assert_one_sentence_naming(caught.value, str(path))

@@ -1,6 +1,7 @@
 """Personalisation: the new style row, fine-tuning with early stopping and cancel, the style
 distance, saving and reloading, reference folders and time splits, the CLI, and bad inputs."""
 import json
+import re
 
 import numpy as np
 import pytest
@@ -253,3 +254,73 @@ def test_vocaset_protocol_measures_the_test_part_and_records_it_in_the_card(base
     assert metrics["protocol"] == "vocaset" and metrics["test_s"] == pytest.approx(30.0)
     for when in ("before", "after"):
         assert {"style_distance", "lip_dtw_mm"} <= set(metrics[when])
+
+
+# --- motion files that would make the loader allocate without bound ------------------------------
+
+def _motion_with_fps(folder, suffix, fps, frames=40):
+    """A motion file of `frames` frames in LAYOUT whose declared frame rate is `fps`."""
+    face = np.full((frames, len(LAYOUT.face)), 0.3, np.float32)
+    path = folder / f"take{suffix}"
+    if suffix == ".csv":  # the csv's rate comes from time_s
+        header = "frame,time_s," + ",".join(LAYOUT.face)
+        rows = [f"{i},{i / fps!r}," + ",".join("0.3" for _ in LAYOUT.face) for i in range(frames)]
+        path.write_text("\n".join([header, *rows]) + "\n")
+    else:
+        write_takes(path, [Motion(fps, face, np.zeros((frames, 3), np.float32))], LAYOUT, {})
+    return path
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".json", ".csv"])
+@pytest.mark.parametrize("fps,fragment", [(1e-9, "has a frame rate of 1e-09 fps, outside 1 to 1000"),
+                                          (5e6, "has a frame rate of 5e+06 fps, outside 1 to 1000")])
+def test_a_motion_frame_rate_far_from_any_real_one_is_refused_before_resampling(tmp_path, monkeypatch, suffix, fps,
+                                                                              fragment):
+    import engine.reference_data as R
+
+    path = _motion_with_fps(tmp_path, suffix, fps)
+    monkeypatch.setattr(R, "resample_frames", lambda *a: pytest.fail("resampling started"))
+    with pytest.raises(UserError, match=re.escape(f"{path.name} {fragment}.")):
+        R.read_motion_file(path, LAYOUT)
+
+
+def test_a_motion_longer_than_the_longest_audio_is_refused(tmp_path):
+    from engine.reference_data import read_motion_file
+
+    path = _motion_with_fps(tmp_path, ".json", 1.0, frames=1801)  # 30 min 1 s at 1 fps
+    with pytest.raises(UserError, match=r"take.json lasts 30.02 minutes, longer than the longest audio \(30 minutes\)"):
+        read_motion_file(path, LAYOUT)
+
+
+def test_a_motion_npz_declaring_a_terabyte_face_and_a_motion_fifo_are_one_sentence(tmp_path):
+    import io
+    import os
+    import zipfile
+
+    from engine.reference_data import read_motion_file
+
+    path = _motion_with_fps(tmp_path, ".npz", 30.0)
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f4", "fortran_order": False, "shape": (10**11, 3)})
+    with zipfile.ZipFile(path, "w") as archive:
+        archive.writestr("face.npy", header.getvalue() + b"\0" * 48)
+    with pytest.raises(UserError, match=r"its entry face declares the shape \(100000000000, 3\)"):
+        read_motion_file(path, LAYOUT)
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    with pytest.raises(UserError, match=r"is a named pipe \(FIFO\), not a regular file"):
+        read_motion_file(fifo, LAYOUT)
+
+
+def test_personalise_command_with_a_motion_at_a_billionth_of_a_frame_per_second(base, target_clip, tmp_path, capsys):
+    import soundfile
+
+    base_dir = save_model(base, tmp_path / "base")
+    data = tmp_path / "pairs"
+    data.mkdir()
+    _motion_with_fps(data, ".npz", 1e-9)
+    soundfile.write(data / "take.wav", target_clip(3.0).samples, 16000)
+    assert main(["personalise", "--model", str(base_dir), "--data", str(data), "--out", str(tmp_path / "mine")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "take.npz has a frame rate of 1e-09 fps" in err and "Traceback" not in err
+    assert not (tmp_path / "mine").exists()
