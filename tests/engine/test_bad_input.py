@@ -119,6 +119,17 @@ def _write_bad_audio(path, kind):
         soundfile.write(path, good[:1], 44100)
     elif kind == "20_ms":
         soundfile.write(path, good[:320], SAMPLE_RATE)
+    elif kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "symlink_loop":
+        path.symlink_to(path)
+    elif kind == "link_to_dev_zero":
+        path.symlink_to("/dev/zero")
+    elif kind == "samples_of_1e30":
+        good[100, 0] = 1e30
+        soundfile.write(path, good, SAMPLE_RATE, subtype="FLOAT")
+    elif kind == "two_hours_at_100_hz":
+        soundfile.write(path, np.zeros(2 * 3600 * 100, np.int16), 100, subtype="PCM_16")
 
 
 BAD_AUDIO = {
@@ -132,6 +143,11 @@ BAD_AUDIO = {
     "inf": "contains NaN or infinite samples",
     "one_sample": "shorter than one motion frame",
     "20_ms": "shorter than one motion frame",
+    "fifo": "is a named pipe (FIFO), not a regular file",
+    "symlink_loop": "is a link that points back to itself",
+    "link_to_dev_zero": "is a device, not a regular file",
+    "samples_of_1e30": "is damaged: it holds samples as large as 1e+30",
+    "two_hours_at_100_hz": "lasts 120 minutes, longer than the limit of 30 minutes",
 }
 
 
@@ -243,6 +259,14 @@ def _damage(folder, kind, marker):
     elif kind == "pickle_named_by_card":
         (folder / "weights.pt").write_bytes(pickle.dumps(RunsCode(marker)))
         edit_card(folder, lambda card: (card.pop("weights_sha256"), card.update(weights="weights.pt")))
+    elif kind == "huge_channel_count":
+        edit_card(folder, lambda card: card["face"]["config"].update(ch=1000, mults=[1, 16]))
+    elif kind == "negative_size":
+        edit_card(folder, lambda card: card["head"]["config"].update(mults=[1, -2]))
+    elif kind == "weights_a_number":
+        edit_card(folder, lambda card: card.update(weights=7))
+    elif kind == "weights_outside_the_folder":
+        edit_card(folder, lambda card: card.update(weights="../../" + weights.name))
     elif kind == "pickle_in_wav2vec2_folder":
         w2v = _wav2vec2_folder_with_a_crafted_pickle(folder.parent / "w2v", marker)
         edit_card(folder, lambda card: card.update(encoder={"kind": "wav2vec2", "path": str(w2v), "out_dim": 64}))
@@ -264,6 +288,10 @@ BAD_MODELS = {
     "pickle_as_weights": "damaged and cannot be read",
     "pickle_named_by_card": "damaged and cannot be read",
     "pickle_in_wav2vec2_folder": "could not be loaded",
+    "huge_channel_count": "more than the 50 million allowed",
+    "negative_size": "head.config.mults[1] is -2, less than 1",
+    "weights_a_number": "weights is 7, not text",
+    "weights_outside_the_folder": "is outside",
 }
 
 
@@ -298,6 +326,9 @@ BAD_SETTINGS = {
     "fps_not_a_number": (["--fps", "nan"], "frame rate must be a positive number"),
     "fps_infinite": (["--fps", "inf"], "frame rate must be a positive number"),
     "unknown_style": (["--style", "whisper"], "no style named 'whisper'"),
+    "max_audio_zero": (["--max-audio-minutes", "0"], "maximum audio length must be a positive number of minutes"),
+    "max_audio_nan": (["--max-audio-minutes", "nan"], "maximum audio length must be a positive number of minutes"),
+    "audio_over_the_limit": (["--max-audio-minutes", "0.01"], "lasts 0.01667 minutes, longer than the limit of 0.01"),
 }
 
 
@@ -335,7 +366,7 @@ def test_the_command_itself_reports_one_line_and_exit_status_2(tmp_path, model_f
                           cwd=REPO_ROOT, capture_output=True, text=True, timeout=120,
                           env={**os.environ, "OMP_NUM_THREADS": "1"})
     assert done.returncode == 2 and done.stdout == ""
-    assert done.stderr == f"error: Audio file '{tmp_path / 'gone.wav'}' does not exist.\n"
+    assert done.stderr == f"error: The audio file '{tmp_path / 'gone.wav'}' does not exist.\n"
     assert not out.exists()
 
 
