@@ -90,11 +90,7 @@ def audio_placement(scene: bpy.types.Scene) -> AudioPlacement:
     if settings.audio_source == 'FILE':
         if not settings.audio_file:
             raise UserError("Choose an audio file in the Audio panel.")
-        path = os.path.abspath(bpy.path.abspath(settings.audio_file))
-        if os.path.isdir(path):
-            raise UserError(f"The audio file '{settings.audio_file}' is a folder, not an audio file.")
-        if not os.path.isfile(path):
-            raise UserError(f"The audio file '{settings.audio_file}' does not exist.")
+        path = audio_strip.checked_audio_file(settings.audio_file)
         return AudioPlacement(path, float(scene.frame_start), None, None, os.path.basename(path))
     strips = audio_strip.sound_strips(scene)
     if settings.sound_strip:

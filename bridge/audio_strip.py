@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import bpy
 
 from ..engine.errors import UserError
+from ..engine.safe_paths import regular_file
 
 
 @dataclass(frozen=True)
@@ -49,13 +50,18 @@ def pick_sound_strip(scene: bpy.types.Scene) -> SoundStripInfo | None:
     return next((info for info in strips if not info.mute), None)
 
 
-def add_sound_strip(scene: bpy.types.Scene, filepath: str, frame_start: int, *, channel: int | None = None) -> SoundStripInfo:
-    """Add `filepath` as a sound strip starting at `frame_start` (reusing an identical strip)."""
+def checked_audio_file(filepath: str) -> str:
+    """The absolute path of a user-chosen audio file; one sentence when it is a folder, missing,
+    empty, a FIFO, a device or a link loop (each its own, never a misleading 'does not exist')."""
     path = os.path.abspath(bpy.path.abspath(filepath))
     if os.path.isdir(path):
         raise UserError(f"The audio file '{filepath}' is a folder, not an audio file.")
-    if not os.path.isfile(path):
-        raise UserError(f"The audio file '{filepath}' does not exist.")
+    return str(regular_file(path, "audio file"))
+
+
+def add_sound_strip(scene: bpy.types.Scene, filepath: str, frame_start: int, *, channel: int | None = None) -> SoundStripInfo:
+    """Add `filepath` as a sound strip starting at `frame_start` (reusing an identical strip)."""
+    path = checked_audio_file(filepath)
     for info in sound_strips(scene):
         if os.path.normcase(info.filepath) == os.path.normcase(path) and info.audio_start_frame == frame_start:
             return info

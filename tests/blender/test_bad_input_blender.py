@@ -381,7 +381,7 @@ EXPECTED_ERRORS = {
     "audio_nan": "contains NaN or infinite samples",
     "audio_one_sample": "shorter than one motion frame",
     "strip_of_text": "Blender could not read 'text.wav' as audio",
-    "strip_of_zero_bytes": "Blender could not read 'zero_bytes.wav' as audio",
+    "strip_of_zero_bytes": "is empty (0 bytes)",
     "strip_of_folder": "is a folder, not an audio file",
     "strip_file_deleted": "gone.wav) does not exist",
     "character_without_shape_keys": "'Plain' has no shape keys to animate",
