@@ -152,7 +152,8 @@ def _encode(text: str, encoding: str = "latin1") -> bytes:
 
 _BUILTINS = {("builtins", "set"): set, ("builtins", "frozenset"): frozenset, ("builtins", "slice"): slice,
              ("__builtin__", "set"): set, ("_codecs", "encode"): _encode,
-             ("builtins", "bytes"): bytes, ("__builtin__", "bytes"): bytes}  # bytes(): an empty array's data
+             ("builtins", "bytes"): bytes, ("__builtin__", "bytes"): bytes,  # bytes(): an empty array's data
+             ("builtins", "object"): object, ("__builtin__", "object"): object}  # _reconstructor's base
 
 
 class _RestrictedUnpickler(pickle.Unpickler):
@@ -172,8 +173,8 @@ class _RestrictedUnpickler(pickle.Unpickler):
 
 def _reconstructor(cls, base, state):
     # Old-protocol object reconstruction, limited to classes this module already allowed.
-    if cls is ChumpyArray:
-        return ChumpyArray()
+    if cls is ChumpyArray or (isinstance(cls, type) and issubclass(cls, SparseMatrix)):
+        return cls()  # inert stand-ins: their state is only stored
     if cls is np.ndarray:
         return np.ndarray.__new__(cls, state) if state is not None else np.ndarray.__new__(cls, 0)
     raise pickle.UnpicklingError(f"reconstructing {cls!r} is not allowed")

@@ -108,3 +108,11 @@ def test_pickle_paths_that_are_not_regular_files_say_what_they_are(tmp_path):
     for path, fragment in ((fifo, "named pipe"), (loop, "points back to itself"), (zero, "is a device")):
         with pytest.raises(UserError, match=fragment):
             load_pickle(path, "FLAME model")
+
+
+def test_sparse_matrices_of_the_oldest_pickle_protocol_load_as_stand_ins_too(tmp_path):
+    dense = np.array([[0.0, 1.0], [2.0, 0.0]])
+    path = tmp_path / "protocol0.pkl"
+    path.write_bytes(pickle.dumps(scipy.sparse.csr_matrix(dense), protocol=0))
+    back = load_pickle(path)
+    assert isinstance(back, SparseMatrix) and np.array_equal(back.toarray(), dense)
