@@ -19,13 +19,14 @@ from .card_schema import CardError, check_card
 from .errors import UserError
 from .model import Normaliser, TalkingHeadModel, face_unet, head_unet
 from .encoders import build_encoder
-from .safe_paths import resolve_inside
+from .safe_paths import regular_file, resolve_inside
 from .timing import MODEL_FPS
 
 FORMAT = "3diface-model"
 FORMAT_VERSION = 1
 CARD_NAME = "card.json"
 WEIGHTS_NAME = "weights.safetensors"
+MAX_CARD_BYTES = 64 << 20  # the default card is 13 KiB; a vertex layout's names and statistics about 1 MiB
 # The denoisers a card may describe (face + head); the default model's have 1.3 million.
 MAX_NETWORK_PARAMETERS = 50_000_000
 
@@ -74,8 +75,9 @@ def read_card(folder: str | os.PathLike) -> dict:
     card_path = folder / CARD_NAME
     if not folder.is_dir():
         raise UserError(f"The model folder {folder} does not exist.")
-    if not card_path.is_file():
+    if not os.path.lexists(card_path):
         raise UserError(f"The model folder {folder} has no {CARD_NAME}.")
+    regular_file(card_path, "model card", MAX_CARD_BYTES)  # a FIFO would block, /dev/zero never end
     try:
         card = json.loads(card_path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):

@@ -192,3 +192,18 @@ def test_the_weights_path_stays_inside_the_model_folder_and_the_refusal_hides_ex
             load_model(folder)
         messages.append(str(caught.value).replace(name, "NAME"))
     assert messages[0] == messages[1] == messages[2], messages
+
+
+def test_a_card_that_is_a_fifo_or_a_link_to_dev_zero_is_refused_without_reading_it(saved):
+    import os
+
+    _, folder = saved
+    card = folder / "card.json"
+    card.unlink()
+    os.mkfifo(card)  # reading it would block forever
+    with pytest.raises(UserError, match=r"card.json' is a named pipe \(FIFO\), not a regular file"):
+        load_model(folder)
+    card.unlink()
+    card.symlink_to("/dev/zero")  # reading it would never end
+    with pytest.raises(UserError, match="card.json' is a device, not a regular file"):
+        load_model(folder)
