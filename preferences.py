@@ -1,7 +1,7 @@
 """Extension preferences: which optional packages are present, the compute device, the installer."""
 import bpy
 
-from .app import dependencies
+from .app import dependencies, user_preferences
 
 
 def addon_preferences(context: bpy.types.Context) -> "THREEDIFACE_AddonPreferences":
@@ -59,7 +59,13 @@ class THREEDIFACE_AddonPreferences(bpy.types.AddonPreferences):
         name="CPU Threads",
         description=("Threads the engine uses when it computes on the CPU (0: PyTorch's own setting, one per "
                      "core). One measured fastest: the networks are small, so more threads mostly wait"),
-        default=dependencies.DEFAULT_CPU_THREADS, min=0, max=256,
+        default=user_preferences.DEFAULT_CPU_THREADS, min=0, max=256,
+    )
+    max_audio_minutes: bpy.props.FloatProperty(
+        name="Maximum Audio Length",
+        description=("Longer audio (in minutes) is refused before it is decoded: an hour of speech takes "
+                     "minutes and gigabytes of memory to animate"),
+        default=user_preferences.DEFAULT_MAX_AUDIO_MINUTES, min=0.1, max=24 * 60.0, soft_max=240.0, precision=1,
     )
 
     def draw(self, context):
@@ -69,6 +75,7 @@ class THREEDIFACE_AddonPreferences(bpy.types.AddonPreferences):
         draw_dependency_status(box, details=True)
         box.label(text=f"Installed into: {dependencies.user_site_packages()}")
         layout.prop(self, "cpu_threads")
+        layout.prop(self, "max_audio_minutes")
         column = layout.column()
         column.prop(self, "wheel_dir")
         column.prop(self, "index_url")

@@ -23,12 +23,6 @@ import bpy
 from ..engine.core.errors import UserError
 from .extension import ADDON_PACKAGE
 
-# One thread measured fastest on the CPU (make bench: 3-4x faster than two on a 2-core machine):
-# the networks are small 1-D convolutions, so extra threads mostly wait for each other, and
-# Blender's own threads (playback, depsgraph) want the cores too.
-DEFAULT_CPU_THREADS = 1
-
-
 @dataclasses.dataclass(frozen=True)
 class Dependency:
     import_name: str
@@ -385,10 +379,3 @@ def install(requirements: list[str] | None = None, *, wheel_dir: str = "", index
     run = start_install(requirements, wheel_dir=wheel_dir, index_url=index_url)
     run.wait()
     return finish_install(run)
-
-
-def cpu_threads() -> int:
-    """The CPU Threads preference; its default where the extension is not registered (0: leave
-    PyTorch's own setting)."""
-    addon = bpy.context.preferences.addons.get(ADDON_PACKAGE)
-    return addon.preferences.cpu_threads if addon is not None else DEFAULT_CPU_THREADS

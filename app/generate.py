@@ -42,6 +42,7 @@ from .scene import audio_placement, character_binding, chosen_model, preview_ran
 from .stepped_session import SteppedSession
 from .takes import source_take, take_span
 from .transcript import TranscriptOutcome, TranscriptPlan, plan_transcript, replace_word_markers, transcript_outcome
+from .user_preferences import max_audio_seconds
 
 
 GENERATE = "generate"
@@ -96,7 +97,7 @@ def make_plan(context: bpy.types.Context, mode: str, frame_range: tuple[int, int
         drive.check_model(model.layout, binding.mesh_obj.name)
     fps = scene_fps(scene)
     placement = audio_placement(scene)
-    samples = load_audio(placement.path)
+    samples = load_audio(placement.path, max_seconds=max_audio_seconds())
     audio_span = audio_frames(placement, samples.shape[0], SAMPLE_RATE, fps)
     extra = {}
     if mode == GENERATE:

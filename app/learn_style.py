@@ -21,6 +21,7 @@ from .planning import MIN_SECONDS, audio_frames, clip_samples, intersect
 from .scene import audio_placement, character_binding, chosen_model, preview_range
 from .stepped_session import SteppedSession
 from .user_models import new_model_folder, new_model_id
+from .user_preferences import max_audio_seconds
 
 VAL_FRACTION = 0.2
 PARAM_ITEMS = (
@@ -69,7 +70,7 @@ def make_plan(context: bpy.types.Context, style_name: str = "", params: str = "D
     binding = character_binding(scene, model.layout, context.view_layer)
     fps = scene_fps(scene)
     placement = audio_placement(scene)
-    samples = load_audio(placement.path)
+    samples = load_audio(placement.path, max_seconds=max_audio_seconds())
     window = frame_range or preview_range(scene) or (scene.frame_start, scene.frame_end)
     first, last = intersect(audio_frames(placement, samples.shape[0], SAMPLE_RATE, fps),
                                      window, "frame range")

@@ -25,8 +25,8 @@ import bpy
 from ..engine.core.channels import ChannelLayout
 from ..engine.core.errors import UserError
 from ..engine.core.safe_paths import regular_file, resolve_inside
-from .dependencies import cpu_threads
 from .extension import ADDON_FOLDER, ADDON_PACKAGE
+from .user_preferences import cpu_threads
 
 DEFAULT_MODEL_ID = "default"
 DEFAULT_MODEL_FOLDER = ADDON_FOLDER / "assets" / "models" / "default"

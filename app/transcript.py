@@ -40,8 +40,8 @@ import numpy as np
 from ..engine.core.errors import UserError
 from ..engine.core.motion import Constraints
 from ..engine.speech.transcript_constraints import TranscriptSettings, resolve_transcript
-from .planning import AudioPlacement
 from .extension import engine_imports
+from .planning import AudioPlacement
 from .scene import audio_placement, settings_of
 
 FIELD_SOURCE = "the Transcript field"
