@@ -16,7 +16,7 @@ pytestmark = pytest.mark.blender
 
 from in_process import REPO_ROOT  # noqa: E402,F401  (the repository root as the package `threediface`)
 
-from threediface import dependencies  # noqa: E402
+from threediface.app import dependencies  # noqa: E402
 from threediface.engine.core.errors import UserError  # noqa: E402
 
 
