@@ -11,13 +11,9 @@ import os
 
 import bpy
 
-from .app import models_folder
-from .app import UserError
-from .app import TranscriptSettings
+from .app import MAX_SPAN_S, MAX_STRENGTH, TranscriptSettings, UserError, models_folder, sampler
 from .app.scene import character_object
 from .app.takes import activate_take_named, assigned_take
-
-_MAX_SEED = 2**31 - 1
 
 
 def _is_character_mesh(_settings, obj) -> bool:
@@ -131,24 +127,25 @@ class THREEDIFACE_SceneSettings(bpy.types.PropertyGroup):
         set=_set_model,
     )
     guidance: bpy.props.FloatProperty(
-        name="Guidance s",
-        description="Guidance scale s: below 1 gives more varied takes, 1 follows the audio most closely",
-        default=1.0, min=0.0, max=10.0, soft_max=2.0, step=10,
+        name="Guidance",
+        description="Guidance (the paper's scale s): below 1 gives more varied takes, 1 follows the audio most closely",
+        default=sampler.SampleSettings.guidance, min=sampler.GUIDANCE_RANGE[0], max=sampler.GUIDANCE_RANGE[1],
+        soft_max=sampler.GUIDANCE_SOFT_MAX, step=10,
     )
     steps: bpy.props.IntProperty(
         name="Steps",
         description="Denoising steps: more is slower and smoother",
-        default=10, min=1, max=1000, soft_max=200,
+        default=sampler.DEFAULT_STEPS, min=1, max=sampler.MAX_STEPS, soft_max=sampler.STEPS_SOFT_MAX,
     )
     seed: bpy.props.IntProperty(
         name="Seed",
         description="Random seed of the first take; take k uses seed + k, so a take can be made again",
-        default=0, min=0, max=_MAX_SEED,
+        default=0, min=0, max=sampler.MAX_SEED,
     )
     takes: bpy.props.IntProperty(
         name="Takes",
         description="How many takes to make at once, each with its own seed",
-        default=2, min=1, max=16,
+        default=2, min=1, max=sampler.MAX_TAKES,
     )
     range_start: bpy.props.IntProperty(
         name="Range Start",
@@ -181,13 +178,13 @@ class THREEDIFACE_SceneSettings(bpy.types.PropertyGroup):
     transcript_strength: bpy.props.FloatProperty(
         name="Strength",
         description="Share of each lip closure (and rounding) that the transcript pins: 1 shuts the lips fully",
-        default=TranscriptSettings.strength, min=0.01, max=1.0, subtype='FACTOR',
+        default=TranscriptSettings.strength, min=0.01, max=MAX_STRENGTH, subtype='FACTOR',
     )
     transcript_span: bpy.props.FloatProperty(
         name="Closure Span",
         description="Time pinned at the middle of each P, B, M, F, V (never longer than the sound, at least one "
                     "frame): longer spans close more surely but hold the lips shut into short vowels",
-        default=TranscriptSettings.span_s, min=0.005, max=0.5, precision=3, step=1, unit='TIME_ABSOLUTE',
+        default=TranscriptSettings.span_s, min=0.005, max=MAX_SPAN_S, precision=3, step=1, unit='TIME_ABSOLUTE',
     )
     transcript_rounding: bpy.props.BoolProperty(
         name="Pin Rounding",

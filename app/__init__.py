@@ -6,9 +6,12 @@ with engine/.
 from ..engine.core.errors import UserError
 from ..engine.core.safe_paths import check_writable_folder
 from ..engine.flame.layout import MAX_EXPRESSIONS, MAX_IDENTITY_SHAPES
-from ..engine.speech.transcript_constraints import TranscriptSettings
+from ..engine.generation import settings as sampler
+from ..engine.speech.transcript_constraints import MAX_SPAN_S, MAX_STRENGTH, TranscriptSettings
 from .extension import ADDON_PACKAGE, engine_imports
 
 # The few plain names the UI needs beside the use-case modules (no bpy, no torch: tests/app and
 # Blender's start-up import this package).
-__all__ = ["ADDON_PACKAGE", "MAX_EXPRESSIONS", "MAX_IDENTITY_SHAPES", "TranscriptSettings", "UserError", "check_writable_folder", "engine_imports"]
+__all__ = ["ADDON_PACKAGE", "MAX_EXPRESSIONS", "MAX_IDENTITY_SHAPES", "MAX_SPAN_S", "MAX_STRENGTH",
+           "TranscriptSettings", "UserError",
+           "check_writable_folder", "engine_imports", "sampler"]

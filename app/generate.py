@@ -161,7 +161,7 @@ class GenerationSession(SteppedSession):
             yield
         with engine_imports():
             from ..engine.generation.pipeline import GenerationJob, GenerationRequest  # torch, on the first step only
-            from ..engine.generation.sampling import SampleSettings
+            from ..engine.generation.settings import SampleSettings
 
             model = models_folder.load(plan.model)
         settings = SampleSettings(takes=plan.takes, seed=plan.seed, guidance=plan.guidance, steps=plan.steps)

@@ -4,7 +4,7 @@ Learn Style reads the character's face animation (keys, mocap, an edited take: w
 shape keys play) over the preview range, else the scene's frame range, where the audio plays,
 at least planning.MIN_SECONDS long, with the scene's speech audio (the Audio panel's strip or
 file). It fine-tunes the chosen model on the CPU (engine/learning/personalise.py; the last
-VAL_FRACTION of the range is held out for early stopping) and saves the result as a new model in
+DEFAULT_VAL_FRACTION of the range is held out for early stopping) and saves the result as a new model in
 the extension's user folder (app/user_models.py), which then appears in the Model list.
 """
 from __future__ import annotations
@@ -23,7 +23,6 @@ from .stepped_session import SteppedSession
 from .user_models import new_model_folder, new_model_id
 from .user_preferences import max_audio_seconds
 
-VAL_FRACTION = 0.2
 PARAM_ITEMS = (
     ('DEFAULT', "Measured Default", "The setting that measured best (engine/learning/personalise.py PersonaliseConfig)"),
     ('style_out', "Style + Output", "Only the new style and the output layer, as the paper's authors do"),
@@ -110,11 +109,12 @@ class LearnSession(SteppedSession):
 
     def _run(self):
         from ..engine.learning.personalise import PersonaliseConfig, PersonaliseJob  # torch, on the first step only
-        from ..engine.learning.reference_data import clip_from_arrays, split_held_out
+        from ..engine.learning.reference_data import DEFAULT_VAL_FRACTION, clip_from_arrays, split_held_out
 
         plan = self.plan
         self._base = models_folder.load(plan.model)
-        train, val = split_held_out([clip_from_arrays(plan.samples, plan.face, plan.character)], VAL_FRACTION)
+        train, val = split_held_out([clip_from_arrays(plan.samples, plan.face, plan.character)],
+                                    DEFAULT_VAL_FRACTION)
         chosen = {} if plan.params == 'DEFAULT' else {"params": plan.params}
         job = PersonaliseJob(self._base, train, val,
                              PersonaliseConfig(style_name=plan.style_name, steps=plan.steps, **chosen))

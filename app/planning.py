@@ -59,3 +59,14 @@ def intersect(span: tuple[int, int], window: tuple[int, int] | None, what: str) 
     if last < first:
         raise UserError(f"The {what} {window[0]}-{window[1]} does not overlap the clip's frames {span[0]}-{span[1]}.")
     return first, last
+
+
+def take_summary(record: dict) -> str:
+    """'seed 3, guidance 0.5' or 'seed 3, guidance 0.5, from Face Take 1 (40-60)': a take's row
+    in the Takes list, from its record (bridge.takes.take_metadata)."""
+    text = f"seed {record.get('seed', '?')}, guidance {record.get('guidance', 0.0):.2g}"
+    if record.get("parent"):
+        text += f", from {record['parent']}"
+        if "range_start" in record:
+            text += f" ({record['range_start']}-{record['range_end']})"
+    return text

@@ -1,21 +1,10 @@
-"""Takes section: the character's takes (name, seed, s, made from which take); click one to play it."""
+"""Takes section: the character's takes (name, seed, guidance, made from which take); click one to play it."""
 import bpy
 
 from ..app.scene import character_object, settings_of
-from ..app.takes import assigned_take, list_takes
-from ..app.takes import take_metadata
+from ..app.planning import take_summary
+from ..app.takes import assigned_take, list_takes, take_metadata
 from .sidebar import SidebarSection
-
-
-def take_summary(action: bpy.types.Action) -> str:
-    """'seed 3, s 0.5' or 'seed 3, s 0.5, from Face Take 1 (40-60)' for a take's row."""
-    info = take_metadata(action)
-    text = f"seed {info.get('seed', '?')}, s {info.get('guidance', 0.0):.2g}"
-    if info.get("parent"):
-        text += f", from {info['parent']}"
-        if "range_start" in info:
-            text += f" ({info['range_start']}-{info['range_end']})"
-    return text
 
 
 class THREEDIFACE_UL_takes(bpy.types.UIList):
@@ -24,7 +13,7 @@ class THREEDIFACE_UL_takes(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0, flt_flag=0):
         row = layout.row(align=True)
         row.prop(item, "name", text="", emboss=False, icon='ACTION')
-        row.label(text=take_summary(item))
+        row.label(text=take_summary(take_metadata(item)))
 
     def filter_items(self, context, data, propname):
         actions = getattr(data, propname)

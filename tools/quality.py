@@ -81,7 +81,7 @@ def evaluate(model_dir: Path, corpus: Path, n_clips: int, n_div_clips: int, step
     import torch
 
     from engine.generation.pipeline import GenerationJob, GenerationRequest, run
-    from engine.generation.sampling import SampleSettings
+    from engine.generation.settings import SampleSettings
     from engine.models.checkpoint import load_model
     from engine.research import metrics
     from engine.research.datasets import load_split
@@ -177,10 +177,10 @@ def main(argv=None) -> int:
                    help="real recordings with known text (make real-speech); skipped when missing")
     p.add_argument("--real-takes", type=int, default=5, help="takes per real recording and predictor")
     args = p.parse_args(argv)
-    from engine.generation.sampling import DEFAULT_STEPS
+    from engine.generation.settings import card_sampler
 
     card_path = args.model / "card.json"
-    steps = args.steps or json.loads(card_path.read_text()).get("sampler", {}).get("steps", DEFAULT_STEPS)
+    steps = args.steps or card_sampler(json.loads(card_path.read_text()))["steps"]
     q = evaluate(args.model, args.corpus, args.clips, args.div_clips, steps)
     print_table(q)
     figures = flat(q)

@@ -88,7 +88,7 @@ def held_out(model_dir: Path, corpus: Path, n_clips: int, steps: int, guidance: 
     import torch
 
     from engine.generation.pipeline import GenerationJob, GenerationRequest, run
-    from engine.generation.sampling import SampleSettings
+    from engine.generation.settings import SampleSettings
     from engine.models.checkpoint import load_model
     from engine.research.datasets import load_split
     from engine.speech.alignment import shared_aligner
@@ -316,7 +316,7 @@ def real_speech_quality(model_dir: Path, list_file: Path, takes: int = 5, steps:
     import torch
 
     from engine.generation.pipeline import GenerationJob, GenerationRequest, run
-    from engine.generation.sampling import SampleSettings
+    from engine.generation.settings import SampleSettings
     from engine.models.checkpoint import load_model
     from engine.research import metrics
     from engine.speech.phonemes import BILABIALS, OPEN_VOWELS
@@ -458,10 +458,9 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     q: dict = {"model": str(args.model), "corpus": str(args.corpus)}
     if args.clips:
-        from engine.generation.sampling import DEFAULT_STEPS
+        from engine.generation.settings import card_sampler
 
-        card = json.loads((args.model / "card.json").read_text())
-        steps = args.steps or card.get("sampler", {}).get("steps", DEFAULT_STEPS)
+        steps = args.steps or card_sampler(json.loads((args.model / "card.json").read_text()))["steps"]
         from engine.speech.transcript_constraints import TranscriptSettings
 
         transcript = TranscriptSettings(strength=args.strength, rounding=args.rounding,

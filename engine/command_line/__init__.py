@@ -28,7 +28,9 @@ import time
 from pathlib import Path
 
 from ..core.errors import UserError
+from ..generation.settings import DEFAULT_STEPS, SampleSettings
 from ..research.recipes import DATASET_KINDS
+from ..speech.transcript_constraints import TranscriptSettings
 
 DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "assets" / "models" / "default"
 
@@ -36,7 +38,6 @@ DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "assets" / "models" / "def
 def _generate(args) -> int:
     from ..core.timing import frames_for_duration
     from ..generation.pipeline import GenerationJob, GenerationRequest, run
-    from ..generation.sampling import SampleSettings
     from ..models.checkpoint import load_model
     from ..speech.audio import MAX_AUDIO_SECONDS, SAMPLE_RATE, load_audio
     from .export import check_output_path, write_takes
@@ -190,6 +191,7 @@ def _evaluate(args) -> int:
 
 def _personalise(args) -> int:
     from ..learning.personalise import PersonaliseConfig
+    from ..learning.reference_data import DEFAULT_VAL_FRACTION
     from ..research.style_measures import personalise_folder
 
     if args.threads:
@@ -198,7 +200,8 @@ def _personalise(args) -> int:
         torch.set_num_threads(args.threads)
     given = {name: getattr(args, name) for name in ("params", "steps", "lr", "init", "seed") if getattr(args, name) is not None}
     config = PersonaliseConfig(style_name=args.style_name or args.out.name, **given)
-    summary = personalise_folder(args.model, args.data, args.out, config, args.protocol, args.val_fraction,
+    val_fraction = DEFAULT_VAL_FRACTION if args.val_fraction is None else args.val_fraction
+    summary = personalise_folder(args.model, args.data, args.out, config, args.protocol, val_fraction,
                                  progress=lambda p: p.val_loss is not None and print(json.dumps(
                                      {"step": p.step, "val_loss": round(p.val_loss, 5)}), file=sys.stderr))
     print(json.dumps(summary))
@@ -213,21 +216,22 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--model", type=Path, default=DEFAULT_MODEL)
     g.add_argument("--out", type=Path, required=True, help="output file: .npz, .json or .csv")
     g.add_argument("--fps", type=float, default=30.0)
-    g.add_argument("--takes", type=int, default=1)
-    g.add_argument("--seed", type=int, default=0)
-    g.add_argument("--guidance", type=float, default=1.0, help="classifier-free guidance scale s (below 1: more varied)")
+    g.add_argument("--takes", type=int, default=SampleSettings.takes)
+    g.add_argument("--seed", type=int, default=SampleSettings.seed)
+    g.add_argument("--guidance", type=float, default=SampleSettings.guidance,
+                   help="classifier-free guidance scale s (below 1: more varied)")
     g.add_argument("--guidance-limit", type=float, default=None,
                    help="s acts on the steps below this share of the noise schedule "
-                        "(default 0.8; 1: every step, as the paper)")
-    g.add_argument("--steps", type=int, default=10, help="sampling steps; 0 = the full 1000-step DDPM")
+                        f"(default {SampleSettings.guidance_limit}; 1: every step, as the paper)")
+    g.add_argument("--steps", type=int, default=DEFAULT_STEPS, help="sampling steps; 0 = the full 1000-step DDPM")
     g.add_argument("--style", default=None)
     g.add_argument("--max-audio-minutes", type=float, default=None,
                    help="refuse longer audio (default 30); checked from the file header before decoding")
     g.add_argument("--transcript", default=None, metavar="TEXT_OR_FILE",
                    help="what is said (text, a .txt file, or 'auto' for the .txt beside AUDIO): pins lip closures")
-    g.add_argument("--transcript-strength", type=float, default=1.0,
+    g.add_argument("--transcript-strength", type=float, default=TranscriptSettings.strength,
                    help="share of the lip closing that the transcript pins (0 < x <= 1)")
-    g.add_argument("--transcript-span", type=float, default=0.02,
+    g.add_argument("--transcript-span", type=float, default=TranscriptSettings.span_s,
                    help="seconds pinned at the middle of each P, B, M, F, V (at least one frame)")
     g.add_argument("--transcript-rounding", action="store_true", help="also pin the lip rounding of UW, OW, W")
     g.set_defaults(func=_generate)
@@ -294,7 +298,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init", choices=["nearest", "mean"], default=None, help="start of the new style row")
     p.add_argument("--protocol", choices=["vocaset"], default=None,
                    help="vocaset: 60 s train / 30 s val / 30 s test, the test part measured")
-    p.add_argument("--val-fraction", type=float, default=0.2, help="held-out share without --protocol")
+    p.add_argument("--val-fraction", type=float, default=None,
+                   help="held-out share without --protocol (default: the engine's, reference_data.DEFAULT_VAL_FRACTION)")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--threads", type=int, default=0)
     p.set_defaults(func=_personalise)

@@ -22,11 +22,10 @@ from ..core.motion import Constraints, Motion
 from ..core.timing import MODEL_FPS, constraints_to_grid, impose, resample_frames
 from ..models.model import TalkingHeadModel
 from ..speech.audio import SAMPLE_RATE
-from .sampling import Inpainting, Noise, Progress, SampleSettings, sample_motion
+from .sampling import Inpainting, Noise, Progress, sample_motion
 from .seams import blend_seams
+from .settings import SampleSettings, validate_settings
 
-MAX_STEPS = 1000
-MAX_TAKES = 16
 # Known head frames the head network sees on each side of a regenerated range (model frames, 3 s).
 # Its receptive field is wider (202 frames for the default model), which made the work grow with
 # the clip up to 14 s; context beyond 90 frames moved the range by at most 4.9e-4 rad (0.03 deg)
@@ -53,25 +52,14 @@ def model_frame_count(n_scene: int, scene_fps: float) -> int:
 
 def validate(model: TalkingHeadModel, request: GenerationRequest) -> None:
     """Turn impossible settings into one sentence before any work starts."""
-    s = request.settings
     if not (request.fps > 0 and np.isfinite(request.fps)):
         raise UserError("The scene frame rate must be a positive number.")
     if request.n_frames < 1:
         raise UserError("There is nothing to generate: the frame range is empty.")
-    if s.steps is not None and not (1 <= s.steps <= MAX_STEPS):
-        raise UserError(f"Sampling steps must be between 1 and {MAX_STEPS}.")
-    if not (0.0 <= s.guidance <= 10.0) or not (0.0 <= s.head_guidance <= 10.0):
-        raise UserError("The guidance scale s must be between 0 and 10.")
-    if not (0.0 < s.guidance_limit <= 1.0):
-        raise UserError("The guidance limit must be above 0 and at most 1 (1: guidance on every step).")
-    if not (1 <= s.takes <= MAX_TAKES):
-        raise UserError(f"The number of takes must be between 1 and {MAX_TAKES}.")
-    # Take k uses seed + k, and every take's seed must fit the 32-bit integers a .blend stores.
-    if not (0 <= s.seed and s.seed + s.takes - 1 < 2**31):
-        highest = "" if s.takes == 1 else f" (with {s.takes} takes at most {2**31 - s.takes}: take k uses seed + k)"
-        raise UserError(f"The seed must be between 0 and 2147483647{highest}.")
-    if s.style is not None and s.style not in model.styles:
-        raise UserError(f"The model has no style named {s.style!r}.")
+    settings = request.settings
+    validate_settings(settings)
+    if settings.style is not None and settings.style not in model.styles:
+        raise UserError(f"The model has no style named {settings.style!r}.")
     c = request.constraints
     if c is not None:
         if c.n_frames != request.n_frames or c.face_mask.shape[1] != len(model.layout.face):

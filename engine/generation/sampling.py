@@ -18,29 +18,7 @@ import torch
 
 from ..models.model import TalkingHeadModel
 from .diffusion import Schedule
-
-# Measured on the held-out split: 10 respaced steps match 20 and 50 (README, Quality).
-DEFAULT_STEPS = 10
-
-
-@dataclass
-class SampleSettings:
-    takes: int = 1
-    seed: int = 0
-    guidance: float = 1.0  # face guidance scale s: 1 follows the audio best; the paper's 0.5 varies more
-    head_guidance: float = 1.0  # the authors run the head model without guidance
-    steps: int | None = DEFAULT_STEPS  # None: the paper's full 1000-step ancestral DDPM
-    eta: float | None = None  # None: 1.0 for the full DDPM, 0.5 for respaced sampling
-    style: str | None = None
-    batched_guidance: bool = True  # False: separate conditional and unconditional passes (the paper's code)
-    # s acts on the steps with t < guidance_limit * T; the noisier ones take the conditional
-    # prediction alone. There the unconditional prediction no longer follows x_t (measured: it
-    # leaves bilabials 2-3.6 mm open from t = 850 up, where the conditional one shuts them), so
-    # mixing it in shrinks the articulation more than it varies it (README, "Guidance s").
-    # 1.0: every step, as the paper.
-    guidance_limit: float = 0.8
-    seam_blend: int = 8  # frames over which a step at a known/generated border is blended out; 0: off
-
+from .settings import SampleSettings
 
 @dataclass
 class Progress:

@@ -155,6 +155,9 @@ def split_by_seconds(clips: list[Clip], seconds: list[float]) -> list[list[Clip]
     return parts
 
 
+DEFAULT_VAL_FRACTION = 0.2  # the last fifth of a reference is held out for early stopping
+
+
 def split_held_out(clips: list[Clip], val_fraction: float) -> tuple[list[Clip], list[Clip]]:
     """(train, val): the last `val_fraction` of the reference's time is held out for early stopping."""
     if not 0.0 < val_fraction < 1.0:

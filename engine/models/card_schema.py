@@ -14,7 +14,7 @@ import re
 
 from ..core.channels import LAYOUT_KINDS
 from ..core.timing import MODEL_FPS
-from ..generation.pipeline import MAX_STEPS
+from ..generation.settings import MAX_STEPS
 
 MAX_FACE_CHANNELS = 65_536  # a vertex layout of FLAME's 5023 vertices has 15,069
 MAX_STYLES = 4_096

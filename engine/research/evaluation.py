@@ -181,7 +181,7 @@ def generate(model, seq: EvalSequence, constraints: Constraints, guidance: float
     (minutes of HDTF through a vertex model), in smaller batches with the same takes. A face the
     data lacks is dropped from the takes: it was given, not generated."""
     from ..generation.pipeline import GenerationJob, GenerationRequest, run
-    from ..generation.sampling import SampleSettings
+    from ..generation.settings import SampleSettings
 
     # The pipeline holds about three float32 copies of every take's face.
     per_take = 3 * 4 * seq.n_frames * len(model.layout.face)

@@ -13,6 +13,7 @@ import numpy as np
 from ..core.errors import UserError
 from ..core.timing import MODEL_FPS
 from ..learning.personalise import PersonaliseConfig, personalise, save_personalised, seconds_of
+from ..learning.reference_data import DEFAULT_VAL_FRACTION
 from ..learning.training import Clip
 from ..models.model import TalkingHeadModel
 
@@ -42,7 +43,7 @@ def generate_faces(model: TalkingHeadModel, clips: list[Clip], style: str | None
     """One take per clip on the model grid (seed + clip index); `sampling` overrides the
     sampler's defaults (SampleSettings fields: steps, guidance, ...)."""
     from ..generation.pipeline import GenerationJob, GenerationRequest, run
-    from ..generation.sampling import SampleSettings
+    from ..generation.settings import SampleSettings
 
     faces = []
     for i, clip in enumerate(clips):
@@ -77,7 +78,7 @@ def default_aperture(model: TalkingHeadModel):
 
 
 def personalise_folder(base_dir: str | os.PathLike, data_dir: str | os.PathLike, out_dir: str | os.PathLike,
-                       config: PersonaliseConfig, protocol: str | None = None, val_fraction: float = 0.2,
+                       config: PersonaliseConfig, protocol: str | None = None, val_fraction: float = DEFAULT_VAL_FRACTION,
                        progress=None) -> dict:
     """The command line's personalisation: a pairs folder (engine/learning/reference_data.py) in, a new model
     folder out. With a protocol (e.g. "vocaset": 60 s train / 30 s val / 30 s test) the test part

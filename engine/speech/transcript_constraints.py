@@ -40,6 +40,8 @@ ROUNDED_PHONES = frozenset({"UW", "OW", "W"})
 # open vowels with the transcript 0.762 -> 0.959 on real speech, 0.917 -> 0.963 on the held-out
 # split (without it 0.774 and 0.894); closures stay at 1.000 and 0.991.
 OPEN_VOWEL_REACH_S = 0.07
+MAX_STRENGTH = 1.0  # strength lies in (0, MAX_STRENGTH]
+MAX_SPAN_S = 0.5  # span_s lies in (0, MAX_SPAN_S]
 
 
 @dataclass(frozen=True)
@@ -55,9 +57,9 @@ class TranscriptSettings:
     rounding: bool = False  # UW, OW, W: lips rounded
 
     def validate(self) -> None:
-        if not (0.0 < self.strength <= 1.0):
+        if not (0.0 < self.strength <= MAX_STRENGTH):
             raise UserError("The transcript strength must be above 0 and at most 1.")
-        if not (0.0 < self.span_s <= 0.5):
+        if not (0.0 < self.span_s <= MAX_SPAN_S):
             raise UserError("The transcript closure span must be between 0 and 0.5 seconds.")
 
 

@@ -280,7 +280,7 @@ def flame_clip(layout, seconds, seed):
 def test_a_flame_model_generates_and_regenerates_on_a_flame_head(model, tmp_path):
     import torch
     from threediface.engine.generation.pipeline import GenerationJob, GenerationRequest, run
-    from threediface.engine.generation.sampling import SampleSettings
+    from threediface.engine.generation.settings import SampleSettings
     from threediface.engine.learning.training import TrainConfig, Trainer
     from threediface.engine.models.model import TalkingHeadModel
 
@@ -414,7 +414,7 @@ def test_a_vertex_model_generates_on_a_flame_head_through_the_fit(model, setting
     from threediface.app import generate, models_folder
     from threediface.bridge.takes import take_metadata
     from threediface.engine.generation.pipeline import GenerationJob, GenerationRequest, run
-    from threediface.engine.generation.sampling import SampleSettings
+    from threediface.engine.generation.settings import SampleSettings
 
     head, rig = build_flame_head(bpy.context, model, n_expression=4, n_shape=2) if made_by == "3diface" \
         else official_style_head(model, n_expression=4)

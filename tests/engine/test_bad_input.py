@@ -24,7 +24,7 @@ from engine import command_line
 from engine.core.errors import UserError
 from engine.core.timing import frames_for_duration
 from engine.generation.pipeline import GenerationJob, GenerationRequest, run
-from engine.generation.sampling import SampleSettings
+from engine.generation.settings import SampleSettings
 from engine.models.checkpoint import save_model
 from engine.speech.audio import SAMPLE_RATE, load_audio
 from model_tampering import RunsCode, edit_card, rewrite_weights

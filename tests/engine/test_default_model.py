@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from engine.generation.sampling import SampleSettings
+from engine.generation.settings import SampleSettings
 from engine.models.checkpoint import load_model
 from engine.research.datasets import load_split
 from tools.quality import DemoHeadAperture, generate_faces, lip_sync_scores

@@ -6,7 +6,7 @@ import torch
 from engine.core.errors import UserError
 from engine.core.motion import Constraints
 from engine.generation.pipeline import HEAD_CONTEXT_FRAMES, GenerationJob, GenerationRequest, run
-from engine.generation.sampling import SampleSettings
+from engine.generation.settings import SampleSettings
 from engine.models.model import TalkingHeadModel
 from tools.bench.regeneration import RecordedNoise, ReplayedNoise, range_constraints
 

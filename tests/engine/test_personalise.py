@@ -13,7 +13,7 @@ from engine.core.channels import ChannelLayout
 from engine.core.errors import UserError
 from engine.core.motion import Motion
 from engine.generation.pipeline import GenerationJob, GenerationRequest, run
-from engine.generation.sampling import SampleSettings
+from engine.generation.settings import SampleSettings
 from engine.learning import personalise as P
 from engine.learning.reference_data import protocol_split, read_pairs, split_by_seconds, split_held_out
 from engine.models.checkpoint import load_model, save_model

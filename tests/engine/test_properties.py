@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from engine.core.channels import ChannelLayout
 from engine.core.motion import Constraints
 from engine.generation.pipeline import GenerationJob, GenerationRequest, run
-from engine.generation.sampling import SampleSettings
+from engine.generation.settings import SampleSettings
 from engine.models.model import TalkingHeadModel
 from engine.speech.audio import SAMPLE_RATE, prepare_samples
 

@@ -8,7 +8,7 @@ import torch
 from engine.core.channels import ARKIT_LAYOUT
 from engine.core.motion import Constraints
 from engine.generation.pipeline import GenerationJob, GenerationRequest, run
-from engine.generation.sampling import SampleSettings
+from engine.generation.settings import SampleSettings
 from engine.learning.training import TrainConfig, Trainer, lip_aperture_mm, sgdiff_mask
 from engine.models.checkpoint import load_model
 from engine.speech.phonemes import ARPABET_PHONES, lip_aperture_proxy

@@ -8,7 +8,7 @@ from engine.core.channels import ARKIT_SPEECH_CHANNELS
 from engine.core.errors import UserError
 from engine.core.motion import Constraints
 from engine.generation.pipeline import GenerationJob, GenerationRequest, run
-from engine.generation.sampling import SampleSettings
+from engine.generation.settings import SampleSettings
 from engine.speech.alignment import AlignedPhone, AlignedWord, Alignment, AlignmentError
 from engine.speech.phonemes import viseme_target
 from engine.speech.transcript_constraints import (LIP_SHAPE_CHANNELS, TranscriptSettings, lip_constraints,

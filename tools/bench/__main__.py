@@ -46,7 +46,7 @@ def main(argv=None) -> int:
     torch.set_num_threads(threads)
     r: dict = {"threads": threads, "params": model.parameter_counts(), "thread_scaling": scaling}
     r["full_generation"] = engine_speed.full_generation(model, clips, lengths)
-    r["sampler"] = card_sampler(model)
+    r["sampler"] = card_sampler(model.card)
     r["lip_sync"] = lip_sync.side_by_side(model, clips[: 3 if args.quick else args.quality_clips])
     r["regenerate_2s"] = regenerate_2s(model, clips, 20 if args.quick else 60)
     flops = engine_speed.flops_per_second_of_motion(model, default_settings(model))

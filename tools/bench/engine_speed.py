@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from engine.generation.pipeline import GenerationJob, GenerationRequest, run
-from engine.generation.sampling import SampleSettings
+from engine.generation.settings import SampleSettings
 
 from .settings import card_sampler, default_settings, paper_settings
 
@@ -106,7 +106,7 @@ def peak_memory_long_audio(model, model_dir: Path, minutes: float = 10.0) -> dic
     code = f"""
 import json, resource, time, numpy as np, torch
 from engine.generation.pipeline import GenerationJob, GenerationRequest, run
-from engine.generation.sampling import SampleSettings
+from engine.generation.settings import SampleSettings
 from engine.models.checkpoint import load_model
 torch.set_num_threads(1)
 m = load_model({str(model_dir)!r})
@@ -115,7 +115,7 @@ rng = np.random.default_rng(0)
 n_s = int({minutes} * 60 * 16000)
 audio = (np.sin(np.arange(n_s) * 0.05) * (rng.random(n_s) > 0.5) * 0.2).astype(np.float32)
 t = time.perf_counter()
-takes = run(GenerationJob(m, GenerationRequest(audio, 30.0, int({minutes} * 60 * 30), SampleSettings(**{card_sampler(model)!r}))))
+takes = run(GenerationJob(m, GenerationRequest(audio, 30.0, int({minutes} * 60 * 30), SampleSettings(**{card_sampler(model.card)!r}))))
 print(json.dumps({{"seconds": time.perf_counter() - t, "rss_before_mb": before / 1024,
                   "rss_peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                   "frames": takes[0].n_frames}}))
