@@ -25,11 +25,10 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..bridge import action_compat
 from ..bridge.binding import Binding, bind_character
 from ..bridge.flame_rig import add_pose_drivers, read_basis
 from ..bridge.read import read_constraints, scene_fps
-from ..bridge.takes import TAKE_PROPERTY, activate_take, is_take, write_take
+from ..bridge.takes import commit_takes, next_serials
 from ..engine.core.channels import ChannelLayout
 from ..engine.core.errors import UserError
 from ..engine.core.motion import Constraints
@@ -253,25 +252,6 @@ def _metadata(plan: Plan, k: int, transcript: TranscriptOutcome | None,
     return info
 
 
-def _assignments(binding: Binding) -> list[tuple]:
-    blocks = [binding.key] + ([binding.armature_obj] if binding.drives_armature else [])
-    state = []
-    for block in blocks:
-        anim = block.animation_data
-        action = anim.action if anim is not None else None
-        state.append((block, action, anim.action_slot if anim is not None else None,
-                      action.use_fake_user if action is not None else None))
-    return state
-
-
-def _restore(assignments: list[tuple], *, fake_users: bool) -> None:
-    for block, action, slot, fake_user in assignments:
-        if block.animation_data is not None or action is not None:
-            action_compat.assign(block, action, slot)
-        if fake_users and action is not None:
-            action.use_fake_user = fake_user
-
-
 def _write_takes(plan: Plan, motions, transcript: TranscriptOutcome | None,
                  fits: list[FlameFit] | None) -> tuple[list[bpy.types.Action], list[str]]:
     """The takes written, and the pose-corrective keys given drivers (FLAME heads)."""
@@ -281,26 +261,9 @@ def _write_takes(plan: Plan, motions, transcript: TranscriptOutcome | None,
         parent = bpy.data.actions.get(plan.source_take)
         if parent is None:
             raise UserError(f"The take '{plan.source_take}' was deleted while regenerating; nothing was written.")
-    before = _assignments(binding)
-    sliders = {name: (binding.key.key_blocks[name].slider_min, binding.key.key_blocks[name].slider_max)
-               for _, name in binding.mapped_face}
-    first_serial = 1 + max((a[TAKE_PROPERTY].get("serial", 0) for a in bpy.data.actions if is_take(a)), default=0)
-    written = []
-    try:
-        for k, motion in enumerate(motions):
-            name = f"{binding.mesh_obj.name} Take {first_serial + k}"
-            info = _metadata(plan, k, transcript, fits[k] if fits is not None else None)
-            written.append(write_take(binding, motion, plan.clip_first, name, info, parent=parent, scene=scene))
-            # Every take replaces what was there before the run, not the take written just now.
-            _restore(before, fake_users=False)
-    except Exception:
-        for action in written:
-            bpy.data.actions.remove(action)
-        _restore(before, fake_users=True)
-        for name, (low, high) in sliders.items():
-            binding.key.key_blocks[name].slider_min, binding.key.key_blocks[name].slider_max = low, high
-        raise
-    activate_take(binding, written[0])
+    names = [f"{binding.mesh_obj.name} Take {serial}" for serial in next_serials(len(motions))]
+    records = [_metadata(plan, k, transcript, fits[k] if fits is not None else None) for k in range(len(motions))]
+    written = commit_takes(binding, motions, plan.clip_first, names, records, parent=parent, scene=scene)
     if transcript is not None:  # a run with a transcript replaces our markers, also by none
         replace_word_markers(scene, transcript.markers)
     driven = add_pose_drivers(binding.key, binding.armature_obj) if binding.has_jaw else []

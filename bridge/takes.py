@@ -165,13 +165,61 @@ def delete_take(binding: Binding, action: bpy.types.Action) -> None:
     bpy.data.actions.remove(action)
 
 
+def next_serials(count: int) -> range:
+    """The serial numbers the next `count` takes get (creation order, over every take of the file)."""
+    first = 1 + max((a[TAKE_PROPERTY].get("serial", 0) for a in bpy.data.actions if is_take(a)), default=0)
+    return range(first, first + count)
+
+
+def commit_takes(binding: Binding, motions: list[Motion], start_frame: float, names: list[str], metadatas: list[dict],
+                 *, parent: bpy.types.Action | None = None, scene: bpy.types.Scene | None = None) -> list[bpy.types.Action]:
+    """Write a run's takes all or nothing: on any error the takes written so far are removed and
+    the character gets back its actions and slider ranges; then the first take is made active."""
+    before = _assignments(binding)
+    sliders = {name: (binding.key.key_blocks[name].slider_min, binding.key.key_blocks[name].slider_max)
+               for _, name in binding.mapped_face}
+    written = []
+    try:
+        for motion, name, metadata in zip(motions, names, metadatas):
+            written.append(write_take(binding, motion, start_frame, name, metadata, parent=parent, scene=scene))
+            # Every take replaces what was there before the run, not the take written just now.
+            _restore(before, fake_users=False)
+    except Exception:
+        for action in written:
+            bpy.data.actions.remove(action)
+        _restore(before, fake_users=True)
+        for name, (low, high) in sliders.items():
+            binding.key.key_blocks[name].slider_min, binding.key.key_blocks[name].slider_max = low, high
+        raise
+    activate_take(binding, written[0])
+    return written
+
+
+def _assignments(binding: Binding) -> list[tuple]:
+    blocks = [binding.key] + ([binding.armature_obj] if binding.drives_armature else [])
+    state = []
+    for block in blocks:
+        anim = block.animation_data
+        action = anim.action if anim is not None else None
+        state.append((block, action, anim.action_slot if anim is not None else None,
+                      action.use_fake_user if action is not None else None))
+    return state
+
+
+def _restore(assignments: list[tuple], *, fake_users: bool) -> None:
+    for block, action, slot, fake_user in assignments:
+        if block.animation_data is not None or action is not None:
+            action_compat.assign(block, action, slot)
+        if fake_users and action is not None:
+            action.use_fake_user = fake_user
+
+
 def _take_info(binding: Binding, motion: Motion, start_frame: float, metadata: dict, parent) -> dict:
     # numpy scalars (a seed from a generator, say) are not valid ID property values.
     info = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in metadata.items() if v is not None}
     info.setdefault("created", datetime.now(timezone.utc).isoformat(timespec="seconds"))
-    serials = [a[TAKE_PROPERTY].get("serial", 0) for a in bpy.data.actions if is_take(a)]
     info.update(
-        serial=max(serials, default=0) + 1,
+        serial=next_serials(1)[0],
         start_frame=float(start_frame),
         fps=float(motion.fps),
         frames=motion.n_frames,
