@@ -18,7 +18,10 @@ import numpy as np
 import torch
 
 from .audio import SAMPLE_RATE
+from .blinks import set_blink_rate
+from .dials import Dials, articulation_gain
 from .errors import UserError
+from .key_easing import PredictionShaper, normalised_bounds
 from .model import TalkingHeadModel
 from .motion import Constraints, Motion
 from .seams import blend_seams
@@ -44,6 +47,19 @@ class GenerationRequest:
     n_frames: int  # scene frames, frame 0 at audio time 0
     settings: SampleSettings = field(default_factory=SampleSettings)
     constraints: Constraints | None = None  # on the scene grid
+    dials: Dials = field(default_factory=Dials)
+    # Each channel's (low, high) in channel units, kept on every sampling step: a mapped
+    # character's slider range, a bone's limits. None: [0, 1] for ARKit face channels (shape-key
+    # weights), unbounded otherwise and for the head.
+    face_range: np.ndarray | None = None  # (F, 2)
+    head_range: np.ndarray | None = None  # (3, 2)
+
+
+def face_range(model: TalkingHeadModel, request: GenerationRequest) -> np.ndarray | None:
+    """The face channels' range the sampler keeps: the request's, else the layout's natural one."""
+    if request.face_range is not None:
+        return np.asarray(request.face_range, np.float64)
+    return np.tile([0.0, 1.0], (len(model.layout.face), 1)) if model.layout.kind == "arkit" else None
 
 
 def model_frame_count(n_scene: int, scene_fps: float) -> int:
@@ -72,6 +88,11 @@ def validate(model: TalkingHeadModel, request: GenerationRequest) -> None:
         raise UserError(f"The seed must be between 0 and 2147483647{highest}.")
     if s.style is not None and s.style not in model.styles:
         raise UserError(f"The model has no style named {s.style!r}.")
+    request.dials.check()
+    for given, n, part in ((request.face_range, len(model.layout.face), "face"), (request.head_range, 3, "head")):
+        if given is not None and (np.shape(given) != (n, 2) or np.any(np.asarray(given)[:, 0] > np.asarray(given)[:, 1])):
+            raise UserError(f"The {part} channel ranges must give a low and a high value (low <= high) "
+                            f"for each of the {n} channels.")
     c = request.constraints
     if c is not None:
         if c.n_frames != request.n_frames or c.face_mask.shape[1] != len(model.layout.face):
@@ -130,11 +151,10 @@ class GenerationJob:
         wins = [w for w in (face_win, head_win) if w is not None]
         if wins:
             lo, hi = min(w[0] for w in wins), max(w[1] for w in wins)
-            feats = encode_window(model, req.samples, n_model, lo, hi)
+            feats = encode_window(model, req.samples, n_model, lo, hi, req.dials.offset_frames / req.fps)
             x, y = yield from sample_motion(
-                model, _part(feats, lo, face_win, c.face_values, c.face_mask, model.face_norm),
-                _part(feats, lo, head_win, c.head_values, c.head_mask[:, None], model.head_norm), req.settings,
-                noise=self.noise)
+                model, self._face_part(feats, lo, face_win, c), self._head_part(feats, lo, head_win, c),
+                req.settings, noise=self.noise)
             if x is not None:
                 face[:, face_win[0]:face_win[1]] = model.face_norm.decode(x).numpy()
             if y is not None:
@@ -146,15 +166,43 @@ class GenerationJob:
                             "choose another model.")
         takes = []
         for i in range(k):
-            m = impose(Motion(MODEL_FPS, face[i], head[i]), c)
+            m = impose(Motion(MODEL_FPS, self._blinks(face[i], c, req.settings.seed + i), head[i]), c)
             if req.settings.seam_blend:  # after impose: the blend reads the known side's values
-                m.face = blend_seams(m.face, c.face_mask if c.face_seams is None else c.face_seams,
-                                     req.settings.seam_blend)
                 m.head = blend_seams(m.head, c.head_mask[:, None], req.settings.seam_blend)
             scene = Motion(req.fps, resample_frames(m.face, MODEL_FPS, req.fps, req.n_frames),
                            resample_frames(m.head, MODEL_FPS, req.fps, req.n_frames))
             takes.append(impose(scene, scene_c))
         return takes
+
+    def _face_part(self, feats, feats_lo, win, c: Constraints) -> Inpainting | None:
+        """The face window, its prediction shaped by Articulation, the range and key easing."""
+        part = _part(feats, feats_lo, win, c.face_values, c.face_mask, self.model.face_norm)
+        if part is None:
+            return None
+        norm, lo, hi = self.model.face_norm, win[0], win[1]
+        seams = (c.face_mask if c.face_seams is None else c.face_seams)[lo:hi]
+        low, high = normalised_bounds(face_range(self.model, self.request), norm, len(norm.mean))
+        part.shape = PredictionShaper.build(
+            part.known, seams, self.request.settings.seam_blend,
+            articulation_gain(self.model.layout.face, self.request.dials.articulation), -norm.mean / norm.std,
+            low, high)
+        return part
+
+    def _head_part(self, feats, feats_lo, win, c: Constraints) -> Inpainting | None:
+        """The head window, its prediction scaled by Head Motion and kept in the head's range."""
+        part = _part(feats, feats_lo, win, c.head_values, c.head_mask[:, None], self.model.head_norm)
+        if part is None:
+            return None
+        low, high = normalised_bounds(self.request.head_range, self.model.head_norm, 3)
+        part.shape = PredictionShaper.build(part.known, np.zeros(part.known.shape, bool), 0,
+                                            np.full(3, self.request.dials.head_motion), np.zeros(3), low, high)
+        return part
+
+    def _blinks(self, face: np.ndarray, c: Constraints, seed: int) -> np.ndarray:
+        rate = self.request.dials.blink_rate
+        if rate is None:
+            return face
+        return set_blink_rate(face, c.face_mask, self.model.layout.face, rate, MODEL_FPS, seed)
 
 
 def context_window(unknown: np.ndarray, context: int, grid: int) -> tuple[int, int] | None:
@@ -179,28 +227,32 @@ def _part(feats: torch.Tensor, feats_lo: int, win, values: np.ndarray, mask: np.
                       torch.from_numpy(mask[lo:hi]))
 
 
-def model_grid_wave(samples: np.ndarray, n_model: int) -> np.ndarray:
+def model_grid_wave(samples: np.ndarray, n_model: int, delay_s: float = 0.0) -> np.ndarray:
     """The audio cut to exactly `n_model` frame shares, each centred on its frame's time.
 
     Encoders place output frame j at the centre of its share of the wave; our grids put frame j
     at time j / fps. Starting the wave half a frame early (silence) and padding or cutting its
-    end makes the two agree for every frame.
+    end makes the two agree for every frame. `delay_s` (the Offset dial) starts the speech that
+    much later (earlier when negative), and the motion that follows it with it.
     """
-    half = round(0.5 * SAMPLE_RATE / MODEL_FPS)
+    start = round(0.5 * SAMPLE_RATE / MODEL_FPS) + round(delay_s * SAMPLE_RATE)
     total = round(n_model * SAMPLE_RATE / MODEL_FPS)
     wave = np.zeros(total, np.float32)
-    n = min(samples.shape[0], total - half)
-    wave[half:half + n] = samples[:n]
+    skip = max(0, -start)
+    n = max(0, min(samples.shape[0] - skip, total - max(start, 0)))
+    wave[max(start, 0):max(start, 0) + n] = samples[skip:skip + n]
     return wave
 
 
-def encode_window(model: TalkingHeadModel, samples: np.ndarray, n_model: int, lo: int, hi: int) -> torch.Tensor:
-    """Audio features for model frames [lo, hi) of a clip of `n_model` frames.
+def encode_window(model: TalkingHeadModel, samples: np.ndarray, n_model: int, lo: int, hi: int,
+                  delay_s: float = 0.0) -> torch.Tensor:
+    """Audio features for model frames [lo, hi) of a clip of `n_model` frames (`delay_s`: see
+    model_grid_wave).
 
     The encoder computes only the range plus its own receptive field, and the result equals the
     same frames of a full-clip encoding.
     """
-    wave = torch.from_numpy(model_grid_wave(samples, n_model))[None]
+    wave = torch.from_numpy(model_grid_wave(samples, n_model, delay_s))[None]
     return model.encoder.encode_range(wave, n_model, lo, hi)[0]
 
 

@@ -6,7 +6,8 @@ when exhausted. Face and head are denoised in the same loop (they only share the
 
 In-painting (paper sec. 4.3, Algorithm 2):
 - face, per frame and channel: known entries are imposed on x_t through the forward process
-  and on every x0 prediction;
+  and on every x0 prediction, after the prediction is shaped (dial gains, each channel's
+  range, easing towards the known entries: engine.key_easing);
 - head, per frame: known clean frames enter the SGDiff denoiser with guidance flag 1 and are
   imposed on every x0 prediction.
 """
@@ -17,6 +18,7 @@ from dataclasses import dataclass
 import torch
 
 from .diffusion import Schedule
+from .key_easing import PredictionShaper
 from .model import TalkingHeadModel
 
 # Measured on the held-out split: 10 respaced steps match 20 and 50 (README, Quality).
@@ -39,7 +41,9 @@ class SampleSettings:
     # mixing it in shrinks the articulation more than it varies it (README, "Guidance s").
     # 1.0: every step, as the paper.
     guidance_limit: float = 0.8
-    seam_blend: int = 8  # frames over which a step at a known/generated border is blended out; 0: off
+    # Frames over which generated face motion eases into known entries (keys, range borders)
+    # at every step (engine.key_easing), and head motion is blended at range borders; 0: off.
+    seam_blend: int = 8
 
 
 @dataclass
@@ -62,6 +66,7 @@ class Inpainting:
     features: torch.Tensor  # (T, A)
     known: torch.Tensor  # (T, C)
     mask: torch.Tensor  # (T, C) or (T, 1) bool
+    shape: PredictionShaper | None = None  # applied to every x0 prediction before known entries
 
 
 def _scale_at(scale: float, t: int, settings: SampleSettings, schedule: Schedule) -> float:
@@ -131,7 +136,8 @@ def _face_step(model, p: Inpainting, x, tt, t, t_prev, eta, style, settings, sch
     if bool(p.mask.any()):
         x = torch.where(mask, schedule.q_sample(known.expand_as(x), tt, noise("face", tuple(x.shape[1:]))), x)
     scale = _scale_at(settings.guidance, t, settings, schedule)
-    x0 = torch.where(mask, known, _guided(model.face, x, tt, audio, style, scale, settings.batched_guidance))
+    x0 = _shaped(p, _guided(model.face, x, tt, audio, style, scale, settings.batched_guidance))
+    x0 = torch.where(mask, known, x0)
     return schedule.step(x, x0, t, t_prev, eta, lambda: noise("face", tuple(x.shape[1:])))
 
 
@@ -142,6 +148,11 @@ def _head_step(model, p: Inpainting, y, tt, t, t_prev, eta, settings, schedule, 
     flag = mask.to(y.dtype).expand(y.shape[0], -1, -1)
     y = torch.where(mask, known, y)
     scale = _scale_at(settings.head_guidance, t, settings, schedule)
-    y0 = torch.where(mask, known, _guided(model.head, torch.cat([y, flag], dim=2), tt, audio, None, scale,
-                                          settings.batched_guidance))
+    y0 = _shaped(p, _guided(model.head, torch.cat([y, flag], dim=2), tt, audio, None, scale,
+                            settings.batched_guidance))
+    y0 = torch.where(mask, known, y0)
     return schedule.step(y, y0, t, t_prev, eta, lambda: noise("head", tuple(y.shape[1:])))
+
+
+def _shaped(p: Inpainting, x0: torch.Tensor) -> torch.Tensor:
+    return x0 if p.shape is None else p.shape(x0)

@@ -1,0 +1,146 @@
+"""Bringing a take's blinks to a rate: adding blinks shaped like its own, or removing some.
+
+The default model blinks less often than people do while talking (docs/editing.md). Blinks are
+added in the longest blink-free stretches, shaped like the take's own blinks (or, in a take with
+none, like the model's measured average blink), and only on frames where both eyelid channels
+are generated: a keyed or known frame is never touched, so keys stay exact.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+EYES = ("eyeBlink_L", "eyeBlink_R")
+BLINK_THRESHOLD = 0.5  # eyelid closure above which a frame counts as part of a blink
+# The default model's average blink at 30 fps, peak-aligned (frames -3 .. +5), measured on its
+# takes of the held-out split (tools/natural_rates.py prints it): closing in about 100 ms,
+# opening in about 170 ms, as people blink.
+MODEL_BLINK_30FPS = np.array([0.06, 0.28, 0.68, 0.92, 0.72, 0.44, 0.22, 0.09, 0.03], np.float32)
+MODEL_BLINK_PEAK = 3
+MIN_INTERVAL_S = 1.2  # no added blink nearer than this to another one
+
+
+def blink_peaks(lids: np.ndarray) -> np.ndarray:
+    """Frames of the deepest closure of each blink in a (T,) eyelid curve."""
+    above = lids > BLINK_THRESHOLD
+    edges = np.diff(np.concatenate([[0], above.astype(np.int8), [0]]))
+    starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
+    return np.array([s + int(np.argmax(lids[s:e])) for s, e in zip(starts, ends)], np.int64)
+
+
+def blink_template(lids: np.ndarray, peaks: np.ndarray, fps: float) -> tuple[np.ndarray, int]:
+    """(shape, peak index) of the take's average blink above its surroundings, or the model's."""
+    before, after = _span(fps)
+    cuts = [lids[p - before:p + after + 1] for p in peaks if p - before >= 0 and p + after < lids.shape[0]]
+    if not cuts:
+        return _model_blink(fps), before
+    mean = np.mean(cuts, axis=0)
+    floor = min(mean[0], mean[-1])
+    shape = np.clip((mean - floor) / max(1.0 - floor, 1e-6), 0.0, 1.0)
+    shape[0] = shape[-1] = 0.0  # the shape must start and end on the eyelid's own curve
+    return shape.astype(np.float32), before
+
+
+def _span(fps: float) -> tuple[int, int]:
+    """Frames before and after the peak that the model's blink spans at `fps`."""
+    scale = fps / 30.0
+    return (max(1, int(np.ceil(MODEL_BLINK_PEAK * scale))) + 1,
+            max(1, int(np.ceil((MODEL_BLINK_30FPS.size - 1 - MODEL_BLINK_PEAK) * scale))) + 1)
+
+
+def _model_blink(fps: float) -> np.ndarray:
+    before, after = _span(fps)
+    t = np.arange(-before, after + 1) * 30.0 / fps + MODEL_BLINK_PEAK
+    shape = np.interp(t, np.arange(MODEL_BLINK_30FPS.size), MODEL_BLINK_30FPS, left=0.0, right=0.0)
+    shape[0] = shape[-1] = 0.0
+    return shape.astype(np.float32)
+
+
+def set_blink_rate(face: np.ndarray, known: np.ndarray, channels, rate_per_min: float, fps: float,
+                   seed: int = 0) -> np.ndarray:
+    """A copy of (T, F) `face` whose generated stretch blinks about `rate_per_min` times a minute.
+
+    `known` (T, F) marks entries that must not change. Only blinks wholly on generated frames
+    are added or removed; the count is rounded from the rate times the generated duration.
+    """
+    if not all(e in channels for e in EYES):
+        return face.copy()
+    cols = [list(channels).index(e) for e in EYES]
+    free = ~known[:, cols].any(axis=1)
+    out = face.copy()
+    lids = out[:, cols].mean(axis=1)
+    peaks = blink_peaks(lids)
+    peaks = peaks[free[peaks]]
+    wanted = int(round(rate_per_min * free.sum() / fps / 60.0))
+    shape, at = blink_template(lids, peaks, fps)
+    if wanted > peaks.size:
+        _add_blinks(out, cols, free, peaks, wanted - peaks.size, shape, at, fps, np.random.default_rng(seed))
+    elif wanted < peaks.size:
+        _remove_blinks(out, cols, free, lids, peaks, peaks.size - wanted)
+    return out
+
+
+def _fits(free: np.ndarray, start: int, end: int) -> bool:
+    return start >= 0 and end <= free.shape[0] and bool(free[start:end].all())
+
+
+def _add_blinks(out, cols, free, peaks, n, shape, at, fps, rng):
+    """Place n blinks one at a time in the middle (jittered) of the longest free stretch."""
+    taken = list(peaks)
+    spacing = MIN_INTERVAL_S * fps
+    for _ in range(n):
+        spot = _best_spot(free, taken, shape.size, at, spacing, rng)
+        if spot is None:
+            return
+        lo = spot - at
+        for c in cols:  # 1 - (1 - v)(1 - s): a closure on top of the lid's own curve, within [v, 1]
+            seg = out[lo:lo + shape.size, c]
+            out[lo:lo + shape.size, c] = seg + (1.0 - seg) * shape
+        taken.append(spot)
+
+
+def _best_spot(free, taken, size, at, spacing, rng):
+    """The blink-free frame farthest from every blink, jittered within its stretch; None if none fits."""
+    t = free.shape[0]
+    frames = np.arange(t)
+    gap = np.full(t, np.inf) if not taken else np.abs(frames[:, None] - np.asarray(taken)[None]).min(axis=1)
+    ok = np.array([_fits(free, f - at, f - at + size) for f in frames]) & (gap >= spacing)
+    if not ok.any():
+        return None
+    # Distance to the nearest blink or end of the free stretch: stretches are filled from the longest.
+    edge = _distance_to_blocked(free)
+    room = np.minimum(gap, edge).astype(np.float64)
+    room[~ok] = -1.0
+    best = room.max()
+    # Any frame with at least 80% of the best room: blink intervals are irregular in people too.
+    choices = np.nonzero(room >= 0.8 * best)[0]
+    return int(rng.choice(choices))
+
+
+def _distance_to_blocked(free: np.ndarray) -> np.ndarray:
+    """Frames from each frame to the nearest frame that is not free (or the take's end)."""
+    blocked = np.concatenate([[-1], np.nonzero(~free)[0], [free.shape[0]]])
+    frames = np.arange(free.shape[0])
+    return np.abs(frames[:, None] - blocked[None]).min(axis=1)
+
+
+def _remove_blinks(out, cols, free, lids, peaks, n):
+    """Flatten the n blinks that follow their neighbour most closely, bridging their span."""
+    order = np.argsort(np.diff(np.concatenate([[-np.inf], peaks.astype(np.float64)])))
+    for p in peaks[order[:n]]:
+        lo, hi = _blink_extent(lids, p)
+        if not _fits(free, lo, hi + 1):
+            continue
+        for c in cols:
+            out[lo:hi + 1, c] = np.linspace(out[lo, c], out[hi, c], hi - lo + 1)
+
+
+def _blink_extent(lids: np.ndarray, peak: int) -> tuple[int, int]:
+    """First and last frame around a peak where the lid is back near its level outside the blink."""
+    level = 0.1 * lids[peak]
+    lo = peak
+    while lo > 0 and lids[lo] > level and lids[lo - 1] < lids[lo] + 1e-6:
+        lo -= 1
+    hi = peak
+    while hi < lids.shape[0] - 1 and lids[hi] > level and lids[hi + 1] < lids[hi] + 1e-6:
+        hi += 1
+    return lo, hi

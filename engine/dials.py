@@ -1,0 +1,49 @@
+"""The dials animators reach for: Articulation, Head Motion, Blink Rate, Offset.
+
+How each works, so that keys stay exact and frames outside a regenerated range stay unchanged:
+- Articulation scales the lip and jaw channels' prediction about 0 (closed, at rest) on every
+  denoising step (engine.key_easing): a bilabial closure (jawOpen and mouthClose together)
+  stays closed while openings grow or shrink; the range bound then keeps values in [0, 1].
+- Head Motion scales the head prediction about the training mean pose on every step; 0 holds
+  the head still at that pose.
+- Blink Rate brings the generated stretch to a number of blinks a minute (engine.blinks).
+- Offset moves the motion against the audio by shifting the wave the networks hear (a fraction
+  of a frame works: the wave has 16000 samples a second), so in-painting still meets every key.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import UserError
+
+# People blink about 15-25 times a minute in conversation (docs/editing.md); the default model's
+# takes blink far less, so by default the take is brought into that range.
+DEFAULT_BLINK_RATE = 20.0
+DEFAULT_HEAD_MOTION = 1.0
+ARTICULATION_PREFIXES = ("jaw", "mouth")
+LIMITS = {"articulation": (0.0, 2.0), "head_motion": (0.0, 4.0), "blink_rate": (0.0, 60.0),
+          "offset_frames": (-12.0, 12.0)}
+
+
+@dataclass
+class Dials:
+    articulation: float = 1.0  # lip and jaw motion: 0.5 softer, 1 as the model, 1.5 exaggerated
+    head_motion: float = DEFAULT_HEAD_MOTION  # head rotation amplitude; 0: a still head
+    blink_rate: float | None = DEFAULT_BLINK_RATE  # blinks a minute; None: the model's own
+    offset_frames: float = 0.0  # scene frames: positive moves the motion later, negative earlier
+
+    def check(self) -> None:
+        """One sentence for a dial outside its range."""
+        for name, (low, high) in LIMITS.items():
+            value = getattr(self, name)
+            if value is None and name == "blink_rate":
+                continue
+            if not (value is not None and np.isfinite(value) and low <= value <= high):
+                raise UserError(f"The {name.replace('_', ' ')} dial must be between {low:g} and {high:g}.")
+
+
+def articulation_gain(channels, articulation: float) -> np.ndarray:
+    """(F,) gain: the dial on lip and jaw channels, 1 elsewhere."""
+    return np.array([articulation if c.startswith(ARTICULATION_PREFIXES) else 1.0 for c in channels], np.float32)
