@@ -12,9 +12,9 @@ import numpy as np
 EYES = ("eyeBlink_L", "eyeBlink_R")
 BLINK_THRESHOLD = 0.5  # eyelid closure above which a frame counts as part of a blink
 # The default model's average blink at 30 fps, peak-aligned (frames -3 .. +5), measured on its
-# takes of the held-out split (tools/natural_rates.py prints it): closing in about 100 ms,
-# opening in about 170 ms, as people blink.
-MODEL_BLINK_30FPS = np.array([0.06, 0.28, 0.68, 0.92, 0.72, 0.44, 0.22, 0.09, 0.03], np.float32)
+# takes of long clips (tools/natural_rates.py prints it, docs/editing.md): about 70 ms to close,
+# 130 ms to open.
+MODEL_BLINK_30FPS = np.array([0.01, 0.13, 0.48, 0.69, 0.60, 0.41, 0.19, 0.04, 0.01], np.float32)
 MODEL_BLINK_PEAK = 3
 MIN_INTERVAL_S = 1.2  # no added blink nearer than this to another one
 

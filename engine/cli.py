@@ -4,6 +4,11 @@
                                   [--seed S] [--guidance s] [--steps N] [--style NAME]
                                   [--transcript TEXT|FILE|auto] [--transcript-strength 1]
                                   [--transcript-span 0.02] [--transcript-rounding]
+                                  [--articulation 1] [--head-motion 1] [--blink-rate 20|model]
+                                  [--offset FRAMES]
+     the dials (engine/dials.py): lip and jaw motion softer (< 1) or exaggerated (> 1); head
+     motion amplitude (0: still); blinks a minute ("model": as the model blinks); the motion
+     moved later (> 0) or earlier (< 0) by scene frames, fractions allowed.
      --transcript pins the lip closures of P, B, M (and the tuck of F, V) at the times a forced
      alignment finds; "auto" reads AUDIO's .txt (speech.wav -> speech.txt). A transcript that
      cannot be aligned is reported and ignored: the takes then come from the audio alone.
@@ -26,6 +31,7 @@ import sys
 import time
 from pathlib import Path
 
+from .dials import DEFAULT_BLINK_RATE, DEFAULT_HEAD_MOTION, Dials
 from .errors import UserError
 from .recipes import DATASET_KINDS
 
@@ -52,9 +58,11 @@ def _generate(args) -> int:
                               steps=None if args.steps == 0 else args.steps, style=args.style, **limit)
     started = time.perf_counter()
     constraints, transcript = _transcript_constraints(args, samples, model.layout.face, n)
-    takes = run(GenerationJob(model, GenerationRequest(samples, args.fps, n, settings, constraints)))
+    dials = Dials(articulation=args.articulation, head_motion=args.head_motion, blink_rate=args.blink_rate,
+                  offset_frames=args.offset)
+    takes = run(GenerationJob(model, GenerationRequest(samples, args.fps, n, settings, constraints, dials)))
     meta = {"audio": str(args.audio), "model": str(args.model), "seed": args.seed, "guidance": args.guidance,
-            "guidance_limit": settings.guidance_limit,
+            "guidance_limit": settings.guidance_limit, "dials": vars(dials),
             "steps": args.steps, "takes": args.takes, "style": args.style or model.default_style}
     if transcript:
         meta["transcript"] = transcript
@@ -65,6 +73,10 @@ def _generate(args) -> int:
         summary["transcript"] = transcript
     print(json.dumps(summary))
     return 0
+
+
+def _blink_rate(text: str) -> float | None:
+    return None if text == "model" else float(text)
 
 
 def _transcript_constraints(args, samples, channels, n_frames):
@@ -223,6 +235,14 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--transcript-span", type=float, default=0.02,
                    help="seconds pinned at the middle of each P, B, M, F, V (at least one frame)")
     g.add_argument("--transcript-rounding", action="store_true", help="also pin the lip rounding of UW, OW, W")
+    g.add_argument("--articulation", type=float, default=1.0,
+                   help="lip and jaw motion: below 1 softer, above 1 exaggerated (0-2)")
+    g.add_argument("--head-motion", type=float, default=DEFAULT_HEAD_MOTION,
+                   help=f"head rotation amplitude, 0: a still head (0-4, default {DEFAULT_HEAD_MOTION:g})")
+    g.add_argument("--blink-rate", type=_blink_rate, default=DEFAULT_BLINK_RATE,
+                   help=f"blinks a minute (0-60, default {DEFAULT_BLINK_RATE:g}); 'model': as the model blinks")
+    g.add_argument("--offset", type=float, default=0.0,
+                   help="move the motion later (> 0) or earlier (< 0) by this many frames; fractions allowed")
     g.set_defaults(func=_generate)
     t = sub.add_parser("train", help="train the face or head model on a dataset folder")
     t.add_argument("--data", type=Path, required=True, help="a synthetic corpus, VOCASET or HDTF folder")

@@ -38,8 +38,8 @@ class Constraints:
     face_mask: np.ndarray  # (T, F) bool
     head_values: np.ndarray  # (T, 3) float32
     head_mask: np.ndarray  # (T,) bool
-    # The known face entries at whose borders generated motion is blended in (engine.seams); None:
-    # all of them. Transcript pins are left out: a closure is a brief event, not a pose to ease into.
+    # The known face entries that generated motion eases into (engine.key_easing); None: all of
+    # them. Transcript pins are left out: a closure is a brief event, not a pose to ease into.
     face_seams: np.ndarray | None = None  # (T, F) bool, within face_mask
 
     @classmethod

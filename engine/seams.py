@@ -5,6 +5,10 @@ few-step sampler can still leave a step at the border of a regenerated range, mo
 slow channels such as the smile. We remove it the way motion editors blend a patch in: the
 generated run gets an offset that makes its first (and last) frame continue the known side's
 motion, fading out over a few frames. Known entries are never touched, so keys stay exact.
+
+The pipeline uses it for the head at range borders. Face channels ease into their known entries
+inside the sampler instead (engine.key_easing): continuing the generated slope past a single key
+overshot it.
 """
 from __future__ import annotations
 

@@ -1,0 +1,154 @@
+"""Regenerating around keys and the dials, on the shipped model.
+
+A small form of tools/key_grid.py (overshoot and range bound), then each dial's direction of
+effect, and keys and outside frames staying exact with every dial set.
+"""
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from engine.blinks import EYES, blink_peaks
+from engine.checkpoint import load_model
+from engine.datasets import load_split
+from engine.dials import Dials
+from engine.motion import Constraints
+from engine.pipeline import GenerationJob, GenerationRequest, run
+from engine.sampling import SampleSettings
+from tools.key_grid import regenerate, speech_with_pauses
+from tools.quality import DemoHeadAperture
+
+ROOT = Path(__file__).resolve().parents[2]
+HALF = 10
+
+
+@pytest.fixture(scope="module")
+def model():
+    torch.set_num_threads(1)
+    return load_model(ROOT / "assets" / "models" / "default")
+
+
+@pytest.fixture(scope="module")
+def clip():
+    return speech_with_pauses(load_split(ROOT / "tests" / "data" / "heldout", "test"), 3)
+
+
+def _generate(model, samples, seed=0, dials=None, constraints=None):
+    n = constraints.n_frames if constraints is not None else int(round(samples.size / 16000 * 30))
+    return run(GenerationJob(model, GenerationRequest(samples, 30.0, n, SampleSettings(seed=seed), constraints,
+                                                      dials or Dials())))[0]
+
+
+@pytest.fixture(scope="module")
+def base(model, clip):
+    return _generate(model, clip[0])
+
+
+def _frames(mask, count):
+    f = np.nonzero(mask)[0]
+    f = f[(f > HALF + 4) & (f < mask.size - HALF - 4)]
+    return f[np.linspace(0, f.size - 1, count).round().astype(int)]
+
+
+def test_keys_are_approached_without_overshoot_and_every_value_stays_in_range(model, clip, base):
+    samples, in_speech, in_pause = clip
+    keys = [("jawOpen", 0.8, "speech"), ("jawOpen", 0.2, "speech"), ("mouthSmile_L", 1.0, "speech"),
+            ("browInnerUp", 0.9, "silence"), ("jawOpen", 0.6, "silence")]
+    where = {"speech": iter(_frames(in_speech, 3)), "silence": iter(_frames(in_pause, 2))}
+    assert base.face.min() >= 0.0 and base.face.max() <= 1.0
+    for name, value, place in keys:
+        f = int(next(where[place]))
+        ch = model.layout.face.index(name)
+        plain = regenerate(model, samples, base, (f - HALF, f + HALF))
+        take = regenerate(model, samples, base, (f - HALF, f + HALF), (f, ch, value))
+        assert take.face[f, ch] == np.float32(value)
+        outside = np.r_[:f - HALF, f + HALF + 1:base.face.shape[0]]
+        assert np.array_equal(take.face[outside], base.face[outside])
+        near = np.r_[f - 5:f, f + 1:f + 6]
+        overshoot = np.max(take.face[near, ch] - np.maximum(value, plain.face[near, ch]))
+        assert overshoot <= 0.05, (name, value, place, overshoot)
+        assert take.face.min() >= 0.0 and take.face.max() <= 1.0
+
+
+def test_a_request_range_is_kept_and_a_key_beyond_it_is_reached(model, clip, base):
+    samples = clip[0]
+    n = base.face.shape[0]
+    jaw = model.layout.face.index("jawOpen")
+    face_range = np.tile([0.0, 1.0], (len(model.layout.face), 1))
+    face_range[jaw] = (0.05, 0.3)  # a character whose jaw slider only opens this far
+    c = Constraints.empty(n, len(model.layout.face))
+    c.face_values[60, jaw], c.face_mask[60, jaw] = 0.5, True
+    take = run(GenerationJob(model, GenerationRequest(samples, 30.0, n, SampleSettings(), c, face_range=face_range)))[0]
+    others = np.r_[:60, 61:n]
+    assert take.face[60, jaw] == np.float32(0.5)
+    assert take.face[others, jaw].min() >= 0.05 and take.face[others, jaw].max() <= 0.5
+    assert take.face[np.r_[:50, 71:n], jaw].max() <= 0.3
+
+
+def _aperture_range(model, face):
+    a = DemoHeadAperture(model.layout.face)(face)
+    return np.percentile(a, 95) - np.percentile(a, 5)
+
+
+def test_articulation_widens_and_narrows_the_lip_aperture_range(model, clip, base):
+    soft = _generate(model, clip[0], dials=Dials(articulation=0.6))
+    strong = _generate(model, clip[0], dials=Dials(articulation=1.4))
+    ranges = [_aperture_range(model, t.face) for t in (soft, base, strong)]
+    assert ranges[0] < 0.9 * ranges[1] and ranges[2] > 1.1 * ranges[1], ranges
+    brow = model.layout.face.index("browInnerUp")
+    assert np.allclose(strong.face[:, brow].std(), base.face[:, brow].std(), rtol=0.5)
+
+
+def test_head_motion_zero_holds_the_head_still_and_more_moves_it_more(model, clip, base):
+    still = _generate(model, clip[0], dials=Dials(head_motion=0.0))
+    more = _generate(model, clip[0], dials=Dials(head_motion=2.0))
+    assert still.head.std(axis=0).max() < 1e-6
+    assert (more.head.std(axis=0) > 1.5 * base.head.std(axis=0)).all()
+
+
+def _lag(a, b, most=6):
+    """Frames by which b follows a (parabolic peak of their cross-correlation)."""
+    a, b = a - a.mean(), b - b.mean()
+    lags = np.arange(-most, most + 1)
+    corr = np.array([np.dot(a[most:-most], b[most + k:b.size - most + k]) for k in lags])
+    i = int(np.argmax(corr))
+    y0, y1, y2 = corr[i - 1], corr[i], corr[i + 1]
+    return lags[i] + 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2)
+
+
+@pytest.mark.parametrize("offset", [3.0, -1.5])
+def test_offset_moves_the_motion_by_the_asked_frames(model, clip, base, offset):
+    jaw = model.layout.face.index("jawOpen")
+    moved = _generate(model, clip[0], dials=Dials(offset_frames=offset))
+    assert abs(_lag(base.face[:, jaw], moved.face[:, jaw]) - offset) < 0.5
+
+
+def test_blink_rate_sets_the_number_of_blinks(model, clip, base):
+    eyes = [model.layout.face.index(e) for e in EYES]
+    minutes = base.face.shape[0] / 30 / 60
+    counts = {}
+    for rate in (0.0, 40.0):
+        take = _generate(model, clip[0], dials=Dials(blink_rate=rate))
+        counts[rate] = blink_peaks(take.face[:, eyes].mean(axis=1)).size
+    assert counts[0.0] == 0 and counts[40.0] == round(40 * minutes)
+
+
+def test_with_every_dial_set_keys_and_outside_frames_stay_exact(model, clip, base):
+    samples = clip[0]
+    n = base.face.shape[0]
+    c = Constraints.empty(n, len(model.layout.face))
+    c.face_values[:], c.head_values[:] = base.face, base.head
+    a, b = 40, 160
+    c.face_mask[np.r_[:a, b + 1:n]] = True
+    c.head_mask[np.r_[:a, b + 1:n]] = True
+    keyed = [(70, "jawOpen", 0.7), (100, "eyeBlink_L", 0.0), (130, "mouthSmile_L", 0.4)]
+    for f, name, v in keyed:
+        ch = model.layout.face.index(name)
+        c.face_values[f, ch], c.face_mask[f, ch] = v, True
+    c.head_values[110], c.head_mask[110] = (0.05, -0.03, 0.02), True
+    dials = Dials(articulation=1.5, head_motion=2.5, blink_rate=45.0, offset_frames=2.5)
+    take = _generate(model, samples, seed=4, dials=dials, constraints=c)
+    assert np.array_equal(take.face[c.face_mask], c.face_values[c.face_mask])
+    assert np.array_equal(take.head[c.head_mask], c.head_values[c.head_mask])
+    assert take.face.min() >= 0.0 and take.face.max() <= 1.0

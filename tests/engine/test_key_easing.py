@@ -1,0 +1,51 @@
+"""Shaping the x0 prediction: the range bound, and easing that never overshoots a key."""
+import numpy as np
+import torch
+
+from engine.key_easing import PredictionShaper, ease_weights
+
+
+def _shaper(known, mask, width=8, gain=1.0, low=-np.inf, high=np.inf):
+    c = known.shape[1]
+    return PredictionShaper.build(torch.from_numpy(known), mask, width, np.full(c, gain), np.zeros(c),
+                                  np.full(c, low), np.full(c, high))
+
+
+def test_eased_neighbours_stay_between_the_prediction_and_the_keys():
+    rng = np.random.default_rng(0)
+    t = 60
+    known = np.zeros((t, 2), np.float32)
+    mask = np.zeros((t, 2), bool)
+    for f in (10, 14, 40):  # two keys closer than the easing width, one alone
+        mask[f] = True
+        known[f] = rng.uniform(-2, 3, 2)
+    pred = torch.from_numpy(np.cumsum(rng.normal(0, 0.5, (1, t, 2)), axis=1).astype(np.float32))
+    out = _shaper(known, mask)(pred)[0].numpy()
+    p = pred[0].numpy()
+    keys_hi, keys_lo = known[mask[:, 0], 0].max(), known[mask[:, 0], 0].min()
+    assert (out[:, 0] <= np.maximum(p[:, 0], keys_hi) + 1e-6).all()
+    assert (out[:, 0] >= np.minimum(p[:, 0], keys_lo) - 1e-6).all()
+    assert np.allclose(out[mask], known[mask])  # weight 1 at the keys themselves
+    assert np.array_equal(out[25:30], p[25:30])  # far from every key: the prediction untouched
+    # The approach is smooth: the eased curve's largest step near a key is smaller than the spike's.
+    assert np.abs(np.diff(out[36:45, 0])).max() < np.abs(known[40, 0] - p[39, 0])
+
+
+def test_the_range_bounds_every_value_but_a_key_beyond_it_is_approached():
+    known = np.zeros((30, 1), np.float32)
+    mask = np.zeros((30, 1), bool)
+    pred = torch.linspace(-3, 3, 30).reshape(1, 30, 1)
+    out = _shaper(known, mask, low=-1.0, high=1.0)(pred)
+    assert out.min() == -1.0 and out.max() == 1.0
+    known[15], mask[15] = 2.0, True  # the animator widened the slider
+    out = _shaper(known, mask, low=-1.0, high=1.0)(torch.zeros(1, 30, 1))[0, :, 0].numpy()
+    assert out[15] == 2.0 and 1.0 < out[14] < 2.0 and out.min() >= -1.0
+
+
+def test_gain_scales_about_the_pivot_and_width_zero_eases_nothing():
+    pred = torch.full((1, 5, 1), 2.0)
+    out = PredictionShaper.build(torch.zeros(5, 1), np.zeros((5, 1), bool), 0, np.array([0.5]), np.array([1.0]),
+                                 np.array([-np.inf]), np.array([np.inf]))(pred)
+    assert torch.allclose(out, torch.full((1, 5, 1), 1.5))
+    w, _ = ease_weights(np.ones((5, 1), bool), np.zeros((5, 1)), 0)
+    assert not w.any()
