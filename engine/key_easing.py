@@ -7,14 +7,18 @@ seam blend that used to follow (engine.seams) added the gap between key and pred
 generated slope on top of the neighbours: with a rising take that overshot the key (jawOpen keyed
 0.8 became 1.17-1.26 one to three frames later).
 
-Here, on every step and in the model's normalised space:
-1. dial gains scale the prediction about the training mean (Articulation, Head Motion);
-2. the prediction is bounded to each channel's range (ARKit keys [0, 1], or what the request
-   passes), so a value never leaves it, with no clipping afterwards;
-3. entries near known ones are eased towards them: a convex mix of the prediction and the
-   nearby known values, with weight 1 at a known entry falling to 0 over `width` frames, the way
-   an animator's clamped tangents approach a key. A convex mix never exceeds the larger of the
-   prediction and the known values, so a key cannot make its neighbours overshoot it.
+Here, in the model's normalised space:
+1. on the last step, dial gains scale the prediction about a pivot (Articulation, Head Motion).
+   Only there: fed back through x_t, an exaggerated mouth made the network move the brows too
+   (browInnerUp's spread 3.5 times larger at articulation 1.4);
+2. on every step the prediction is bounded to each channel's range (ARKit keys [0, 1], or what
+   the request passes), so no value leaves it and nothing is clipped afterwards;
+3. on every step entries near known ones are eased towards them: a convex mix of the bounded
+   prediction and the nearby known values, weight 1 at a known entry falling to 0 over `width`
+   frames, the way an animator's clamped tangents approach a key. A convex mix never exceeds the
+   larger of the prediction and the known values, so a key cannot make its neighbours overshoot
+   it, and a key beyond the range (a widened slider) is still approached without widening the
+   range anywhere else.
 The network sees the eased x0 through the next x_t, so the take around a key stays coherent.
 """
 from __future__ import annotations
@@ -28,6 +32,7 @@ import torch
 # the mix of two keys closer than 2 * width stays continuous between them.
 _SHEPARD_POWER = 4.0
 _INSIDE = 1e-6
+MAX_WIDTH_SCALE = 3.5
 
 
 def _shifted(a: np.ndarray, d: int, fill) -> np.ndarray:
@@ -39,19 +44,32 @@ def _shifted(a: np.ndarray, d: int, fill) -> np.ndarray:
     return out
 
 
-def ease_weights(known: np.ndarray, values: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
-    """The easing weight W and target of every entry of a (T, C) known mask and its values.
+def ease_widths(known: np.ndarray, values: np.ndarray, width: int) -> np.ndarray:
+    """Easing width of each known entry: `width` frames, longer for values far from the training
+    mean (normalised |value| > 1, up to MAX_WIDTH_SCALE times). The second difference of an ease
+    of height h over w frames is about h (pi / w)^2 / 2: a key at 1.0 on browInnerUp eased over 8
+    frames jerked 8 times more than the brows of an unedited take (tools/key_grid.py)."""
+    scale = np.clip(np.sqrt(np.abs(values)), 1.0, MAX_WIDTH_SCALE)
+    return np.where(known, np.round(width * scale), 0).astype(np.int64)
 
-    W is 1 at known entries and a raised cosine of the distance to the nearest known entry of
-    the same channel, 0 from `width` frames on. The target mixes the known entries within reach
-    with Shepard weights, so it is a convex mix of known values. Returns float32 (W, target).
+
+def ease_weights(known: np.ndarray, values: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """The easing weight W and target of every entry of a (T, C) known mask and its normalised values.
+
+    W is 1 at known entries and elsewhere the largest raised cosine of the distance to a known
+    entry of the same channel over that entry's width (ease_widths), 0 beyond it. The target mixes
+    the known entries within reach with Shepard weights, so it is a convex mix of known values.
+    Returns float32 (W, target).
     """
+    widths = ease_widths(known, values, width)
     weight = np.zeros(known.shape, np.float64)
     mixed = np.zeros(known.shape, np.float64)
     total = np.zeros(known.shape, np.float64)
-    for d in range(-width + 1, width):
-        near = _shifted(known, d, False)
-        eased = 0.5 * (1.0 + np.cos(np.pi * abs(d) / width))
+    reach = int(widths.max(initial=0))
+    for d in range(-reach + 1, reach):
+        w = _shifted(widths, d, 0)
+        near = abs(d) < w
+        eased = 0.5 * (1.0 + np.cos(np.pi * abs(d) / np.maximum(w, 1)))
         weight = np.where(near, np.maximum(weight, eased), weight)
         shepard = near * (abs(d) + 1e-6) ** -_SHEPARD_POWER
         mixed += shepard * _shifted(values, d, 0.0)
@@ -74,22 +92,16 @@ class PredictionShaper:
     @classmethod
     def build(cls, known: torch.Tensor, ease_mask: np.ndarray, width: int, gain: np.ndarray, pivot: np.ndarray,
               low: np.ndarray, high: np.ndarray) -> "PredictionShaper":
-        """known: (T, C) normalised known values; ease_mask: (T, C) entries to ease towards.
-
-        The bounds widen to the known values themselves: a key the animator placed beyond the
-        range (a widened slider) is approached, not cut off.
-        """
+        """known: (T, C) normalised known values; ease_mask: (T, C) entries to ease towards."""
         kn = np.where(ease_mask, known.numpy().astype(np.float64), 0.0)
         w, target = ease_weights(ease_mask, kn, width)
-        keyed_low = np.where(ease_mask, kn, np.inf).min(axis=0)
-        keyed_high = np.where(ease_mask, kn, -np.inf).max(axis=0)
-        return cls(torch.as_tensor(np.asarray(gain, np.float32)), torch.as_tensor(np.asarray(pivot, np.float32)),
-                   torch.as_tensor(np.minimum(low, keyed_low).astype(np.float32)),
-                   torch.as_tensor(np.maximum(high, keyed_high).astype(np.float32)),
+        return cls(*(torch.as_tensor(np.asarray(a, np.float32)) for a in (gain, pivot, low, high)),
                    torch.from_numpy(w), torch.from_numpy(target))
 
-    def __call__(self, x0: torch.Tensor) -> torch.Tensor:
-        x0 = torch.clamp(self.pivot + self.gain * (x0 - self.pivot), min=self.low, max=self.high)
+    def __call__(self, x0: torch.Tensor, last: bool = False) -> torch.Tensor:
+        if last:
+            x0 = self.pivot + self.gain * (x0 - self.pivot)
+        x0 = torch.clamp(x0, min=self.low, max=self.high)
         return x0 + self.weight * (self.target - x0)
 
 

@@ -136,7 +136,7 @@ def _face_step(model, p: Inpainting, x, tt, t, t_prev, eta, style, settings, sch
     if bool(p.mask.any()):
         x = torch.where(mask, schedule.q_sample(known.expand_as(x), tt, noise("face", tuple(x.shape[1:]))), x)
     scale = _scale_at(settings.guidance, t, settings, schedule)
-    x0 = _shaped(p, _guided(model.face, x, tt, audio, style, scale, settings.batched_guidance))
+    x0 = _shaped(p, _guided(model.face, x, tt, audio, style, scale, settings.batched_guidance), t_prev < 0)
     x0 = torch.where(mask, known, x0)
     return schedule.step(x, x0, t, t_prev, eta, lambda: noise("face", tuple(x.shape[1:])))
 
@@ -149,10 +149,10 @@ def _head_step(model, p: Inpainting, y, tt, t, t_prev, eta, settings, schedule, 
     y = torch.where(mask, known, y)
     scale = _scale_at(settings.head_guidance, t, settings, schedule)
     y0 = _shaped(p, _guided(model.head, torch.cat([y, flag], dim=2), tt, audio, None, scale,
-                            settings.batched_guidance))
+                            settings.batched_guidance), t_prev < 0)
     y0 = torch.where(mask, known, y0)
     return schedule.step(y, y0, t, t_prev, eta, lambda: noise("head", tuple(y.shape[1:])))
 
 
-def _shaped(p: Inpainting, x0: torch.Tensor) -> torch.Tensor:
-    return x0 if p.shape is None else p.shape(x0)
+def _shaped(p: Inpainting, x0: torch.Tensor, last: bool) -> torch.Tensor:
+    return x0 if p.shape is None else p.shape(x0, last)

@@ -97,7 +97,7 @@ def test_articulation_widens_and_narrows_the_lip_aperture_range(model, clip, bas
     ranges = [_aperture_range(model, t.face) for t in (soft, base, strong)]
     assert ranges[0] < 0.9 * ranges[1] and ranges[2] > 1.1 * ranges[1], ranges
     brow = model.layout.face.index("browInnerUp")
-    assert np.allclose(strong.face[:, brow].std(), base.face[:, brow].std(), rtol=0.5)
+    assert np.allclose(strong.face[:, brow], base.face[:, brow])  # the dial moves lips and jaw only
 
 
 def test_head_motion_zero_holds_the_head_still_and_more_moves_it_more(model, clip, base):

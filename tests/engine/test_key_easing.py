@@ -2,7 +2,7 @@
 import numpy as np
 import torch
 
-from engine.key_easing import PredictionShaper, ease_weights
+from engine.key_easing import MAX_WIDTH_SCALE, PredictionShaper, ease_weights
 
 
 def _shaper(known, mask, width=8, gain=1.0, low=-np.inf, high=np.inf):
@@ -16,7 +16,7 @@ def test_eased_neighbours_stay_between_the_prediction_and_the_keys():
     t = 60
     known = np.zeros((t, 2), np.float32)
     mask = np.zeros((t, 2), bool)
-    for f in (10, 14, 40):  # two keys closer than the easing width, one alone
+    for f in (10, 14, 50):  # two keys closer than the easing width, one alone
         mask[f] = True
         known[f] = rng.uniform(-2, 3, 2)
     pred = torch.from_numpy(np.cumsum(rng.normal(0, 0.5, (1, t, 2)), axis=1).astype(np.float32))
@@ -26,9 +26,9 @@ def test_eased_neighbours_stay_between_the_prediction_and_the_keys():
     assert (out[:, 0] <= np.maximum(p[:, 0], keys_hi) + 1e-6).all()
     assert (out[:, 0] >= np.minimum(p[:, 0], keys_lo) - 1e-6).all()
     assert np.allclose(out[mask], known[mask])  # weight 1 at the keys themselves
-    assert np.array_equal(out[25:30], p[25:30])  # far from every key: the prediction untouched
+    assert np.array_equal(out[30:35], p[30:35])  # far from every key: the prediction untouched
     # The approach is smooth: the eased curve's largest step near a key is smaller than the spike's.
-    assert np.abs(np.diff(out[36:45, 0])).max() < np.abs(known[40, 0] - p[39, 0])
+    assert np.abs(np.diff(out[46:55, 0])).max() < np.abs(known[50, 0] - p[49, 0])
 
 
 def test_the_range_bounds_every_value_but_a_key_beyond_it_is_approached():
@@ -42,10 +42,21 @@ def test_the_range_bounds_every_value_but_a_key_beyond_it_is_approached():
     assert out[15] == 2.0 and 1.0 < out[14] < 2.0 and out.min() >= -1.0
 
 
-def test_gain_scales_about_the_pivot_and_width_zero_eases_nothing():
+def test_gain_scales_about_the_pivot_on_the_last_step_only_and_width_zero_eases_nothing():
     pred = torch.full((1, 5, 1), 2.0)
-    out = PredictionShaper.build(torch.zeros(5, 1), np.zeros((5, 1), bool), 0, np.array([0.5]), np.array([1.0]),
-                                 np.array([-np.inf]), np.array([np.inf]))(pred)
-    assert torch.allclose(out, torch.full((1, 5, 1), 1.5))
+    shaper = PredictionShaper.build(torch.zeros(5, 1), np.zeros((5, 1), bool), 0, np.array([0.5]), np.array([1.0]),
+                                    np.array([-np.inf]), np.array([np.inf]))
+    assert torch.allclose(shaper(pred, last=True), torch.full((1, 5, 1), 1.5))
+    assert torch.equal(shaper(pred), pred)
     w, _ = ease_weights(np.ones((5, 1), bool), np.zeros((5, 1)), 0)
     assert not w.any()
+
+
+def test_a_key_far_from_the_mean_eases_over_more_frames():
+    mask = np.zeros((80, 2), bool)
+    mask[40] = True
+    values = np.zeros((80, 2))
+    values[40] = (1.0, 9.0)  # one and nine training spreads from the mean
+    w, _ = ease_weights(mask, values, 8)
+    assert (w[40] == 1).all() and w[48, 0] == 0 and w[48, 1] > 0.5
+    assert w[40 + int(8 * MAX_WIDTH_SCALE), 1] == 0
