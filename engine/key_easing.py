@@ -28,9 +28,6 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-# Shepard exponent of the eased target: close to a known entry its own value dominates, while
-# the mix of two keys closer than 2 * width stays continuous between them.
-_SHEPARD_POWER = 4.0
 _INSIDE = 1e-6
 MAX_WIDTH_SCALE = 3.5
 
@@ -53,28 +50,40 @@ def ease_widths(known: np.ndarray, values: np.ndarray, width: int) -> np.ndarray
     return np.where(known, np.round(width * scale), 0).astype(np.int64)
 
 
+def _nearest_known(known: np.ndarray, backwards: bool) -> np.ndarray:
+    """For each entry of a (T, C) mask, the frame of the last known entry at or before it
+    (or at or after it when `backwards`); -1 where there is none."""
+    t = known.shape[0]
+    frames = np.where(known, np.arange(t)[:, None], -1 if not backwards else t)
+    if backwards:
+        found = np.minimum.accumulate(frames[::-1], axis=0)[::-1]
+        return np.where(found == t, -1, found)
+    return np.maximum.accumulate(frames, axis=0)
+
+
 def ease_weights(known: np.ndarray, values: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
     """The easing weight W and target of every entry of a (T, C) known mask and its normalised values.
 
     W is 1 at known entries and elsewhere the largest raised cosine of the distance to a known
-    entry of the same channel over that entry's width (ease_widths), 0 beyond it. The target mixes
-    the known entries within reach with Shepard weights, so it is a convex mix of known values.
+    entry of the same channel over that entry's width (ease_widths), 0 beyond it. The target
+    runs from the previous known value to the next one along a half cosine (flat at both, as
+    clamped tangents leave a key), so it never leaves the range between them.
     Returns float32 (W, target).
     """
     widths = ease_widths(known, values, width)
     weight = np.zeros(known.shape, np.float64)
-    mixed = np.zeros(known.shape, np.float64)
-    total = np.zeros(known.shape, np.float64)
-    reach = int(widths.max(initial=0))
-    for d in range(-reach + 1, reach):
+    for d in range(-int(widths.max(initial=0)) + 1, int(widths.max(initial=0))):
         w = _shifted(widths, d, 0)
-        near = abs(d) < w
         eased = 0.5 * (1.0 + np.cos(np.pi * abs(d) / np.maximum(w, 1)))
-        weight = np.where(near, np.maximum(weight, eased), weight)
-        shepard = near * (abs(d) + 1e-6) ** -_SHEPARD_POWER
-        mixed += shepard * _shifted(values, d, 0.0)
-        total += shepard
-    target = np.divide(mixed, total, out=np.zeros_like(mixed), where=total > 0)
+        weight = np.where(abs(d) < w, np.maximum(weight, eased), weight)
+    before, after = _nearest_known(known, False), _nearest_known(known, True)
+    cols = np.arange(known.shape[1])[None, :]
+    v0 = np.where(before >= 0, values[np.maximum(before, 0), cols], 0.0)
+    v1 = np.where(after >= 0, values[np.maximum(after, 0), cols], 0.0)
+    v0, v1 = np.where(before >= 0, v0, v1), np.where(after >= 0, v1, v0)
+    span = np.maximum(after - before, 1)
+    share = np.where((before >= 0) & (after >= 0), (np.arange(known.shape[0])[:, None] - before) / span, 0.0)
+    target = v0 + (v1 - v0) * 0.5 * (1.0 - np.cos(np.pi * share))
     return weight.astype(np.float32), target.astype(np.float32)
 
 
