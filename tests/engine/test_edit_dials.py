@@ -152,3 +152,21 @@ def test_with_every_dial_set_keys_and_outside_frames_stay_exact(model, clip, bas
     assert np.array_equal(take.face[c.face_mask], c.face_values[c.face_mask])
     assert np.array_equal(take.head[c.head_mask], c.head_values[c.head_mask])
     assert take.face.min() >= 0.0 and take.face.max() <= 1.0
+
+
+def test_the_generate_command_passes_every_dial_and_refuses_one_out_of_range(tmp_path, capsys):
+    import json
+
+    from engine.cli import main
+
+    audio = ROOT / "assets" / "audio" / "demo_speech.wav"
+    out = tmp_path / "take.json"
+    assert main(["generate", str(audio), "--out", str(out), "--articulation", "1.2", "--head-motion", "0",
+                 "--blink-rate", "model", "--offset", "-1.5"]) == 0
+    written = json.loads(out.read_text())
+    assert written["meta"]["dials"] == {"articulation": 1.2, "head_motion": 0.0, "blink_rate": None,
+                                        "offset_frames": -1.5}
+    head = np.asarray(written["takes"][0]["head"])
+    assert np.ptp(head, axis=0).max() < 1e-6  # head motion 0 reached the sampler
+    assert main(["generate", str(audio), "--out", str(out), "--blink-rate", "90"]) == 2
+    assert "blink rate dial must be between 0 and 60" in capsys.readouterr().err
