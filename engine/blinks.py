@@ -60,7 +60,8 @@ def set_blink_rate(face: np.ndarray, known: np.ndarray, channels, rate_per_min: 
     """A copy of (T, F) `face` whose generated stretch blinks about `rate_per_min` times a minute.
 
     `known` (T, F) marks entries that must not change. Only blinks wholly on generated frames
-    are added or removed; the count is rounded from the rate times the generated duration.
+    are added or removed. Blinks are added up to the rate times the generated duration rounded
+    down, and removed down to it rounded up: a short regenerated range keeps the model's blink.
     """
     if not all(e in channels for e in EYES):
         return face.copy()
@@ -70,12 +71,13 @@ def set_blink_rate(face: np.ndarray, known: np.ndarray, channels, rate_per_min: 
     lids = out[:, cols].mean(axis=1)
     peaks = blink_peaks(lids)
     peaks = peaks[free[peaks]]
-    wanted = int(round(rate_per_min * free.sum() / fps / 60.0))
+    expected = rate_per_min * free.sum() / fps / 60.0
+    fewest, most = int(np.floor(expected + 1e-6)), int(np.ceil(expected - 1e-6))
     shape, at = blink_template(lids, peaks, fps)
-    if wanted > peaks.size:
-        _add_blinks(out, cols, free, peaks, wanted - peaks.size, shape, at, fps, np.random.default_rng(seed))
-    elif wanted < peaks.size:
-        _remove_blinks(out, cols, free, lids, peaks, peaks.size - wanted)
+    if fewest > peaks.size:
+        _add_blinks(out, cols, free, peaks, fewest - peaks.size, shape, at, fps, np.random.default_rng(seed))
+    elif most < peaks.size:
+        _remove_blinks(out, cols, free, lids, peaks, peaks.size - most)
     return out
 
 

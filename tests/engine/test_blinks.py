@@ -36,7 +36,7 @@ def test_a_take_without_blinks_gets_the_models_blink_and_keyed_frames_stay():
     out = set_blink_rate(face, known, CHANNELS, 30.0, FPS)
     assert np.array_equal(out[known], face[known])
     peaks = blink_peaks(out[:, 1])
-    assert peaks.size == round(30 * (600 - 300) / FPS / 60) and not ((peaks >= 95) & (peaks < 405)).any()
+    assert peaks.size == 5 and not ((peaks >= 95) & (peaks < 405)).any()  # 30 a minute over the free 10 s
 
 
 def test_a_lower_rate_removes_blinks_and_none_changes_nothing_without_eyes():
@@ -46,3 +46,11 @@ def test_a_lower_rate_removes_blinks_and_none_changes_nothing_without_eyes():
     assert blink_peaks(set_blink_rate(face, np.zeros(face.shape, bool), CHANNELS, 0.0, FPS)[:, 1]).size == 0
     jaw_only = face[:, :1]
     assert np.array_equal(set_blink_rate(jaw_only, np.zeros(jaw_only.shape, bool), ("jawOpen",), 20, FPS), jaw_only)
+
+
+def test_a_short_range_keeps_the_models_blink_and_gets_none_added():
+    face = _take(seconds=6, blink_frames=(90,))
+    known = np.ones(face.shape, bool)
+    known[60:120] = False  # two seconds regenerated: 0.67 blinks at 20 a minute
+    out = set_blink_rate(face, known, CHANNELS, 20.0, FPS)
+    assert np.array_equal(out, face)

@@ -131,7 +131,7 @@ def test_blink_rate_sets_the_number_of_blinks(model, clip, base):
     for rate in (0.0, 40.0):
         take = _generate(model, clip[0], dials=Dials(blink_rate=rate))
         counts[rate] = blink_peaks(take.face[:, eyes].mean(axis=1)).size
-    assert counts[0.0] == 0 and counts[40.0] == round(40 * minutes)
+    assert counts[0.0] == 0 and counts[40.0] == int(40 * minutes)
 
 
 def test_with_every_dial_set_keys_and_outside_frames_stay_exact(model, clip, base):
