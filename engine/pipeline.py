@@ -182,7 +182,7 @@ class GenerationJob:
         norm, lo, hi = self.model.face_norm, win[0], win[1]
         seams = (c.face_mask if c.face_seams is None else c.face_seams)[lo:hi]
         low, high = normalised_bounds(face_range(self.model, self.request), norm, len(norm.mean))
-        part.shape = PredictionShaper.build(
+        part.shaper = PredictionShaper.build(
             part.known, seams, self.request.settings.seam_blend,
             articulation_gain(self.model.layout.face, self.request.dials.articulation), -norm.mean / norm.std,
             low, high)
@@ -194,7 +194,7 @@ class GenerationJob:
         if part is None:
             return None
         low, high = normalised_bounds(self.request.head_range, self.model.head_norm, 3)
-        part.shape = PredictionShaper.build(part.known, np.zeros(part.known.shape, bool), 0,
+        part.shaper = PredictionShaper.build(part.known, np.zeros(part.known.shape, bool), 0,
                                             np.full(3, self.request.dials.head_motion), np.zeros(3), low, high)
         return part
 

@@ -66,7 +66,7 @@ class Inpainting:
     features: torch.Tensor  # (T, A)
     known: torch.Tensor  # (T, C)
     mask: torch.Tensor  # (T, C) or (T, 1) bool
-    shape: PredictionShaper | None = None  # applied to every x0 prediction before known entries
+    shaper: PredictionShaper | None = None  # applied to every x0 prediction before known entries
 
 
 def _scale_at(scale: float, t: int, settings: SampleSettings, schedule: Schedule) -> float:
@@ -155,4 +155,4 @@ def _head_step(model, p: Inpainting, y, tt, t, t_prev, eta, settings, schedule, 
 
 
 def _shaped(p: Inpainting, x0: torch.Tensor, last: bool) -> torch.Tensor:
-    return x0 if p.shape is None else p.shape(x0, last)
+    return x0 if p.shaper is None else p.shaper(x0, last)
