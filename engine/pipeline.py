@@ -25,7 +25,7 @@ from .key_easing import PredictionShaper, normalised_bounds
 from .model import TalkingHeadModel
 from .motion import Constraints, Motion
 from .seams import blend_seams
-from .sampling import Inpainting, Noise, Progress, SampleSettings, sample_motion
+from .sampling import NON_FINITE_MOTION, Inpainting, Noise, Progress, SampleSettings, sample_motion
 from .timing import MODEL_FPS, constraints_to_grid, impose, resample_frames
 
 MAX_STEPS = 1000
@@ -162,8 +162,7 @@ class GenerationJob:
         else:
             yield Progress(1, 1)
         if not (np.isfinite(face).all() and np.isfinite(head).all()):
-            raise UserError("The model produced non-finite motion (NaN or Inf): it is damaged or unsuitable, "
-                            "choose another model.")
+            raise UserError(NON_FINITE_MOTION)
         takes = []
         for i in range(k):
             m = impose(Motion(MODEL_FPS, self._blinks(face[i], c, req.settings.seed + i), head[i]), c)

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import torch
 
 from .diffusion import Schedule
+from .errors import UserError
 from .key_easing import PredictionShaper
 from .model import TalkingHeadModel
 
@@ -154,5 +155,12 @@ def _head_step(model, p: Inpainting, y, tt, t, t_prev, eta, settings, schedule, 
     return schedule.step(y, y0, t, t_prev, eta, lambda: noise("head", tuple(y.shape[1:])))
 
 
+NON_FINITE_MOTION = ("The model produced non-finite motion (NaN or Inf): it is damaged or unsuitable, "
+                     "choose another model.")
+
+
 def _shaped(p: Inpainting, x0: torch.Tensor, last: bool) -> torch.Tensor:
+    # Checked before the range bound, which would turn an overflowing prediction into plausible values.
+    if not bool(torch.isfinite(x0).all()):
+        raise UserError(NON_FINITE_MOTION)
     return x0 if p.shaper is None else p.shaper(x0, last)

@@ -393,9 +393,14 @@ def test_a_model_that_overflows_is_refused_rather_than_returning_non_finite_moti
     # Finite but enormous weights: decoding multiplies by the spread and float32 overflows to inf.
     torch.nn.init.constant_(model.face.out.bias, 3e38)
     model.face_norm.std[:] = 10.0
+    unbounded = _request(20, steps=1)
+    unbounded.face_range = np.tile([-np.inf, np.inf], (len(model.layout.face), 1))
     with pytest.raises(UserError, match="non-finite") as caught:
-        run(GenerationJob(model, _request(20, steps=1)))
+        run(GenerationJob(model, unbounded))
     assert_one_sentence(str(caught.value))
+    # Shape-key channels keep their [0, 1] range on every step, so there the same model stays in range.
+    face = run(GenerationJob(model, _request(20, steps=1)))[0].face
+    assert np.isfinite(face).all() and face.min() >= 0.0 and face.max() <= 1.0
 
 
 def test_two_generations_at_once_do_not_disturb_each_other():
