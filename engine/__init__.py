@@ -3,7 +3,7 @@
 core/        errors, channel layouts, motion arrays, frame timing, safe paths and pickles
 speech/      the audio front end, phones, letter-to-sound, forced alignment, transcript constraints
 models/      audio encoders, the 1-D U-Net, the talking-head model, checkpoints and model cards
-generation/  sampler settings, diffusion schedule, the guided sampler, seams, the pipeline
+generation/  sampler settings, diffusion schedule, the guided sampler, key easing, seams, edit dials, the pipeline
 flame/       the FLAME head model, its channel layout, fitting and driving it
 rigs/        the animator's character as plain data: name matching, presets, visemes, Live Link
 learning/    training, augmentation, reference recordings, personalisation

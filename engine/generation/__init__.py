@@ -1,1 +1,1 @@
-"""Generation: the sampler settings, diffusion schedule, guided in-painting sampler, seams, the pipeline."""
+"""Generation: sampler settings, diffusion schedule, the guided sampler, key easing, seams, edit dials and blinks, the pipeline."""

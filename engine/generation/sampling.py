@@ -6,7 +6,8 @@ when exhausted. Face and head are denoised in the same loop (they only share the
 
 In-painting (paper sec. 4.3, Algorithm 2):
 - face, per frame and channel: known entries are imposed on x_t through the forward process
-  and on every x0 prediction;
+  and on every x0 prediction, after the prediction is shaped (dial gains, each channel's
+  range, easing towards the known entries: engine.generation.key_easing);
 - head, per frame: known clean frames enter the SGDiff denoiser with guidance flag 1 and are
   imposed on every x0 prediction.
 """
@@ -16,8 +17,10 @@ from dataclasses import dataclass
 
 import torch
 
+from ..core.errors import UserError
 from ..models.model import TalkingHeadModel
 from .diffusion import Schedule
+from .key_easing import PredictionShaper
 from .settings import SampleSettings
 
 @dataclass
@@ -40,6 +43,7 @@ class Inpainting:
     features: torch.Tensor  # (T, A)
     known: torch.Tensor  # (T, C)
     mask: torch.Tensor  # (T, C) or (T, 1) bool
+    shaper: PredictionShaper | None = None  # applied to every x0 prediction before known entries
 
 
 def _scale_at(scale: float, t: int, settings: SampleSettings, schedule: Schedule) -> float:
@@ -109,7 +113,8 @@ def _face_step(model, p: Inpainting, x, tt, t, t_prev, eta, style, settings, sch
     if bool(p.mask.any()):
         x = torch.where(mask, schedule.q_sample(known.expand_as(x), tt, noise("face", tuple(x.shape[1:]))), x)
     scale = _scale_at(settings.guidance, t, settings, schedule)
-    x0 = torch.where(mask, known, _guided(model.face, x, tt, audio, style, scale, settings.batched_guidance))
+    x0 = _shaped(p, _guided(model.face, x, tt, audio, style, scale, settings.batched_guidance), t_prev < 0)
+    x0 = torch.where(mask, known, x0)
     return schedule.step(x, x0, t, t_prev, eta, lambda: noise("face", tuple(x.shape[1:])))
 
 
@@ -120,6 +125,18 @@ def _head_step(model, p: Inpainting, y, tt, t, t_prev, eta, settings, schedule, 
     flag = mask.to(y.dtype).expand(y.shape[0], -1, -1)
     y = torch.where(mask, known, y)
     scale = _scale_at(settings.head_guidance, t, settings, schedule)
-    y0 = torch.where(mask, known, _guided(model.head, torch.cat([y, flag], dim=2), tt, audio, None, scale,
-                                          settings.batched_guidance))
+    y0 = _shaped(p, _guided(model.head, torch.cat([y, flag], dim=2), tt, audio, None, scale,
+                            settings.batched_guidance), t_prev < 0)
+    y0 = torch.where(mask, known, y0)
     return schedule.step(y, y0, t, t_prev, eta, lambda: noise("head", tuple(y.shape[1:])))
+
+
+NON_FINITE_MOTION = ("The model produced non-finite motion (NaN or Inf): it is damaged or unsuitable, "
+                     "choose another model.")
+
+
+def _shaped(p: Inpainting, x0: torch.Tensor, last: bool) -> torch.Tensor:
+    # Checked before the range bound, which would turn an overflowing prediction into plausible values.
+    if not bool(torch.isfinite(x0).all()):
+        raise UserError(NON_FINITE_MOTION)
+    return x0 if p.shaper is None else p.shaper(x0, last)

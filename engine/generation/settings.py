@@ -32,7 +32,9 @@ class SampleSettings:
     # mixing it in shrinks the articulation more than it varies it (docs/default-model.md, "Guidance s and its limit").
     # 1.0: every step, as the paper.
     guidance_limit: float = 0.8
-    seam_blend: int = 8  # frames over which a step at a known/generated border is blended out; 0: off
+    # Frames over which generated face motion eases into known entries (keys, range borders)
+    # at every step (engine.generation.key_easing), and head motion is blended at range borders; 0: off.
+    seam_blend: int = 8
 
 
 def validate_settings(settings: SampleSettings) -> None:
