@@ -4,6 +4,7 @@ modules) imports only this package; it reads and writes the scene through bridge
 with engine/.
 """
 from ..engine.core.errors import UserError
+from ..engine.core.frame_range import FrameRange
 from ..engine.core.safe_paths import check_writable_folder
 from ..engine.flame.layout import MAX_EXPRESSIONS, MAX_IDENTITY_SHAPES
 from ..engine.generation import settings as sampler
@@ -12,6 +13,6 @@ from .extension import ADDON_PACKAGE, engine_imports
 
 # The few plain names the UI needs beside the use-case modules (no bpy, no torch: tests/app and
 # Blender's start-up import this package).
-__all__ = ["ADDON_PACKAGE", "MAX_EXPRESSIONS", "MAX_IDENTITY_SHAPES", "MAX_SPAN_S", "MAX_STRENGTH",
+__all__ = ["ADDON_PACKAGE", "FrameRange", "MAX_EXPRESSIONS", "MAX_IDENTITY_SHAPES", "MAX_SPAN_S", "MAX_STRENGTH",
            "TranscriptSettings", "UserError",
            "check_writable_folder", "engine_imports", "sampler"]

@@ -31,12 +31,13 @@ from ..bridge.read import read_constraints, scene_fps
 from ..bridge.takes import commit_takes, next_serials
 from ..engine.core.channels import ChannelLayout
 from ..engine.core.errors import UserError
+from ..engine.core.frame_range import FrameRange
 from ..engine.core.motion import Constraints
 from ..engine.flame.drive import FlameDrive, drive_all
 from ..engine.flame.fit import FlameFit
 from . import models_folder
 from .extension import engine_imports
-from .planning import AudioPlacement, audio_frames, clip_samples, intersect
+from .planning import AudioPlacement, audio_frames, clip_samples
 from .scene import audio_placement, character_binding, chosen_model, preview_range, regenerate_range, settings_of
 from .stepped_session import SteppedSession
 from .takes import source_take, take_span
@@ -81,7 +82,7 @@ class Plan:
         return self.drive.layout if self.drive is not None else self.model.layout
 
 
-def make_plan(context: bpy.types.Context, mode: str, frame_range: tuple[int, int] | None = None) -> Plan:
+def make_plan(context: bpy.types.Context, mode: str, frame_range: FrameRange | None = None) -> Plan:
     """Everything a run needs, read from the scene now. `frame_range` overrides the scene's ranges."""
     with engine_imports():
         from ..engine.speech.audio import SAMPLE_RATE, load_audio  # soundfile and soxr, no torch
@@ -101,12 +102,12 @@ def make_plan(context: bpy.types.Context, mode: str, frame_range: tuple[int, int
     extra = {}
     if mode == GENERATE:
         window = frame_range or preview_range(scene)
-        clip = intersect(audio_span, window, "frame range" if frame_range else "preview range")
+        clip = audio_span.intersect(window, "frame range" if frame_range else "preview range")
     else:
         source = source_take(scene, binding)
         clip = take_span(source)
         edit_range = frame_range or regenerate_range(scene)
-        intersect(clip, edit_range, "range")
+        clip.intersect(edit_range, "range")
         extra = dict(source_take=source.name, edit_range=tuple(edit_range),
                      constraints=read_constraints(binding, clip[0], clip[1], *edit_range, scene=scene))
     return Plan(

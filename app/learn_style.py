@@ -16,8 +16,9 @@ import numpy as np
 
 from ..bridge.read import face_curves, read_motion, scene_fps
 from ..engine.core.errors import UserError
+from ..engine.core.frame_range import FrameRange
 from . import models_folder
-from .planning import MIN_SECONDS, audio_frames, clip_samples, intersect
+from .planning import MIN_SECONDS, audio_frames, clip_samples
 from .scene import audio_placement, character_binding, chosen_model, preview_range
 from .stepped_session import SteppedSession
 from .user_models import new_model_folder, new_model_id
@@ -58,7 +59,7 @@ def _check_channels(binding, frames: tuple[int, int]) -> list[str]:
 
 
 def make_plan(context: bpy.types.Context, style_name: str = "", params: str = "DEFAULT", steps: int = 600,
-              frame_range: tuple[int, int] | None = None) -> LearnPlan:
+              frame_range: FrameRange | None = None) -> LearnPlan:
     """Everything a run needs, read from the scene now; UserError for too little data, channels
     that do not match, or no audio."""
     from ..engine.core.timing import MODEL_FPS, frames_for_duration, resample_frames
@@ -71,8 +72,7 @@ def make_plan(context: bpy.types.Context, style_name: str = "", params: str = "D
     placement = audio_placement(scene)
     samples = load_audio(placement.path, max_seconds=max_audio_seconds())
     window = frame_range or preview_range(scene) or (scene.frame_start, scene.frame_end)
-    first, last = intersect(audio_frames(placement, samples.shape[0], SAMPLE_RATE, fps),
-                                     window, "frame range")
+    first, last = audio_frames(placement, samples.shape[0], SAMPLE_RATE, fps).intersect(window, "frame range")
     seconds = (last - first + 1) / fps
     if seconds < MIN_SECONDS:
         raise UserError(f"Learn Style needs at least {MIN_SECONDS:.0f} s of animation with audio; frames "

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..engine.core.errors import UserError
+from ..engine.core.frame_range import FrameRange
 
 _EPS = 1e-6
 # Learn Style's least reference: issue 8 / paper Table 3, about 30 s is the least that gives a good style
@@ -31,7 +32,7 @@ class AudioPlacement:
     label: str  # for messages and take metadata
 
 
-def audio_frames(placement: AudioPlacement, n_samples: int, sample_rate: float, fps: float) -> tuple[int, int]:
+def audio_frames(placement: AudioPlacement, n_samples: int, sample_rate: float, fps: float) -> FrameRange:
     """First and last scene frame (inclusive) that the audio covers and plays on."""
     first = math.ceil(placement.start_frame - _EPS)
     end = placement.start_frame + n_samples / sample_rate * fps  # time of the end, in frames
@@ -40,7 +41,7 @@ def audio_frames(placement: AudioPlacement, n_samples: int, sample_rate: float, 
         first, last = max(first, placement.play_first), min(last, placement.play_last)
     if last < first:
         raise UserError(f"The audio of {placement.label} plays on no scene frame.")
-    return first, last
+    return FrameRange(first, last)
 
 
 def clip_samples(samples: np.ndarray, sample_rate: float, placement: AudioPlacement, clip_first: int,
@@ -50,15 +51,6 @@ def clip_samples(samples: np.ndarray, sample_rate: float, placement: AudioPlacem
     if offset >= 0:
         return samples[offset:]
     return np.concatenate([np.zeros(-offset, samples.dtype), samples])
-
-
-def intersect(span: tuple[int, int], window: tuple[int, int] | None, what: str) -> tuple[int, int]:
-    if window is None:
-        return span
-    first, last = max(span[0], window[0]), min(span[1], window[1])
-    if last < first:
-        raise UserError(f"The {what} {window[0]}-{window[1]} does not overlap the clip's frames {span[0]}-{span[1]}.")
-    return first, last
 
 
 def take_summary(record: dict) -> str:

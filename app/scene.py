@@ -22,6 +22,7 @@ from ..bridge import audio_strip
 from ..bridge.binding import Binding, bind_character, binding_layout
 from ..engine.core.channels import ChannelLayout
 from ..engine.core.errors import UserError
+from ..engine.core.frame_range import FrameRange
 from . import models_folder
 from .planning import AudioPlacement
 
@@ -97,18 +98,16 @@ def audio_placement(scene: bpy.types.Scene) -> AudioPlacement:
 # --- Frame ranges -------------------------------------------------------------------------------
 
 
-def preview_range(scene: bpy.types.Scene) -> tuple[int, int] | None:
+def preview_range(scene: bpy.types.Scene) -> FrameRange | None:
     if not scene.use_preview_range:
         return None
-    return scene.frame_preview_start, scene.frame_preview_end
+    return FrameRange(scene.frame_preview_start, scene.frame_preview_end)
 
 
-def regenerate_range(scene: bpy.types.Scene) -> tuple[int, int]:
+def regenerate_range(scene: bpy.types.Scene) -> FrameRange:
     """The preview range when it is on, else the Range Start/End fields."""
     chosen = preview_range(scene)
     if chosen is None:
         settings = settings_of(scene)
         chosen = settings.range_start, settings.range_end
-    if chosen[1] < chosen[0]:
-        raise UserError(f"The range {chosen[0]}-{chosen[1]} ends before it starts.")
-    return chosen
+    return FrameRange(*chosen)

@@ -9,16 +9,17 @@ from ..bridge.takes import TAKE_PROPERTY, activate_take, active_take, check_loca
 from ..bridge.takes import list_takes, rename_take, take_metadata
 from ..engine.core.channels import ChannelLayout
 from ..engine.core.errors import UserError
+from ..engine.core.frame_range import FrameRange
 from .scene import character_object, settings_of
 
 __all__ = ["activate_take_named", "assigned_take", "delete_take_of_scene", "find_take", "list_takes",
            "rename_take", "source_take", "take_binding", "take_metadata", "take_named_or_active", "take_span"]
 
-def take_span(action: bpy.types.Action) -> tuple[int, int]:
-    """The scene frames a take covers (first, last)."""
+def take_span(action: bpy.types.Action) -> FrameRange:
+    """The scene frames a take covers."""
     info = take_metadata(action)
     first = round(info["start_frame"])
-    return first, first + int(info["frames"]) - 1
+    return FrameRange(first, first + int(info["frames"]) - 1)
 
 
 def take_binding(action: bpy.types.Action, scene: bpy.types.Scene) -> Binding:

@@ -8,7 +8,7 @@ it finishes or ESC / the Cancel button stops it. Both end in the same _finish().
 """
 import bpy
 
-from ..app import UserError
+from ..app import FrameRange, UserError
 from .reporting import report_error
 
 _TIMER_SECONDS = 0.05
@@ -41,15 +41,13 @@ class FrameRangeMixin:
         options={'SKIP_SAVE'},
     )
 
-    def _explicit_range(self) -> tuple[int, int] | None:
+    def _explicit_range(self) -> FrameRange | None:
         given = [self.properties.is_property_set(name) for name in ("range_start", "range_end")]
         if any(given) and not all(given):
             raise UserError("Give both range_start and range_end, or neither.")
         if not any(given):
             return None
-        if self.range_end < self.range_start:
-            raise UserError(f"The range {self.range_start}-{self.range_end} ends before it starts.")
-        return self.range_start, self.range_end
+        return FrameRange(self.range_start, self.range_end)
 
 
 class ModalSessionMixin:
