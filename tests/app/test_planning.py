@@ -1,0 +1,50 @@
+"""The use cases' pure rules, without Blender: where the audio sits on the scene's frames, the
+samples a clip starts from, a frame range meeting the clip, and a take's row in the Takes list."""
+import numpy as np
+import pytest
+
+import in_process  # noqa: F401  (the repository root as the package `threediface`)
+from threediface.app.planning import AudioPlacement, audio_frames, clip_samples, take_summary
+from threediface.engine.core.errors import UserError
+from threediface.engine.core.frame_range import FrameRange
+
+RATE, FPS = 16_000, 24.0
+
+
+def test_a_file_covers_the_frames_from_its_start_to_its_last_sample():
+    placement = AudioPlacement("speech.wav", 1.0, None, None, "speech.wav")
+    assert audio_frames(placement, 2 * RATE, RATE, FPS) == (1, 48)  # two seconds at 24 fps from frame 1
+
+
+def test_a_fractional_start_rounds_up_and_a_strip_plays_only_its_own_frames():
+    placement = AudioPlacement("speech.wav", 10.5, 12, 30, "strip 'Speech'")
+    assert audio_frames(placement, 2 * RATE, RATE, FPS) == (12, 30)
+    unplayed = AudioPlacement("speech.wav", 10.5, 200, 210, "strip 'Speech'")
+    with pytest.raises(UserError, match="The audio of strip 'Speech' plays on no scene frame."):
+        audio_frames(unplayed, 2 * RATE, RATE, FPS)
+
+
+def test_a_clip_before_the_audio_starts_with_silence_and_one_after_skips_samples():
+    samples = np.arange(RATE, dtype=np.float32)
+    placement = AudioPlacement("speech.wav", 10.0, None, None, "speech.wav")
+    early = clip_samples(samples, RATE, placement, 8, FPS)
+    assert early.shape[0] == RATE + 2 * RATE // 24 and not early[: 2 * RATE // 24].any()
+    late = clip_samples(samples, RATE, placement, 13, FPS)
+    assert late[0] == 3 * RATE // 24
+
+
+def test_a_frame_range_is_checked_where_it_is_made_and_meets_the_clip_or_says_where():
+    with pytest.raises(UserError, match="The range 50-10 ends before it starts."):
+        FrameRange(50, 10)
+    clip = FrameRange(1, 48)
+    assert clip.intersect(None, "range") == clip and clip.n_frames == 48
+    assert clip.intersect((40, 90), "preview range") == (40, 48)
+    with pytest.raises(UserError, match="The preview range 900-950 does not overlap the clip's frames 1-48."):
+        clip.intersect((900, 950), "preview range")
+
+
+def test_a_takes_row_names_its_seed_guidance_and_what_it_was_made_from():
+    assert take_summary({"seed": 3, "guidance": 0.5}) == "seed 3, guidance 0.5"
+    regenerated = {"seed": 4, "guidance": 1.0, "parent": "Face Take 1", "range_start": 40, "range_end": 60}
+    assert take_summary(regenerated) == "seed 4, guidance 1, from Face Take 1 (40-60)"
+    assert take_summary({}) == "seed ?, guidance 0"
