@@ -33,6 +33,7 @@ import sys
 import bpy
 
 from .app import UserError, check_writable_folder, dependencies, transcript
+from .app.models_folder import CARD_NAME
 from .app.scene import settings_of
 from .app.takes import activate_take_named, take_metadata
 
@@ -85,7 +86,7 @@ def _apply_settings(args) -> None:
     if args.armature:
         settings.armature = _object(args.armature, 'ARMATURE')
     if args.model:
-        is_folder = os.path.isfile(os.path.join(args.model, "card.json"))
+        is_folder = os.path.isfile(os.path.join(args.model, CARD_NAME))
         settings.model_id = os.path.abspath(args.model) if is_folder else args.model
     for name in ("takes", "seed", "guidance", "steps"):
         value = getattr(args, name)

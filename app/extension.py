@@ -1,15 +1,13 @@
-"""Where the extension is: its Python package and its folder, whichever module asks."""
+"""The extension's Python package, whichever module asks, and its one message for a missing package."""
 from __future__ import annotations
 
 from contextlib import contextmanager
-from pathlib import Path
 
 from ..engine.core.errors import UserError
 
 # This module is <add-on>.app.extension: the add-on is the package above app/, e.g.
 # "bl_ext.user_default.threediface" when installed, "threediface" in the in-process tests.
 ADDON_PACKAGE = __package__.rpartition(".")[0]
-ADDON_FOLDER = Path(__file__).resolve().parents[1]  # assets/ lives here
 
 
 @contextmanager

@@ -14,7 +14,6 @@ modification times, so a retrained model in the same folder is picked up.
 """
 from __future__ import annotations
 
-import json
 import os
 import shutil
 from dataclasses import dataclass
@@ -24,15 +23,12 @@ import bpy
 
 from ..engine.core.channels import ChannelLayout
 from ..engine.core.errors import UserError
-from ..engine.core.safe_paths import regular_file, resolve_inside
-from .extension import ADDON_FOLDER, ADDON_PACKAGE
+from ..engine.core.safe_paths import resolve_inside
+from ..engine.models.card import CARD_NAME, DEFAULT_MODEL_FOLDER, WEIGHTS_NAME, read_card_json
+from .extension import ADDON_PACKAGE
 from .user_preferences import cpu_threads
 
 DEFAULT_MODEL_ID = "default"
-DEFAULT_MODEL_FOLDER = ADDON_FOLDER / "assets" / "models" / "default"
-CARD_NAME = "card.json"  # engine.models.checkpoint.CARD_NAME, repeated here so listing stays torch-free
-WEIGHTS_NAME = "weights.safetensors"
-MAX_CARD_BYTES = 16 * 2**20  # a card holds a few kB of names and statistics
 TRASH_PREFIX = ".trash-"  # a deleted model's folder until its files are gone (hidden: never listed)
 
 
@@ -86,19 +82,9 @@ def _user_candidates() -> list[tuple[str, Path]]:
     return found
 
 
-def read_card(folder: Path) -> object:
-    """The parsed card.json of `folder`; UserError unless it is a plain JSON file inside the folder
-    (not a FIFO that would block, not a link to a file elsewhere, not huge)."""
-    path = regular_file(resolve_inside(folder, CARD_NAME, "model card"), "model card", MAX_CARD_BYTES)
-    try:
-        return json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        raise UserError(f"The model card {path} is damaged and cannot be read.") from None
-
-
 def _read_listing_card(folder: Path) -> dict | None:
     try:
-        card = read_card(folder)
+        card = read_card_json(folder)
     except UserError:
         return None
     return card if isinstance(card, dict) and isinstance(card.get("layout"), dict) else None

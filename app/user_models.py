@@ -12,6 +12,7 @@ import bpy
 
 from ..engine.core.errors import UserError
 from ..engine.core.safe_paths import check_folder_name, check_no_control_characters
+from ..engine.models.card import CARD_NAME, read_card_json
 from . import models_folder
 from .scene import settings_of
 
@@ -48,7 +49,7 @@ def user_model_folder(model_id: str) -> Path:
         raise UserError(f"The model '{model_id}' is a link to another folder, so it is not renamed or deleted here; "
                         "remove the link in your file manager.")
     folder = models_folder.user_model_path(model_id)
-    if not os.path.lexists(folder / models_folder.CARD_NAME):  # a damaged card may still be deleted
+    if not os.path.lexists(folder / CARD_NAME):  # a damaged card may still be deleted
         raise UserError(f"There is no installed model '{model_id}'.")
     return folder
 
@@ -61,7 +62,7 @@ def _retarget_scenes(old_id: str, new_id: str) -> None:
 
 def _renamed_card(folder: Path, new_name: str) -> str:
     """The model card of `folder` with its name set to `new_name`, as JSON text."""
-    card = models_folder.read_card(folder)
+    card = read_card_json(folder)
     if not isinstance(card, dict):
         raise UserError(f"The model card in {folder} is not a JSON object, so the model cannot be renamed.")
     return json.dumps(card | {"name": new_name}, indent=2)
@@ -82,7 +83,7 @@ def rename_user_model(model_id: str, new_name: str) -> str:
     if target != folder and os.path.lexists(target):
         raise UserError(f"There is already a model named '{target.name}'.")
     text = _renamed_card(folder, name)
-    pending = folder / f".{models_folder.CARD_NAME}.new"
+    pending = folder / f".{CARD_NAME}.new"
     try:
         pending.unlink(missing_ok=True)  # a stale one, or a planted link, is never written through
         with open(pending, "x") as handle:
@@ -93,7 +94,7 @@ def rename_user_model(model_id: str, new_name: str) -> str:
         pending.unlink(missing_ok=True)
         raise UserError(f"The model '{model_id}' could not be renamed ({_failure(error)}); it is unchanged.") from None
     try:
-        os.replace(target / pending.name, target / models_folder.CARD_NAME)
+        os.replace(target / pending.name, target / CARD_NAME)
     except OSError as error:
         raise UserError(f"The model '{model_id}' is now '{target.name}' but its card keeps the old name "
                         f"({_failure(error)}).") from None

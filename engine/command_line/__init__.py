@@ -35,10 +35,10 @@ from pathlib import Path
 from ..core.errors import UserError
 from ..generation.dials import DEFAULT_BLINK_RATE, DEFAULT_HEAD_MOTION, Dials
 from ..generation.settings import DEFAULT_STEPS, SampleSettings
+from ..models.card import DEFAULT_MODEL_FOLDER
 from ..research.recipes import DATASET_KINDS
 from ..speech.transcript_constraints import TranscriptSettings
 
-DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "assets" / "models" / "default"
 
 
 def _generate(args) -> int:
@@ -156,7 +156,8 @@ def _flame(args):
 
 def _existing_model(out: Path):
     """The model being continued in `out` (the head trains on the face model's encoder), if any."""
-    from ..models.checkpoint import CARD_NAME, load_model
+    from ..models.card import CARD_NAME
+    from ..models.checkpoint import load_model
 
     return load_model(out) if (out / CARD_NAME).is_file() else None
 
@@ -225,7 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     g = sub.add_parser("generate", help="generate takes of face and head motion from an audio file")
     g.add_argument("audio", type=Path)
-    g.add_argument("--model", type=Path, default=DEFAULT_MODEL)
+    g.add_argument("--model", type=Path, default=DEFAULT_MODEL_FOLDER)
     g.add_argument("--out", type=Path, required=True, help="output file: .npz, .json or .csv")
     g.add_argument("--fps", type=float, default=30.0)
     g.add_argument("--takes", type=int, default=SampleSettings.takes)
@@ -289,7 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--face-config", default=None, help="face U-Net overrides as JSON")
     t.set_defaults(func=_train)
     e = sub.add_parser("evaluate", help="the paper's protocol (Table 1 and Table 4) on a dataset's test split")
-    e.add_argument("--model", type=Path, default=DEFAULT_MODEL)
+    e.add_argument("--model", type=Path, default=DEFAULT_MODEL_FOLDER)
     e.add_argument("--data", type=Path, required=True)
     e.add_argument("--dataset", choices=DATASET_KINDS, default=None, help="default: detected from the folder")
     e.add_argument("--clips", type=int, default=None, help="evaluate the first N test sequences only")
@@ -306,7 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--threads", type=int, default=0)
     e.set_defaults(func=_evaluate)
     p = sub.add_parser("personalise", help="learn a new speaking style from (audio, motion) pairs of one speaker")
-    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="the base model folder")
+    p.add_argument("--model", type=Path, default=DEFAULT_MODEL_FOLDER, help="the base model folder")
     p.add_argument("--data", type=Path, required=True, help="folder of NAME.wav + NAME.npz/.json/.csv pairs")
     p.add_argument("--out", type=Path, required=True, help="the new model folder (must not hold a model)")
     p.add_argument("--style-name", default=None, help="name of the new style; default: the --out folder's name")

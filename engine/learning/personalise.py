@@ -40,6 +40,7 @@ from ..core.errors import UserError
 from ..core.timing import MODEL_FPS
 from ..generation.diffusion import Schedule
 from ..generation.pipeline import encode_window
+from ..models.card import CARD_NAME
 from ..models.checkpoint import save_model
 from ..models.model import TalkingHeadModel
 from .training import Clip, _masked_mse, _velocity
@@ -439,7 +440,7 @@ def save_personalised(result: PersonaliseResult, folder: str | os.PathLike, base
                       base: TalkingHeadModel, name: str | None = None, metrics: dict | None = None) -> Path:
     """Write the personalised model as a new model folder; its card says where it came from."""
     folder = Path(folder)
-    if (folder / "card.json").exists():
+    if (folder / CARD_NAME).exists():
         raise UserError(f"{folder} already holds a model; choose a new folder.")
     record = dict(result.report)
     if metrics:

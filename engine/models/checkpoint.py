@@ -7,7 +7,6 @@ defaults, training data and steps, and measured metrics.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 from pathlib import Path
 
@@ -16,17 +15,13 @@ import torch
 
 from ..core.channels import ChannelLayout
 from ..core.errors import UserError
-from ..core.safe_paths import regular_file, resolve_inside
+from ..core.safe_paths import resolve_inside
 from ..core.timing import MODEL_FPS
+from .card import FORMAT, FORMAT_VERSION, WEIGHTS_NAME, read_card, write_card
 from .card_schema import CardError, check_card
 from .encoders import build_encoder
 from .model import Normaliser, TalkingHeadModel, face_unet, head_unet
 
-FORMAT = "3diface-model"
-FORMAT_VERSION = 1
-CARD_NAME = "card.json"
-WEIGHTS_NAME = "weights.safetensors"
-MAX_CARD_BYTES = 64 << 20  # the default card is 13 KiB; a vertex layout's names and statistics about 1 MiB
 # The denoisers a card may describe (face + head); the default model's have 1.3 million.
 MAX_NETWORK_PARAMETERS = 50_000_000
 
@@ -62,33 +57,9 @@ def save_model(model: TalkingHeadModel, folder: str | os.PathLike, extra_card: d
         "weights": WEIGHTS_NAME,
         "weights_sha256": _sha256(folder / WEIGHTS_NAME),
     })
-    card_tmp = folder / (CARD_NAME + ".tmp")
-    card_tmp.write_text(json.dumps(card, indent=2))
-    os.replace(card_tmp, folder / CARD_NAME)
+    write_card(folder, card)
     model.card = card
     return folder
-
-
-def read_card(folder: str | os.PathLike) -> dict:
-    """The card of a model folder, checked for format and version."""
-    folder = Path(folder)
-    card_path = folder / CARD_NAME
-    if not folder.is_dir():
-        raise UserError(f"The model folder {folder} does not exist.")
-    if not os.path.lexists(card_path):
-        raise UserError(f"The model folder {folder} has no {CARD_NAME}.")
-    regular_file(card_path, "model card", MAX_CARD_BYTES)  # a FIFO would block, /dev/zero never end
-    try:
-        card = json.loads(card_path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        raise UserError(f"The model card {card_path} is damaged and cannot be read.") from None
-    if not isinstance(card, dict) or card.get("format") != FORMAT:
-        raise UserError(f"{card_path} is not a 3DiFACE model card.")
-    version = card.get("format_version")
-    if not isinstance(version, int) or version > FORMAT_VERSION:
-        raise UserError(f"The model in {folder} was made by a newer version of 3DiFACE (format {version}); "
-                        "please update the extension.")
-    return card
 
 
 def _load_tensors(path: Path, expected_sha: str | None) -> dict[str, torch.Tensor]:

@@ -15,6 +15,7 @@ from ..core.timing import MODEL_FPS
 from ..learning.personalise import PersonaliseConfig, personalise, save_personalised, seconds_of
 from ..learning.reference_data import DEFAULT_VAL_FRACTION
 from ..learning.training import Clip
+from ..models.card import CARD_NAME
 from ..models.model import TalkingHeadModel
 
 
@@ -88,7 +89,7 @@ def personalise_folder(base_dir: str | os.PathLike, data_dir: str | os.PathLike,
     from ..models.checkpoint import load_model
 
     out_dir = Path(out_dir)
-    if (out_dir / "card.json").exists():
+    if (out_dir / CARD_NAME).exists():
         raise UserError(f"{out_dir} already holds a model; choose a new folder.")
     base = load_model(base_dir)
     clips, _names = read_pairs(data_dir, base.layout)
