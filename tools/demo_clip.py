@@ -1,4 +1,4 @@
-"""The sample clip `make demo` and the workflow tests animate: assets/audio/demo_speech.wav.
+"""The sample clip `make demo` and the Blender flow tests animate: assets/audio/demo_speech.wav.
 
 Spoken by flite's free "slt" voice (16 kHz mono, about 4 seconds). The file is committed;
 `python -m tools.demo_clip` makes it again (installing flite with tools/apt_install.sh if needed).

@@ -224,106 +224,106 @@ def _personalise(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m engine", description="3DiFACE engine without Blender.")
     sub = parser.add_subparsers(dest="command", required=True)
-    g = sub.add_parser("generate", help="generate takes of face and head motion from an audio file")
-    g.add_argument("audio", type=Path)
-    g.add_argument("--model", type=Path, default=DEFAULT_MODEL_FOLDER)
-    g.add_argument("--out", type=Path, required=True, help="output file: .npz, .json or .csv")
-    g.add_argument("--fps", type=float, default=30.0)
-    g.add_argument("--takes", type=int, default=SampleSettings.takes)
-    g.add_argument("--seed", type=int, default=SampleSettings.seed)
-    g.add_argument("--guidance", type=float, default=SampleSettings.guidance,
-                   help="classifier-free guidance scale s (below 1: more varied)")
-    g.add_argument("--guidance-limit", type=float, default=None,
-                   help="s acts on the steps below this share of the noise schedule "
-                        f"(default {SampleSettings.guidance_limit}; 1: every step, as the paper)")
-    g.add_argument("--steps", type=int, default=DEFAULT_STEPS, help="sampling steps; 0 = the full 1000-step DDPM")
-    g.add_argument("--style", default=None)
-    g.add_argument("--max-audio-minutes", type=float, default=None,
-                   help="refuse longer audio (default 30); checked from the file header before decoding")
-    g.add_argument("--transcript", default=None, metavar="TEXT_OR_FILE",
-                   help="what is said (text, a .txt file, or 'auto' for the .txt beside AUDIO): pins lip closures")
-    g.add_argument("--transcript-strength", type=float, default=TranscriptSettings.strength,
-                   help="share of the lip closing that the transcript pins (0 < x <= 1)")
-    g.add_argument("--transcript-span", type=float, default=TranscriptSettings.span_s,
-                   help="seconds pinned at the middle of each P, B, M, F, V (at least one frame)")
-    g.add_argument("--transcript-rounding", action="store_true", help="also pin the lip rounding of UW, OW, W")
-    g.add_argument("--articulation", type=float, default=1.0,
-                   help="lip and jaw motion: below 1 softer, above 1 exaggerated (0-2)")
-    g.add_argument("--head-motion", type=float, default=DEFAULT_HEAD_MOTION,
-                   help=f"head rotation amplitude, 0: a still head (0-4, default {DEFAULT_HEAD_MOTION:g})")
-    g.add_argument("--blink-rate", type=_blink_rate, default=DEFAULT_BLINK_RATE,
-                   help=f"blinks a minute (0-60, default {DEFAULT_BLINK_RATE:g}); 'model': as the model blinks")
-    g.add_argument("--offset", type=float, default=0.0,
-                   help="move the motion later (> 0) or earlier (< 0) by this many frames; fractions allowed")
-    g.set_defaults(func=_generate)
-    t = sub.add_parser("train", help="train the face or head model on a dataset folder")
-    t.add_argument("--data", type=Path, required=True, help="a synthetic corpus, VOCASET or HDTF folder")
-    t.add_argument("--out", type=Path, required=True)
-    t.add_argument("--config", type=Path, default=None, help="a training recipe (configs/*.json or .toml)")
-    t.add_argument("--small", action="store_true", help="the recipe's small (CPU) version")
-    t.add_argument("--dataset", choices=DATASET_KINDS, default=None, help="default: the recipe's, else detected")
-    t.add_argument("--max-clips", type=int, default=None, help="train on the first N sequences only")
-    t.add_argument("--wav2vec2", type=Path, default=None, help="local wav2vec2-base-960h folder for the encoder")
-    t.add_argument("--flame", type=Path, default=None, help="your FLAME model file, for FLAME-space VOCASET recipes")
+    generate = sub.add_parser("generate", help="generate takes of face and head motion from an audio file")
+    generate.add_argument("audio", type=Path)
+    generate.add_argument("--model", type=Path, default=DEFAULT_MODEL_FOLDER)
+    generate.add_argument("--out", type=Path, required=True, help="output file: .npz, .json or .csv")
+    generate.add_argument("--fps", type=float, default=30.0)
+    generate.add_argument("--takes", type=int, default=SampleSettings.takes)
+    generate.add_argument("--seed", type=int, default=SampleSettings.seed)
+    generate.add_argument("--guidance", type=float, default=SampleSettings.guidance,
+                          help="classifier-free guidance scale s (below 1: more varied)")
+    generate.add_argument("--guidance-limit", type=float, default=None,
+                          help="s acts on the steps below this share of the noise schedule "
+                               f"(default {SampleSettings.guidance_limit}; 1: every step, as the paper)")
+    generate.add_argument("--steps", type=int, default=DEFAULT_STEPS, help="sampling steps; 0 = the full 1000-step DDPM")
+    generate.add_argument("--style", default=None)
+    generate.add_argument("--max-audio-minutes", type=float, default=None,
+                          help="refuse longer audio (default 30); checked from the file header before decoding")
+    generate.add_argument("--transcript", default=None, metavar="TEXT_OR_FILE",
+                          help="what is said (text, a .txt file, or 'auto' for the .txt beside AUDIO): pins lip closures")
+    generate.add_argument("--transcript-strength", type=float, default=TranscriptSettings.strength,
+                          help="share of the lip closing that the transcript pins (0 < x <= 1)")
+    generate.add_argument("--transcript-span", type=float, default=TranscriptSettings.span_s,
+                          help="seconds pinned at the middle of each P, B, M, F, V (at least one frame)")
+    generate.add_argument("--transcript-rounding", action="store_true", help="also pin the lip rounding of UW, OW, W")
+    generate.add_argument("--articulation", type=float, default=1.0,
+                          help="lip and jaw motion: below 1 softer, above 1 exaggerated (0-2)")
+    generate.add_argument("--head-motion", type=float, default=DEFAULT_HEAD_MOTION,
+                          help=f"head rotation amplitude, 0: a still head (0-4, default {DEFAULT_HEAD_MOTION:g})")
+    generate.add_argument("--blink-rate", type=_blink_rate, default=DEFAULT_BLINK_RATE,
+                          help=f"blinks a minute (0-60, default {DEFAULT_BLINK_RATE:g}); 'model': as the model blinks")
+    generate.add_argument("--offset", type=float, default=0.0,
+                          help="move the motion later (> 0) or earlier (< 0) by this many frames; fractions allowed")
+    generate.set_defaults(func=_generate)
+    train = sub.add_parser("train", help="train the face or head model on a dataset folder")
+    train.add_argument("--data", type=Path, required=True, help="a synthetic corpus, VOCASET or HDTF folder")
+    train.add_argument("--out", type=Path, required=True)
+    train.add_argument("--config", type=Path, default=None, help="a training recipe (configs/*.json or .toml)")
+    train.add_argument("--small", action="store_true", help="the recipe's small (CPU) version")
+    train.add_argument("--dataset", choices=DATASET_KINDS, default=None, help="default: the recipe's, else detected")
+    train.add_argument("--max-clips", type=int, default=None, help="train on the first N sequences only")
+    train.add_argument("--wav2vec2", type=Path, default=None, help="local wav2vec2-base-960h folder for the encoder")
+    train.add_argument("--flame", type=Path, default=None, help="your FLAME model file, for FLAME-space VOCASET recipes")
     # None = not given: the recipe's value, else TrainConfig's default, applies.
-    t.add_argument("--part", choices=["face", "head"], default=None)
-    t.add_argument("--steps", type=int, default=None)
-    t.add_argument("--batch", type=int, default=None)
-    t.add_argument("--window", type=int, default=None)
-    t.add_argument("--lr", type=float, default=None)
-    t.add_argument("--seed", type=int, default=None)
-    t.add_argument("--closure-weight", type=float, default=None)
-    t.add_argument("--phone-weight", type=float, default=None,
-                   help="face: weight of a phone classification loss on the audio features (corpus clips)")
-    t.add_argument("--bilabial-phone-weight", type=float, default=None,
-                   help="face: weight of the P, B and M classes within the phone loss (default 1)")
-    t.add_argument("--freeze-encoder", dest="train_encoder", action="store_false", default=None,
-                   help="face: fine-tune the U-Net only, keeping the audio features the head model was trained on")
-    t.add_argument("--augment", type=float, default=None)
-    t.add_argument("--ema", type=float, default=None,
-                   help="keep an exponential moving average of the weights with this decay (e.g. 0.999) and save it")
-    t.add_argument("--threads", type=int, default=None)
-    t.add_argument("--save-every", type=int, default=None)
-    t.add_argument("--log-every", type=int, default=None)
-    t.add_argument("--device", default=None, help="cpu, cuda, cuda:1 ...; default: this rank's GPU if any, else cpu")
-    t.add_argument("--encoder", default=None, help='encoder config as JSON, e.g. {"kind": "mel"}')
-    t.add_argument("--face-config", default=None, help="face U-Net overrides as JSON")
-    t.set_defaults(func=_train)
-    e = sub.add_parser("evaluate", help="the paper's protocol (Table 1 and Table 4) on a dataset's test split")
-    e.add_argument("--model", type=Path, default=DEFAULT_MODEL_FOLDER)
-    e.add_argument("--data", type=Path, required=True)
-    e.add_argument("--dataset", choices=DATASET_KINDS, default=None, help="default: detected from the folder")
-    e.add_argument("--clips", type=int, default=None, help="evaluate the first N test sequences only")
-    e.add_argument("--samples", type=int, default=10, help="samples K per sequence (diversity needs 2 or more)")
-    e.add_argument("--steps", type=int, default=20, help="sampling steps; 0 = the full 1000-step DDPM")
-    e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--style", default=None)
-    e.add_argument("--lips", type=Path, default=None,
-                   help="lip regions for vertex data: a JSON file or FLAME_masks.pkl (see engine/research/vocaset.py)")
-    e.add_argument("--flame", type=Path, default=None,
-                   help="your FLAME model file: decodes FLAME-space faces for the vertex metrics")
-    e.add_argument("--tables", default="1,4")
-    e.add_argument("--out", type=Path, default=None, help="also write the numbers as JSON")
-    e.add_argument("--threads", type=int, default=0)
-    e.set_defaults(func=_evaluate)
-    p = sub.add_parser("personalise", help="learn a new speaking style from (audio, motion) pairs of one speaker")
-    p.add_argument("--model", type=Path, default=DEFAULT_MODEL_FOLDER, help="the base model folder")
-    p.add_argument("--data", type=Path, required=True, help="folder of NAME.wav + NAME.npz/.json/.csv pairs")
-    p.add_argument("--out", type=Path, required=True, help="the new model folder (must not hold a model)")
-    p.add_argument("--style-name", default=None, help="name of the new style; default: the --out folder's name")
+    train.add_argument("--part", choices=["face", "head"], default=None)
+    train.add_argument("--steps", type=int, default=None)
+    train.add_argument("--batch", type=int, default=None)
+    train.add_argument("--window", type=int, default=None)
+    train.add_argument("--lr", type=float, default=None)
+    train.add_argument("--seed", type=int, default=None)
+    train.add_argument("--closure-weight", type=float, default=None)
+    train.add_argument("--phone-weight", type=float, default=None,
+                       help="face: weight of a phone classification loss on the audio features (corpus clips)")
+    train.add_argument("--bilabial-phone-weight", type=float, default=None,
+                       help="face: weight of the P, B and M classes within the phone loss (default 1)")
+    train.add_argument("--freeze-encoder", dest="train_encoder", action="store_false", default=None,
+                       help="face: fine-tune the U-Net only, keeping the audio features the head model was trained on")
+    train.add_argument("--augment", type=float, default=None)
+    train.add_argument("--ema", type=float, default=None,
+                       help="keep an exponential moving average of the weights with this decay (e.g. 0.999) and save it")
+    train.add_argument("--threads", type=int, default=None)
+    train.add_argument("--save-every", type=int, default=None)
+    train.add_argument("--log-every", type=int, default=None)
+    train.add_argument("--device", default=None, help="cpu, cuda, cuda:1 ...; default: this rank's GPU if any, else cpu")
+    train.add_argument("--encoder", default=None, help='encoder config as JSON, e.g. {"kind": "mel"}')
+    train.add_argument("--face-config", default=None, help="face U-Net overrides as JSON")
+    train.set_defaults(func=_train)
+    evaluate = sub.add_parser("evaluate", help="the paper's protocol (Table 1 and Table 4) on a dataset's test split")
+    evaluate.add_argument("--model", type=Path, default=DEFAULT_MODEL_FOLDER)
+    evaluate.add_argument("--data", type=Path, required=True)
+    evaluate.add_argument("--dataset", choices=DATASET_KINDS, default=None, help="default: detected from the folder")
+    evaluate.add_argument("--clips", type=int, default=None, help="evaluate the first N test sequences only")
+    evaluate.add_argument("--samples", type=int, default=10, help="samples K per sequence (diversity needs 2 or more)")
+    evaluate.add_argument("--steps", type=int, default=20, help="sampling steps; 0 = the full 1000-step DDPM")
+    evaluate.add_argument("--seed", type=int, default=0)
+    evaluate.add_argument("--style", default=None)
+    evaluate.add_argument("--lips", type=Path, default=None,
+                          help="lip regions for vertex data: a JSON file or FLAME_masks.pkl (see engine/research/vocaset.py)")
+    evaluate.add_argument("--flame", type=Path, default=None,
+                          help="your FLAME model file: decodes FLAME-space faces for the vertex metrics")
+    evaluate.add_argument("--tables", default="1,4")
+    evaluate.add_argument("--out", type=Path, default=None, help="also write the numbers as JSON")
+    evaluate.add_argument("--threads", type=int, default=0)
+    evaluate.set_defaults(func=_evaluate)
+    personalise = sub.add_parser("personalise", help="learn a new speaking style from (audio, motion) pairs of one speaker")
+    personalise.add_argument("--model", type=Path, default=DEFAULT_MODEL_FOLDER, help="the base model folder")
+    personalise.add_argument("--data", type=Path, required=True, help="folder of NAME.wav + NAME.npz/.json/.csv pairs")
+    personalise.add_argument("--out", type=Path, required=True, help="the new model folder (must not hold a model)")
+    personalise.add_argument("--style-name", default=None, help="name of the new style; default: the --out folder's name")
     # None = not given: engine.learning.personalise.PersonaliseConfig's measured defaults apply.
-    p.add_argument("--params", choices=["style_out", "decoder", "all"], default=None,
-                   help="what is fine-tuned: style row + output layer, + the U-Net decoder, or the whole face U-Net")
-    p.add_argument("--steps", type=int, default=None, help="most steps; early stopping on the held-out part may end sooner")
-    p.add_argument("--lr", type=float, default=None)
-    p.add_argument("--init", choices=["nearest", "mean"], default=None, help="start of the new style row")
-    p.add_argument("--protocol", choices=["vocaset"], default=None,
-                   help="vocaset: 60 s train / 30 s val / 30 s test, the test part measured")
-    p.add_argument("--val-fraction", type=float, default=None,
-                   help="held-out share without --protocol (default: reference_data.DEFAULT_VAL_FRACTION)")
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--threads", type=int, default=0)
-    p.set_defaults(func=_personalise)
+    personalise.add_argument("--params", choices=["style_out", "decoder", "all"], default=None,
+                             help="what is fine-tuned: style row + output layer, + the U-Net decoder, or the whole face U-Net")
+    personalise.add_argument("--steps", type=int, default=None, help="most steps; early stopping on the held-out part may end sooner")
+    personalise.add_argument("--lr", type=float, default=None)
+    personalise.add_argument("--init", choices=["nearest", "mean"], default=None, help="start of the new style row")
+    personalise.add_argument("--protocol", choices=["vocaset"], default=None,
+                             help="vocaset: 60 s train / 30 s val / 30 s test, the test part measured")
+    personalise.add_argument("--val-fraction", type=float, default=None,
+                             help="held-out share without --protocol (default: reference_data.DEFAULT_VAL_FRACTION)")
+    personalise.add_argument("--seed", type=int, default=None)
+    personalise.add_argument("--threads", type=int, default=0)
+    personalise.set_defaults(func=_personalise)
     return parser
 
 

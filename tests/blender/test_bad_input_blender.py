@@ -6,7 +6,7 @@ animation) and must (1) end with an ERROR report or `error: ...` line that is on
 objects, shape keys, assignments, scene settings) and (3) leave the .blend on disk as it was
 (bytes and modification time). Valid-but-unusual input (any sample rate, multichannel, 24-bit,
 mp3/flac, one frame, odd shape-key names, other rotation modes, a missing neck bone) must make
-finite takes and leave the animator's actions alone. test_workflow.py has the first twelve bad
+finite takes and leave the animator's actions alone. test_generate_flow.py has the first twelve bad
 cases (no character, no strip, missing or text audio, unknown model, ...); these are the rest.
 """
 import pickle

@@ -380,10 +380,10 @@ def settings(vertex_model, tmp_path):
     soundfile.write(audio, samples, 16000, subtype="FLOAT")
     scene = bpy.context.scene
     scene.render.fps, scene.frame_start, scene.frame_end = 24, 1, 72
-    s = scene.threediface
-    s.audio_source, s.audio_file, s.model_id = "FILE", str(audio), str(folder)
-    s.takes, s.steps, s.seed, s.guidance = 1, 4, 1, 1.0
-    yield s
+    settings = scene.threediface
+    settings.audio_source, settings.audio_file, settings.model_id = "FILE", str(audio), str(folder)
+    settings.takes, settings.steps, settings.seed, settings.guidance = 1, 4, 1, 1.0
+    yield settings
     properties.detach()
     for cls in reversed(properties.classes):
         bpy.utils.unregister_class(cls)

@@ -1,4 +1,5 @@
-"""The animator's workflow, with the installed extension in a sandboxed Blender (5.0 and 4.5).
+"""The animator's flow (Generate, Regenerate Range, takes, undo, batch), with the installed extension
+in a sandboxed Blender (5.0 and 4.5).
 
 Demo head + speech -> two takes -> the animator keys inside a range -> Regenerate Range; undo;
 cancel mid-run; frame rates and late audio; bad input; save and reload in a new process; glTF

@@ -1,4 +1,4 @@
-"""The transcript in the animator's workflow, with the installed extension in a sandboxed Blender.
+"""The transcript in the animator's flow, with the installed extension in a sandboxed Blender.
 
 The shipped demo clip has a known text (tools/demo_clip.py). The expected frames come from the
 engine's own alignment of that clip here in the test process (the engine's alignment and
