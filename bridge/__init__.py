@@ -8,7 +8,10 @@ audio_strip.py  the scene's sound strips: file path and the frame its audio star
 fcurve_io.py    bulk key reads and writes (foreach_get / foreach_set)
 rotations.py    neck rotation conversions for every bone rotation mode (numpy only)
 action_compat.py  the small differences between Blender 4.5 and 5.0 slotted actions
+flame_rig.py    a FLAME head's rig: pose-corrective drivers, the blendshape basis for fitting
+demo_head.py    the demo head's Blender objects, built from character/'s pure geometry
+flame_head.py   a FLAME head's Blender objects, built from the user's FLAME model file
 
-It imports bpy and numpy only (never torch) and works on scene frames: frame-rate conversion
-is the engine's job.
+It imports bpy, numpy, character/ and engine/ (never torch) and works on scene frames:
+frame-rate conversion is the engine's job. It never imports app/ or the UI.
 """

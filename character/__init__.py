@@ -1,2 +1,2 @@
-"""The procedural demo head: pure-numpy geometry (demo_head_geometry and the modules it
-assembles) and the Blender objects built from it (demo_head, needs bpy)."""
+"""The procedural demo head's geometry, pure numpy (demo_head_geometry and the modules it
+assembles); bridge/demo_head.py builds the Blender objects from it."""

@@ -1,4 +1,4 @@
-"""Operators: thin wrappers that gather settings, call the bridge or the engine, and report."""
+"""Operators: thin wrappers that gather settings, call one use case (app/), and report."""
 from ..registration import collect_classes
 
 # Operator modules, each exposing a `classes` tuple. Add a module with one line here.

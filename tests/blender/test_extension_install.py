@@ -31,6 +31,7 @@ def test_the_zip_holds_exactly_the_modules_the_extension_imports():
     assert not top_level & {"tests", "tools", "requirements", "configs", "docs", ".ci", ".git", ".venv",
                             ".venv45", "out", "data", "build", "Makefile", "pytest.ini", ".gitignore"}
     assert not [name for name in names if "__pycache__" in name or name.endswith(".pyc")]
+    assert not [name for name in names if "/" in name and name.endswith("README.md")]
 
 
 _CYCLE = r"""
