@@ -1,6 +1,7 @@
 """The rules of a run that need no Blender: where the audio sits on the scene's frames, which
-frames a clip covers, and how a frame range meets it. app/scene.py reads the scene; these
-functions compute with what it read, so tests/app checks them without Blender.
+frames and samples a clip covers, Learn Style's least reference, and a take's row in the Takes
+list. app/scene.py reads the scene; these compute with what it read, so tests/app checks them
+without Blender (frame ranges meet through engine/core/frame_range.py).
 
 - Audio: a sound strip plays sample 0 of its file at scene frame
   `strip.frame_start + strip.sound_offset * fps` (bridge/audio_strip.py) and only on the frames

@@ -8,7 +8,7 @@ Frames: the engine aligns the whole audio file, whose first sample plays at scen
 `audio_start_frame` (fractional with a sound offset). The aligned times are moved onto the
 clip's grid before the engine turns phones into constraints (its frame 0 is time 0): clip
 frame k is scene frame clip_first + k, at file time (clip_first + k - audio_start_frame) / fps,
-the mapping clip_samples uses for the samples. So the closures land on the right scene
+the mapping app/planning.clip_samples uses for the samples. So the closures land on the right scene
 frames wherever the strip starts and whatever part of the clip is generated, and a preview
 range or a Regenerate Range still aligns the whole text against the whole file.
 
