@@ -34,9 +34,8 @@ from .settings import SampleSettings, validate_settings
 # the clip up to 14 s; context beyond 90 frames moved the range by at most 4.9e-4 rad (0.03 deg)
 # against the whole field with the same noise (12 ranges x seeds; 60 frames: 1.2e-3, 120: 8e-5).
 # tools/bench measures it for any model (regeneration.head_context_error);
-# tests/engine/test_head_context.py holds the shipped model to the tolerance.
+# tests/engine/test_head_context.py holds the shipped model to 1e-3 rad.
 HEAD_CONTEXT_FRAMES = 90
-HEAD_CONTEXT_TOLERANCE_RAD = 1e-3
 
 
 @dataclass

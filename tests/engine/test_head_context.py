@@ -11,13 +11,14 @@ import numpy as np
 import pytest
 import torch
 
-from engine.generation.pipeline import HEAD_CONTEXT_FRAMES, HEAD_CONTEXT_TOLERANCE_RAD, GenerationJob, GenerationRequest, run
+from engine.generation.pipeline import HEAD_CONTEXT_FRAMES, GenerationJob, GenerationRequest, run
 from engine.models.checkpoint import load_model
 from engine.research.datasets import load_split
 from tools.bench.regeneration import head_context_error
 from tools.bench.settings import default_settings
 
 ROOT = Path(__file__).resolve().parents[2]
+HEAD_CONTEXT_TOLERANCE_RAD = 1e-3  # the price engine/generation/pipeline.py measured for its cap
 
 
 @pytest.fixture(scope="module")
