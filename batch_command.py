@@ -35,7 +35,7 @@ import bpy
 from .app import UserError, check_writable_folder, dependencies, transcript
 from .app.models_folder import CARD_NAME
 from .app.scene import settings_of
-from .app.takes import activate_take_named, take_metadata
+from .app.takes import activate_take_named, take_record
 
 
 def _parser(command: str, description: str) -> argparse.ArgumentParser:
@@ -168,7 +168,7 @@ def _run_generation(args, operator) -> int:
     before = {action.name for action in bpy.data.actions}
     _call(operator, **frame_range)
     made = sorted(action.name for action in bpy.data.actions if action.name not in before)
-    for level, text in transcript.report_lines(take_metadata(bpy.data.actions[made[0]])):
+    for level, text in transcript.report_lines(take_record(bpy.data.actions[made[0]])):
         print(f"{level.lower()}: {text}", file=sys.stderr if level == 'WARNING' else sys.stdout)
     _save(out)
     print(f"wrote {out}: {', '.join(made)}")

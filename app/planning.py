@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..engine.core.errors import UserError
+from ..bridge.take_record import TakeRecord
 from ..engine.core.frame_range import FrameRange
 
 _EPS = 1e-6
@@ -54,12 +55,13 @@ def clip_samples(samples: np.ndarray, sample_rate: float, placement: AudioPlacem
     return np.concatenate([np.zeros(-offset, samples.dtype), samples])
 
 
-def take_summary(record: dict) -> str:
+def take_summary(record: TakeRecord) -> str:
     """'seed 3, guidance 0.5' or 'seed 3, guidance 0.5, from Face Take 1 (40-60)': a take's row
-    in the Takes list, from its record (bridge.takes.take_metadata)."""
-    text = f"seed {record.get('seed', '?')}, guidance {record.get('guidance', 0.0):.2g}"
-    if record.get("parent"):
-        text += f", from {record['parent']}"
-        if "range_start" in record:
-            text += f" ({record['range_start']}-{record['range_end']})"
+    in the Takes list."""
+    seed = "?" if record.seed is None else record.seed
+    text = f"seed {seed}, guidance {record.guidance or 0.0:.2g}"
+    if record.parent:
+        text += f", from {record.parent}"
+        if record.range_start is not None:
+            text += f" ({record.range_start}-{record.range_end})"
     return text

@@ -6,26 +6,24 @@ import bpy
 
 from ..bridge.binding import Binding, bind_character
 from ..bridge.takes import TAKE_PROPERTY, activate_take, active_take, check_local, delete_take, is_take
-from ..bridge.takes import list_takes, rename_take, take_metadata
+from ..bridge.takes import list_takes, rename_take, take_metadata, take_record
 from ..engine.core.channels import ChannelLayout
 from ..engine.core.errors import UserError
 from ..engine.core.frame_range import FrameRange
 from .scene import character_object, settings_of
 
 __all__ = ["activate_take_named", "assigned_take", "delete_take_of_scene", "find_take", "list_takes",
-           "rename_take", "source_take", "take_binding", "take_metadata", "take_named_or_active", "take_span"]
+           "rename_take", "source_take", "take_binding", "take_metadata", "take_named_or_active", "take_record", "take_span"]
 
 def take_span(action: bpy.types.Action) -> FrameRange:
     """The scene frames a take covers."""
-    info = take_metadata(action)
-    first = round(info["start_frame"])
-    return FrameRange(first, first + int(info["frames"]) - 1)
+    return take_record(action).span()
 
 
 def take_binding(action: bpy.types.Action, scene: bpy.types.Scene) -> Binding:
     """A binding made from what the take recorded: its shape keys, armature and channel layout."""
-    record = action[TAKE_PROPERTY]
-    key = record.get("key")
+    pointers = action[TAKE_PROPERTY]  # the shape keys and armature themselves (a record holds their names)
+    key = pointers.get("key")
     if key is None:
         raise UserError(f"The character of take '{action.name}' no longer exists.")
     preferred = settings_of(scene).character
@@ -33,8 +31,8 @@ def take_binding(action: bpy.types.Action, scene: bpy.types.Scene) -> Binding:
     mesh = next((obj for obj in candidates if obj.type == 'MESH' and obj.data.shape_keys == key), None)
     if mesh is None:
         raise UserError(f"No object uses the shape keys of take '{action.name}' any more.")
-    layout = ChannelLayout(str(record.get("layout_kind", "arkit")), tuple(record["layout"]))
-    return bind_character(mesh, layout, record.get("armature"))
+    record = take_record(action)
+    return bind_character(mesh, ChannelLayout(record.layout_kind, record.layout), pointers.get("armature"))
 
 
 def assigned_take(mesh: bpy.types.Object | None) -> bpy.types.Action | None:

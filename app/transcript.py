@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
+from ..bridge.take_record import TakeRecord
 from ..engine.core.errors import UserError
 from ..engine.core.motion import Constraints
 from ..engine.speech.transcript_constraints import TranscriptSettings, resolve_transcript
@@ -74,6 +75,10 @@ class TranscriptOutcome:
         """What a take records about its transcript (ID-property values)."""
         return {"transcript_used": self.used, "transcript_source": self.source, "transcript_words": self.words,
                 "transcript_guessed": ", ".join(self.guessed), "transcript_message": self.message}
+
+    def record(self) -> TakeRecord:
+        """The transcript part of the record the run's takes carry."""
+        return TakeRecord.from_metadata(self.metadata())
 
 
 # --- Which transcript ---------------------------------------------------------------------------
@@ -199,17 +204,17 @@ def replace_word_markers(scene: bpy.types.Scene, markers) -> None:
 # --- What the animator sees ---------------------------------------------------------------------
 
 
-def report_lines(info: dict) -> list[tuple[str, str]]:
-    """(report level, sentence) about a take's transcript, from its metadata; empty without one."""
-    if "transcript_used" not in info:
+def report_lines(record: TakeRecord) -> list[tuple[str, str]]:
+    """(report level, sentence) about a take's transcript; empty without one."""
+    if record.transcript_used is None:
         return []
-    source = info.get("transcript_source", "")
-    if not info["transcript_used"]:
-        return [('WARNING', f"The transcript from {source} was not used: {info.get('transcript_message', '')}")]
-    lines = [('INFO', f"The transcript from {source} was used: {info.get('transcript_words', 0)} words aligned, "
+    source = record.transcript_source
+    if not record.transcript_used:
+        return [('WARNING', f"The transcript from {source} was not used: {record.transcript_message}")]
+    lines = [('INFO', f"The transcript from {source} was used: {record.transcript_words} words aligned, "
                       "their lip closures pinned.")]
-    if info.get("transcript_guessed"):
-        lines.append(('WARNING', f"Not in the dictionary (pronunciation guessed): {info['transcript_guessed']}."))
+    if record.transcript_guessed:
+        lines.append(('WARNING', f"Not in the dictionary (pronunciation guessed): {record.transcript_guessed}."))
     return lines
 
 

@@ -39,11 +39,9 @@ from ..engine.core.motion import Motion
 from . import action_compat, fcurve_io, generated, rotations
 from .binding import Binding
 from .read import scene_fps
+from .take_record import ID_POINTER_KEYS, RESERVED_KEYS, TAKE_PROPERTY, TakeRecord
 
-TAKE_PROPERTY = "threediface"
 FACE_GROUP = "3DiFACE Face"
-_ID_POINTER_KEYS = ("key", "armature", "parent", "replaced_key_action", "replaced_armature_action")
-_RESERVED_KEYS = _ID_POINTER_KEYS + ("serial", "start_frame", "fps", "frames", "layout")
 _ROTATION_PROPERTIES = ("rotation_quaternion", "rotation_axis_angle", "rotation_euler")
 
 
@@ -69,7 +67,7 @@ def write_take(
     """
     scene = scene or bpy.context.scene
     _check_motion(binding, motion, scene)
-    reserved = [key for key in _RESERVED_KEYS if key in metadata]
+    reserved = [key for key in RESERVED_KEYS if key in metadata]
     if reserved:
         raise ValueError(f"metadata keys {reserved} are set by write_take itself")
     frames = start_frame + np.arange(motion.n_frames, dtype=np.float64)
@@ -113,10 +111,15 @@ def take_metadata(action: bpy.types.Action) -> dict:
     if not is_take(action):
         raise ValueError(f"action {action.name!r} is not a 3DiFACE take")
     info = action[TAKE_PROPERTY].to_dict()
-    for key in _ID_POINTER_KEYS:
+    for key in ID_POINTER_KEYS:
         if key in info:
             info[key] = info[key].name if info[key] is not None else None
     return info
+
+
+def take_record(action: bpy.types.Action) -> TakeRecord:
+    """A take's record (bridge/take_record.py)."""
+    return TakeRecord.from_metadata(take_metadata(action))
 
 
 def activate_take(binding: Binding, action: bpy.types.Action) -> None:

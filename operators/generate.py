@@ -30,7 +30,7 @@ class _GenerationOperator(FrameRangeMixin, ModalSessionMixin):
         for level, text in session.report_lines():  # a vertex-space model's FLAME fit error, drivers added
             self.report({level}, text)
         if session.transcript is not None:  # last, so the status bar shows whether it was used
-            for level, text in transcript.report_lines(session.transcript.metadata()):
+            for level, text in transcript.report_lines(session.transcript.record()):
                 self.report({level}, text)
         return {'FINISHED'}
 

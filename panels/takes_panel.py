@@ -3,7 +3,7 @@ import bpy
 
 from ..app.scene import character_object, settings_of
 from ..app.planning import take_summary
-from ..app.takes import assigned_take, list_takes, take_metadata
+from ..app.takes import assigned_take, list_takes, take_record
 from .sidebar import SidebarSection
 
 
@@ -13,7 +13,7 @@ class THREEDIFACE_UL_takes(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0, flt_flag=0):
         row = layout.row(align=True)
         row.prop(item, "name", text="", emboss=False, icon='ACTION')
-        row.label(text=take_summary(take_metadata(item)))
+        row.label(text=take_summary(take_record(item)))
 
     def filter_items(self, context, data, propname):
         actions = getattr(data, propname)

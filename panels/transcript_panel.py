@@ -7,7 +7,7 @@ from ..app import transcript
 from ..app import UserError
 from ..app.scene import audio_placement, character_object, settings_of
 from ..app.takes import assigned_take
-from ..app.takes import take_metadata
+from ..app.takes import take_record
 from .sidebar import SidebarSection
 
 
@@ -46,7 +46,7 @@ class THREEDIFACE_PT_transcript(SidebarSection, bpy.types.Panel):
         row.prop(settings, "word_markers")
 
         take = assigned_take(character_object(scene, context.view_layer, required=False))
-        lines = transcript.report_lines(take_metadata(take)) if take is not None else []
+        lines = transcript.report_lines(take_record(take)) if take is not None else []
         if lines:
             box = layout.box()
             box.label(text=f"{take.name}:")

@@ -5,6 +5,7 @@ import pytest
 
 import in_process  # noqa: F401  (the repository root as the package `threediface`)
 from threediface.app.planning import AudioPlacement, audio_frames, clip_samples, take_summary
+from threediface.bridge.take_record import TakeRecord
 from threediface.engine.core.errors import UserError
 from threediface.engine.core.frame_range import FrameRange
 
@@ -44,7 +45,7 @@ def test_a_frame_range_is_checked_where_it_is_made_and_meets_the_clip_or_says_wh
 
 
 def test_a_takes_row_names_its_seed_guidance_and_what_it_was_made_from():
-    assert take_summary({"seed": 3, "guidance": 0.5}) == "seed 3, guidance 0.5"
-    regenerated = {"seed": 4, "guidance": 1.0, "parent": "Face Take 1", "range_start": 40, "range_end": 60}
+    assert take_summary(TakeRecord(seed=3, guidance=0.5)) == "seed 3, guidance 0.5"
+    regenerated = TakeRecord(seed=4, guidance=1.0, parent="Face Take 1", range_start=40, range_end=60)
     assert take_summary(regenerated) == "seed 4, guidance 1, from Face Take 1 (40-60)"
-    assert take_summary({}) == "seed ?, guidance 0"
+    assert take_summary(TakeRecord()) == "seed ?, guidance 0"
