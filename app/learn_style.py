@@ -24,6 +24,8 @@ from .stepped_session import SteppedSession
 from .user_models import new_model_folder, new_model_id
 from .user_preferences import max_audio_seconds
 
+# 'DEFAULT', then engine.learning.personalise.PARAM_GROUPS in order (that module imports torch, so
+# it is not read at Blender's start-up; tests/app/test_planning.py checks the two agree).
 PARAM_ITEMS = (
     ('DEFAULT', "Measured Default", "The setting that measured best (engine/learning/personalise.py PersonaliseConfig)"),
     ('style_out', "Style + Output", "Only the new style and the output layer, as the paper's authors do"),

@@ -49,3 +49,10 @@ def test_a_takes_row_names_its_seed_guidance_and_what_it_was_made_from():
     regenerated = TakeRecord(seed=4, guidance=1.0, parent="Face Take 1", range_start=40, range_end=60)
     assert take_summary(regenerated) == "seed 4, guidance 1, from Face Take 1 (40-60)"
     assert take_summary(TakeRecord()) == "seed ?, guidance 0"
+
+
+def test_learn_styles_choices_are_the_engines_parameter_groups():
+    from threediface.app.learn_style import PARAM_ITEMS
+    from threediface.engine.learning.personalise import PARAM_GROUPS
+
+    assert [item[0] for item in PARAM_ITEMS] == ["DEFAULT", *PARAM_GROUPS]
