@@ -13,7 +13,8 @@ from ..engine.core.frame_range import FrameRange
 from .scene import character_object, settings_of
 
 __all__ = ["activate_take_named", "assigned_take", "delete_take_of_scene", "find_take", "list_takes",
-           "rename_take", "source_take", "take_binding", "take_metadata", "take_named_or_active", "take_record", "take_span"]
+           "rename_take", "source_take", "take_binding", "take_metadata", "take_named_or_active", "take_record",
+           "take_span"]
 
 def take_span(action: bpy.types.Action) -> FrameRange:
     """The scene frames a take covers."""

@@ -174,8 +174,9 @@ def next_serials(count: int) -> range:
     return range(first, first + count)
 
 
-def commit_takes(binding: Binding, motions: list[Motion], start_frame: float, names: list[str], metadatas: list[dict],
-                 *, parent: bpy.types.Action | None = None, scene: bpy.types.Scene | None = None) -> list[bpy.types.Action]:
+def commit_takes(binding: Binding, motions: list[Motion], start_frame: float, names: list[str],
+                 metadatas: list[dict], *, parent: bpy.types.Action | None = None,
+                 scene: bpy.types.Scene | None = None) -> list[bpy.types.Action]:
     """Write a run's takes all or nothing: on any error the takes written so far are removed and
     the character gets back its actions and slider ranges; then the first take is made active."""
     before = _assignments(binding)

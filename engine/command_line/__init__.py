@@ -236,7 +236,8 @@ def build_parser() -> argparse.ArgumentParser:
     generate.add_argument("--guidance-limit", type=float, default=None,
                           help="s acts on the steps below this share of the noise schedule "
                                f"(default {SampleSettings.guidance_limit}; 1: every step, as the paper)")
-    generate.add_argument("--steps", type=int, default=DEFAULT_STEPS, help="sampling steps; 0 = the full 1000-step DDPM")
+    generate.add_argument("--steps", type=int, default=DEFAULT_STEPS,
+                          help="sampling steps; 0 = the full 1000-step DDPM")
     generate.add_argument("--style", default=None)
     generate.add_argument("--max-audio-minutes", type=float, default=None,
                           help="refuse longer audio (default 30); checked from the file header before decoding")
@@ -264,7 +265,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--dataset", choices=DATASET_KINDS, default=None, help="default: the recipe's, else detected")
     train.add_argument("--max-clips", type=int, default=None, help="train on the first N sequences only")
     train.add_argument("--wav2vec2", type=Path, default=None, help="local wav2vec2-base-960h folder for the encoder")
-    train.add_argument("--flame", type=Path, default=None, help="your FLAME model file, for FLAME-space VOCASET recipes")
+    train.add_argument("--flame", type=Path, default=None,
+                       help="your FLAME model file, for FLAME-space VOCASET recipes")
     # None = not given: the recipe's value, else TrainConfig's default, applies.
     train.add_argument("--part", choices=["face", "head"], default=None)
     train.add_argument("--steps", type=int, default=None)
@@ -285,7 +287,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--threads", type=int, default=None)
     train.add_argument("--save-every", type=int, default=None)
     train.add_argument("--log-every", type=int, default=None)
-    train.add_argument("--device", default=None, help="cpu, cuda, cuda:1 ...; default: this rank's GPU if any, else cpu")
+    train.add_argument("--device", default=None,
+                       help="cpu, cuda, cuda:1 ...; default: this rank's GPU if any, else cpu")
     train.add_argument("--encoder", default=None, help='encoder config as JSON, e.g. {"kind": "mel"}')
     train.add_argument("--face-config", default=None, help="face U-Net overrides as JSON")
     train.set_defaults(func=_train)
@@ -310,11 +313,13 @@ def build_parser() -> argparse.ArgumentParser:
     personalise.add_argument("--model", type=Path, default=DEFAULT_MODEL_FOLDER, help="the base model folder")
     personalise.add_argument("--data", type=Path, required=True, help="folder of NAME.wav + NAME.npz/.json/.csv pairs")
     personalise.add_argument("--out", type=Path, required=True, help="the new model folder (must not hold a model)")
-    personalise.add_argument("--style-name", default=None, help="name of the new style; default: the --out folder's name")
+    personalise.add_argument("--style-name", default=None,
+                             help="name of the new style; default: the --out folder's name")
     # None = not given: engine.learning.personalise.PersonaliseConfig's measured defaults apply.
     personalise.add_argument("--params", choices=["style_out", "decoder", "all"], default=None,
                              help="what is fine-tuned: style row + output layer, + the U-Net decoder, or the whole face U-Net")
-    personalise.add_argument("--steps", type=int, default=None, help="most steps; early stopping on the held-out part may end sooner")
+    personalise.add_argument("--steps", type=int, default=None,
+                             help="most steps; early stopping on the held-out part may end sooner")
     personalise.add_argument("--lr", type=float, default=None)
     personalise.add_argument("--init", choices=["nearest", "mean"], default=None, help="start of the new style row")
     personalise.add_argument("--protocol", choices=["vocaset"], default=None,
