@@ -299,17 +299,73 @@ def phone_frames(start_s: float, end_s: float, fps: float, n_frames: int) -> np.
 
 
 def _phone_share(aperture, phones, labels, fps, hits, threshold) -> float:
+    outcomes = [hit for _label, hit in _phone_outcomes(aperture, phones, labels, fps, hits, threshold)]
+    return float(np.mean(outcomes)) if outcomes else float("nan")
+
+
+def _phone_outcomes(aperture, phones, labels, fps, hits, threshold) -> list[tuple[str, bool]]:
     aperture = np.asarray(aperture, np.float64).reshape(-1)
     limit = threshold * np.percentile(aperture, 95)
     wanted = {label.upper() for label in labels}
     outcomes = []
     for label, start_s, end_s in phones:
-        if str(label).upper().rstrip("012") not in wanted:
+        base = str(label).upper().rstrip("012")
+        if base not in wanted:
             continue
         frames = phone_frames(start_s, end_s, fps, len(aperture))
         if frames.size:
-            outcomes.append(bool(hits(aperture[frames], limit)))
-    return float(np.mean(outcomes)) if outcomes else float("nan")
+            outcomes.append((base, bool(hits(aperture[frames], limit))))
+    return outcomes
+
+
+def bilabial_closures(aperture, phones, bilabials=BILABIALS, threshold: float = 0.15,
+                      fps: float = 30.0) -> list[tuple[str, bool]]:
+    """(label, closed) for every bilabial phone, closed as in bilabial_closure_share."""
+    return _phone_outcomes(aperture, phones, bilabials, fps, lambda values, limit: values.min() < limit, threshold)
+
+
+def vowel_openings(aperture, phones, vowels=OPEN_VOWELS, threshold: float = 0.40,
+                   fps: float = 30.0) -> list[tuple[str, bool]]:
+    """(label, opened) for every open-vowel phone, opened as in open_vowel_share."""
+    return _phone_outcomes(aperture, phones, vowels, fps, lambda values, limit: values.max() > limit, threshold)
+
+
+def false_closure_frames(aperture, phones, threshold: float = 0.15, fps: float = 30.0,
+                         excluded=BILABIALS | {"SIL"}) -> tuple[int, int]:
+    """(shut frames, frames) inside phones that are neither bilabial nor silence.
+
+    A frame is shut when aperture < threshold * P95(aperture), the closure test of
+    bilabial_closure_share; a frame is counted once even where two phones' frames meet. The
+    false-closure rate is shut / frames: closing at the wrong time, which closing more could hide.
+    """
+    aperture = np.asarray(aperture, np.float64).reshape(-1)
+    limit = threshold * np.percentile(aperture, 95)
+    inside = np.zeros(len(aperture), bool)
+    for label, start_s, end_s in phones:
+        if str(label).upper().rstrip("012") not in excluded:
+            inside[phone_frames(start_s, end_s, fps, len(aperture))] = True
+    return int(np.sum(inside & (aperture < limit))), int(np.sum(inside))
+
+
+def bootstrap_ratio(numerators, denominators, n_resamples: int = 2000, level: float = 0.95,
+                    seed: int = 0) -> tuple[float, float, float]:
+    """sum(numerators) / sum(denominators) with a percentile bootstrap interval over units.
+
+    Each unit (a clip) contributes one numerator (events hit) and one denominator (events); units
+    are resampled with replacement, so clips with many events weigh as in the pooled figure and
+    the interval reflects how much the figure depends on which clips were drawn. Resamples with
+    no events are left out. NaNs when there are no events at all.
+    """
+    num, den = np.asarray(numerators, np.float64), np.asarray(denominators, np.float64)
+    if num.shape != den.shape or num.ndim != 1:
+        raise ValueError("numerators and denominators must be 1-D and of one length")
+    if den.sum() <= 0:
+        return float("nan"), float("nan"), float("nan")
+    draws = np.random.default_rng(seed).integers(0, len(num), size=(n_resamples, len(num)))
+    totals = den[draws].sum(axis=1)
+    ratios = num[draws].sum(axis=1)[totals > 0] / totals[totals > 0]
+    tail = 100 * (1 - level) / 2
+    return float(num.sum() / den.sum()), float(np.percentile(ratios, tail)), float(np.percentile(ratios, 100 - tail))
 
 
 # --- shared helpers ---------------------------------------------------------------------------

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from engine.metrics import (
-    axis_angle_to_matrix, beat_alignment, beat_alignment_score, bilabial_closure_share, constraint_error,
-    diversity, dtw_l1, edge_velocity_jump, fdd, gaussian_smooth, head_angular_speed, lip_max_error,
+    axis_angle_to_matrix, beat_alignment, beat_alignment_score, bilabial_closure_share, bilabial_closures,
+    bootstrap_ratio, constraint_error, diversity, false_closure_frames, vowel_openings, dtw_l1, edge_velocity_jump, fdd, gaussian_smooth, head_angular_speed, lip_max_error,
     lip_sync_dtw, lve_plain, lve_squared, motion_beats, open_vowel_share, phone_frames, speech_onsets,
 )
 
@@ -258,3 +258,37 @@ def test_open_vowel_share_hand_computed():
     low = [("AO", 0.74, 0.8), ("AW", 0.8, 0.83)]  # frames 23 (4.5) and 24 (3.0)
     assert open_vowel_share(aperture, low) == pytest.approx(0.5)
     assert open_vowel_share(aperture, low, threshold=0.5) == 0.0
+
+
+def test_per_phone_outcomes_match_the_shares():
+    aperture = aperture_example()
+    phones = [("M", 0.0, 0.1), ("B", 0.2, 0.3), ("P1", 0.5, 0.6), ("AA", 0.0, 0.5), ("sil", 0.6, 0.7)]
+    assert bilabial_closures(aperture, phones) == [("M", True), ("B", False), ("P", True)]
+    assert vowel_openings(aperture, [("AO", 0.74, 0.8), ("AW", 0.8, 0.83), ("IY", 0.0, 0.1)]) == [
+        ("AO", True), ("AW", False)]
+
+
+def test_false_closure_frames_count_shut_frames_of_other_phones_once():
+    aperture = aperture_example()  # shut (below 1.5): frames 1 and 17
+    # AA covers frames 0..14 (frame 1 shut), IY 15..19 (17 shut), overlapping T 14..15 counts once;
+    # the M on frame 1 and the silence on 17 do not make their frames exempt from other phones.
+    phones = [("AA", 0.0, 0.5), ("T", 0.45, 0.52), ("IY1", 0.5, 0.66), ("M", 0.0, 0.1), ("SIL", 0.5, 0.7)]
+    assert false_closure_frames(aperture, phones) == (2, 20)
+    assert false_closure_frames(aperture, [("M", 0.0, 0.1), ("SIL", 0.5, 0.7)]) == (0, 0)
+    assert false_closure_frames(aperture, [("AA", 0.0, 0.5)], threshold=0.05) == (0, 15)
+
+
+def test_bootstrap_ratio_pools_events_and_brackets_the_value():
+    value, low, high = bootstrap_ratio([3, 1, 0], [4, 1, 5])
+    assert value == pytest.approx(0.4)
+    assert 0.0 <= low < 0.4 < high <= 1.0
+    # Identical clips: no spread. One clip with every event: its ratio.
+    assert bootstrap_ratio([1, 1, 1], [2, 2, 2]) == pytest.approx((0.5, 0.5, 0.5))
+    assert bootstrap_ratio([9, 0], [10, 0]) == pytest.approx((0.9, 0.9, 0.9))
+    assert all(math.isnan(v) for v in bootstrap_ratio([0, 0], [0, 0]))
+    # A known interval: 0/1 clips of one event each, p = 0.5, n = 400: about 0.5 +- 1.96 * 0.025.
+    hits = np.arange(400) % 2
+    _, low, high = bootstrap_ratio(hits, np.ones(400), n_resamples=4000)
+    assert low == pytest.approx(0.451, abs=0.01) and high == pytest.approx(0.549, abs=0.01)
+    with pytest.raises(ValueError):
+        bootstrap_ratio([1, 2], [3])

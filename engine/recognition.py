@@ -1,0 +1,329 @@
+"""Bilabials from the audio alone: pocketsphinx word recognition, gated by confidence, as lip pins.
+
+Without a transcript the default model misses real bilabials (it learned from synthetic voices;
+M, voiced through its closure, is the worst). pocketsphinx's en-us acoustic model was trained on
+real speech, and although its word hypothesis is often wrong, the bilabials of that hypothesis
+mostly sit where real ones are (../shared/notes/audio-only-phone-recognition.md):
+
+1. word decoding with the default language model and dictionary (the hypothesis and each word's
+   posterior probability), then `set_alignment()` on the same audio for the phones of the
+   hypothesis and their frames;
+2. phonetic ("allphone") decoding of the same audio, a second, independent opinion.
+
+A recognised P, B or M is kept when its word's posterior is at least `min_posterior`, or when the
+allphone pass also finds a bilabial within `agreement_s` of it (measured: about 96 % precision,
+73 % recall). Kept ones become the transcript path's lip constraints (engine.transcript_constraints),
+which in-painting meets exactly; the rest is left to the model.
+
+Recognition costs about 0.4 s per audio second: `recognise` caches it by the audio's content hash
+(in memory, and in a folder when one is given). Importing this module loads no pocketsphinx.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import threading
+import warnings
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .alignment import FRAME_S, TIME_OFFSET_S, _pcm16, _phone_label, pocketsphinx_available
+from .audio import SAMPLE_RATE
+from .errors import UserError
+from .motion import Constraints
+from .phonemes import BILABIALS, OPEN_VOWELS, SILENCE
+
+# Bumped whenever recognition output would change, so old cache files are not reused.
+RECOGNISER_VERSION = "ps5-lm+allphone-lw2-v1"
+ALLPHONE_LANGUAGE_WEIGHT = 2.0  # the notes' choice: best F1 with the higher precision
+# The phone pass of set_alignment() keeps every frame's states (memory grows with the square of
+# the length): long audio is recognised in pieces cut at the quietest frame near each limit.
+MAX_PIECE_S = 40.0
+CUT_SEARCH_S = 5.0
+
+
+@dataclass(frozen=True)
+class RecognisedPhone:
+    label: str  # ARPAbet, SIL for silence and fillers
+    start: float  # seconds
+    end: float
+    posterior: float  # the posterior probability of the word the phone belongs to (1 for silence)
+    word: str
+
+
+@dataclass(frozen=True)
+class Recognition:
+    text: str  # the word hypothesis
+    phones: tuple[RecognisedPhone, ...]  # the hypothesis' phones in time order
+    allphone: tuple[tuple[str, float, float], ...]  # (label, start s, end s) of the phonetic pass
+
+    def to_json(self) -> dict:
+        return {"version": RECOGNISER_VERSION, "text": self.text, "phones": [asdict(p) for p in self.phones],
+                "allphone": [list(p) for p in self.allphone]}
+
+    @staticmethod
+    def from_json(data: dict) -> "Recognition":
+        return Recognition(data["text"], tuple(RecognisedPhone(**p) for p in data["phones"]),
+                           tuple((str(label), float(s), float(e)) for label, s, e in data["allphone"]))
+
+
+@dataclass(frozen=True)
+class RecognitionSettings:
+    min_posterior: float = 0.5  # a recognised bilabial is pinned from this word posterior up ...
+    allphone_agreement: bool = True  # ... or when the allphone pass has a bilabial near it
+    agreement_s: float = 0.05  # how near (the notes' +-50 ms hit window)
+    # Open vowels next to a pinned bilabial in its word get their jaw opening (as with a transcript).
+    open_vowels: bool = True
+
+    def validate(self) -> None:
+        if not 0.0 <= self.min_posterior <= 1.0:
+            raise UserError("The recognition confidence must be between 0 and 1.")
+        if not 0.0 <= self.agreement_s <= 0.2:
+            raise UserError("The recognition agreement window must be between 0 and 0.2 seconds.")
+
+
+# --- reading the decoder's output -------------------------------------------------------------
+
+def _seconds(frame: int, audio_seconds: float) -> float:
+    return 0.0 if frame <= 0 else round(min(audio_seconds, frame * FRAME_S + TIME_OFFSET_S), 4)
+
+
+def word_posteriors(segments) -> list[tuple[str, int, float]]:
+    """(word, first frame, posterior) of decoder.seg()'s spoken words (fillers and <s> skipped).
+    `segments` are (word, start_frame, end_frame, prob) tuples."""
+    return [(word, start, float(prob)) for word, start, _end, prob in segments if not _is_filler(word)]
+
+
+def hypothesis_phones(alignment, posteriors, audio_seconds: float, first_frame: int = 0) -> list[RecognisedPhone]:
+    """RecognisedPhones from set_alignment()'s words, each given its word's posterior.
+
+    `alignment` is [(word, start_frame, [(phone, start_frame, n_frames), ...]), ...]; a word of the
+    alignment takes the posterior of the seg() word starting on the same frame (the two passes
+    decode one hypothesis), else 0, so an unmatched word is never trusted on its posterior alone.
+    """
+    by_start = {(_base_word(w), s): p for w, s, p in posteriors}
+    out = []
+    for word, start, phones in alignment:
+        filler = _is_filler(word)
+        posterior = 1.0 if filler else by_start.get((_base_word(word), start), 0.0)
+        for name, s, n in phones:
+            label = SILENCE if filler else _phone_label(name)
+            out.append(RecognisedPhone(label, _seconds(s + first_frame, audio_seconds),
+                                       _seconds(s + n + first_frame, audio_seconds), posterior,
+                                       "" if filler else _base_word(word)))
+    return out
+
+
+def allphone_segments(segments, audio_seconds: float, first_frame: int = 0) -> list[tuple[str, float, float]]:
+    """(label, start s, end s) of the allphone pass; seg() frames are inclusive."""
+    return [(_phone_label(name), _seconds(s + first_frame, audio_seconds), _seconds(e + 1 + first_frame, audio_seconds))
+            for name, s, e in segments]
+
+
+def _is_filler(word: str) -> bool:
+    return word.startswith(("<", "[", "+")) or word == SILENCE
+
+
+def _base_word(word: str) -> str:
+    return word.split("(")[0]
+
+
+# --- gating and constraints -------------------------------------------------------------------
+
+def confident_bilabials(recognition: Recognition, settings: RecognitionSettings = RecognitionSettings()
+                        ) -> list[RecognisedPhone]:
+    """The recognised P, B, M trusted enough to pin (see the module docstring)."""
+    settings.validate()
+    others = [(s, e) for label, s, e in recognition.allphone if label in BILABIALS]
+
+    def agreed(p: RecognisedPhone) -> bool:
+        w = settings.agreement_s
+        return any(s < p.end + w and e > p.start - w for s, e in others)
+
+    return [p for p in recognition.phones if p.label in BILABIALS
+            and (p.posterior >= settings.min_posterior or (settings.allphone_agreement and agreed(p)))]
+
+
+def pinned_phones(recognition: Recognition, settings: RecognitionSettings = RecognitionSettings()
+                  ) -> list[tuple[str, float, float]]:
+    """(label, start, end) for engine.transcript_constraints.lip_constraints: the confident bilabials,
+    and (settings.open_vowels) the open vowels right before or after one of them in the same word."""
+    kept = set(confident_bilabials(recognition, settings))
+    phones = recognition.phones
+    out = []
+    for i, p in enumerate(phones):
+        beside = [q for q in phones[max(i - 1, 0):i + 2] if q in kept and q.word == p.word and q is not p]
+        if p in kept or (settings.open_vowels and p.label in OPEN_VOWELS and beside):
+            out.append((p.label, p.start, p.end))
+    return out
+
+
+def recognised_constraints(recognition: Recognition, channels: Sequence[str], fps: float, n_frames: int,
+                           existing: Constraints | None = None,
+                           settings: RecognitionSettings = RecognitionSettings(), transcript_settings=None
+                           ) -> Constraints:
+    """Lip pins of the confident bilabials merged into `existing` (the animator's keys win)."""
+    from .transcript_constraints import TranscriptSettings, lip_constraints, merge_constraints
+
+    base = transcript_settings or TranscriptSettings()
+    # Recognised F and V are not gated: a tuck there would shut lips the speaker did not shut.
+    lip_settings = TranscriptSettings(strength=base.strength, span_s=base.span_s, labiodentals=False,
+                                      open_vowels=settings.open_vowels, rounding=False)
+    lips = lip_constraints(pinned_phones(recognition, settings), channels, fps, n_frames, lip_settings)
+    start = existing if existing is not None else Constraints.empty(n_frames, len(tuple(channels)))
+    return merge_constraints(start, lips)
+
+
+# --- running pocketsphinx ---------------------------------------------------------------------
+
+def piece_bounds(samples: np.ndarray, max_piece_s: float = MAX_PIECE_S, search_s: float = CUT_SEARCH_S
+                 ) -> list[tuple[int, int]]:
+    """(first, end) decoder frames of pieces at most max_piece_s long, each cut at the quietest
+    10 ms frame of the last search_s before the limit (a pause, where no word is cut)."""
+    step = int(SAMPLE_RATE * FRAME_S)
+    n = len(samples) // step
+    energy = np.square(np.asarray(samples[:n * step], np.float64).reshape(n, step)).mean(axis=1) if n else np.zeros(0)
+    limit, search = int(max_piece_s / FRAME_S), int(search_s / FRAME_S)
+    bounds, start = [], 0
+    while n - start > limit:
+        window = energy[start + limit - search:start + limit]
+        cut = start + limit - search + int(np.argmin(window))
+        bounds.append((start, cut))
+        start = cut
+    bounds.append((start, n))
+    return bounds
+
+
+class Recogniser:
+    """One word decoder and one allphone decoder, reused (loading them costs about a second)."""
+
+    def __init__(self):
+        self._word = None
+        self._phone = None
+        self._lock = threading.Lock()
+
+    def _decoders(self):
+        if self._word is None:
+            from pocketsphinx import Decoder, get_model_path
+
+            self._word = Decoder(samprate=SAMPLE_RATE, loglevel="FATAL")
+            self._phone = Decoder(samprate=SAMPLE_RATE, allphone=get_model_path("en-us/en-us-phone.lm.bin"),
+                                  lw=ALLPHONE_LANGUAGE_WEIGHT, loglevel="FATAL")
+        return self._word, self._phone
+
+    def recognise(self, samples: np.ndarray) -> Recognition:
+        audio_seconds = len(samples) / SAMPLE_RATE
+        raw = _pcm16(samples)
+        frame_bytes = 2 * int(SAMPLE_RATE * FRAME_S)
+        words, phones, allphone = [], [], []
+        with self._lock:
+            word, phone = self._decoders()
+            for first, end in piece_bounds(samples):
+                piece = raw[first * frame_bytes:end * frame_bytes]
+                text, piece_phones = _word_pass(word, piece, audio_seconds, first)
+                words.append(text)
+                phones.extend(piece_phones)
+                _decode(phone, piece)
+                allphone.extend(allphone_segments([(g.word, g.start_frame, g.end_frame) for g in phone.seg()],
+                                                  audio_seconds, first))
+        return Recognition(" ".join(w for w in words if w), tuple(phones), tuple(allphone))
+
+
+def _decode(decoder, raw: bytes, fresh: bool = True) -> None:
+    # A reused decoder depends on the audio before unless its stream restarts (3-7 % of phones
+    # change, measured); start_stream() warns it is deprecated, but it is what makes runs repeatable.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        if fresh:
+            decoder.start_stream()
+        decoder.start_utt()
+        decoder.process_raw(raw, full_utt=True)
+        decoder.end_utt()
+
+
+def _word_pass(decoder, raw: bytes, audio_seconds: float, first_frame: int) -> tuple[str, list[RecognisedPhone]]:
+    _decode(decoder, raw)
+    hyp = decoder.hyp()
+    if hyp is None or not hyp.hypstr.strip():
+        return "", []
+    posteriors = word_posteriors([(g.word, g.start_frame, g.end_frame, g.prob) for g in decoder.seg()])
+    try:
+        decoder.set_alignment()
+        _decode(decoder, raw, fresh=False)
+        alignment = [(w.name, w.start, [(p.name, p.start, p.duration) for p in w]) for w in decoder.get_alignment()]
+    except (RuntimeError, ValueError):  # no alignment of the hypothesis: nothing to pin in this piece
+        alignment = []
+    finally:
+        decoder.activate_search()  # back to the language-model search for the next piece
+    return hyp.hypstr, hypothesis_phones(alignment, posteriors, audio_seconds, first_frame)
+
+
+# --- caching ----------------------------------------------------------------------------------
+
+def audio_key(samples: np.ndarray) -> str:
+    digest = hashlib.blake2b(np.ascontiguousarray(samples, np.float32).tobytes(), digest_size=16)
+    digest.update(RECOGNISER_VERSION.encode())
+    return digest.hexdigest()
+
+
+@dataclass
+class RecognitionCache:
+    """Recognitions by audio content hash: in memory, and as JSON files in `folder` when given."""
+
+    folder: Path | None = None
+    _memory: dict = field(default_factory=dict)
+
+    def get(self, key: str) -> Recognition | None:
+        if key in self._memory:
+            return self._memory[key]
+        path = self._path(key)
+        if path is None or not path.is_file():
+            return None
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+            found = Recognition.from_json(data) if data.get("version") == RECOGNISER_VERSION else None
+        except (OSError, ValueError, KeyError, TypeError):  # a damaged file is recognised again
+            return None
+        if found is not None:
+            self._memory[key] = found
+        return found
+
+    def put(self, key: str, recognition: Recognition) -> None:
+        self._memory[key] = recognition
+        path = self._path(key)
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            partial = path.with_suffix(".part")
+            partial.write_text(json.dumps(recognition.to_json()), encoding="utf-8")
+            partial.replace(path)
+
+    def _path(self, key: str) -> Path | None:
+        return None if self.folder is None else Path(self.folder) / f"{key}.json"
+
+
+_shared_recogniser: Recogniser | None = None
+_shared_cache = RecognitionCache()
+
+
+def recognise(samples: np.ndarray, cache: RecognitionCache | None = None, recogniser: Recogniser | None = None
+              ) -> Recognition:
+    """The (cached) recognition of 16 kHz mono `samples`. Raises UserError without pocketsphinx."""
+    global _shared_recogniser
+    cache = cache if cache is not None else _shared_cache
+    key = audio_key(samples)
+    found = cache.get(key)
+    if found is not None:
+        return found
+    if recogniser is None:
+        if not pocketsphinx_available():
+            raise UserError("Recognising speech needs the optional package pocketsphinx (Install Dependencies in "
+                            "the 3DiFACE preferences).")
+        if _shared_recogniser is None:
+            _shared_recogniser = Recogniser()
+        recogniser = _shared_recogniser
+    result = recogniser.recognise(samples)
+    cache.put(key, result)
+    return result

@@ -1,0 +1,311 @@
+"""Lip sync on the real-speech development set (../shared/real_speech_dev), audio only and with
+the recogniser's pins; a development tool, never shipped, and the set is never trained on.
+
+    REAL_SPEECH_DEV=DIR .venv/bin/python -m tools.real_speech_dev [--clips N] [--part all|validation|test]
+        [--conditions loudness,s1.0,s0.5,...] [--json out/real_speech_dev.json]
+
+The set's phone timings are pocketsphinx forced alignments of the true transcripts (its README):
+they are the reference. Each clip gets one take (seed = its index) per condition, with the default
+sampler; lips are the demo head's inner-lip gap (tools.quality.DemoHeadAperture), closed below 15 %
+and open above 40 % of the clip's 95th-percentile gap (engine.metrics). Figures are pooled over
+events (every bilabial counts once) with a 95 % bootstrap interval over clips. Conditions:
+  loudness      the loudness baseline of tools.quality
+  s1.0, s0.5    the model from the audio alone
+  s1.0_recognised, s0.5_recognised   with the confident bilabials of engine.recognition pinned
+  s1.0_transcript                    with the true transcript aligned and pinned (issue 20, item 3)
+The recogniser's output is cached per audio content hash in out/recognition_cache.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RECOGNITION_CACHE = ROOT / "out" / "recognition_cache"
+# Sources by name prefix, most specific first ("cathy_arctic_" before "arctic_").
+SOURCES = (("cathy_arctic_", "cathy_arctic"), ("vctk_", "vctk"), ("arctic_", "arctic"), ("mfa_", "mfa"),
+           ("librispeech_", "librispeech"))
+# Threshold choices are made on these sources only; the others are the test part.
+VALIDATION_SOURCES = frozenset({"cathy_arctic", "arctic"})
+PHONE_TYPES = ("P", "B", "M")
+
+
+def dev_set_folder() -> Path | None:
+    """REAL_SPEECH_DEV when set, else ../shared/real_speech_dev beside the repository; None if absent."""
+    given = os.environ.get("REAL_SPEECH_DEV")
+    folder = Path(given) if given else ROOT.parent / "shared" / "real_speech_dev"
+    return folder if (folder / "manifest.tsv").is_file() else None
+
+
+def source_of(name: str) -> str:
+    for prefix, source in SOURCES:
+        if name.startswith(prefix):
+            return source
+    return "other"
+
+
+def part_of(name: str) -> str:
+    return "validation" if source_of(name) in VALIDATION_SOURCES else "test"
+
+
+@dataclass
+class DevClip:
+    name: str
+    source: str
+    text: str
+    samples: np.ndarray  # 16 kHz mono float32
+    phones: list  # (label, start s, end s), the set's reference
+    n_frames: int  # at the model's 30 fps
+
+
+def load_dev_set(folder: Path, limit: int | None = None, part: str = "all") -> list[DevClip]:
+    from engine.audio import SAMPLE_RATE, load_audio
+    from engine.timing import frames_for_duration
+
+    clips = []
+    lines = (folder / "manifest.tsv").read_text(encoding="utf-8").splitlines()[1:]
+    for line in lines:
+        name, audio_file = line.split("\t")[:2]
+        if part != "all" and part_of(name) != part:
+            continue
+        samples = load_audio(folder / audio_file)
+        phones = [(p["phone"], float(p["start"]), float(p["end"]))
+                  for p in json.loads((folder / f"{name}.phones.json").read_text(encoding="utf-8"))]
+        text = (folder / f"{name}.txt").read_text(encoding="utf-8").strip()
+        clips.append(DevClip(name, source_of(name), text, samples, phones,
+                             frames_for_duration(samples.shape[0] / SAMPLE_RATE, 30.0)))
+        if limit and len(clips) >= limit:
+            break
+    return clips
+
+
+# --- scoring ----------------------------------------------------------------------------------
+
+def clip_counts(aperture: np.ndarray, phones) -> dict[str, tuple[int, int]]:
+    """(hits, events) per figure of one clip: closure per bilabial type and overall, open vowels
+    with and without AH, and false-closure frames."""
+    from engine import metrics
+
+    closures = metrics.bilabial_closures(aperture, phones)
+    openings = metrics.vowel_openings(aperture, phones)
+    counts = {"closure": (sum(c for _, c in closures), len(closures))}
+    for t in PHONE_TYPES:
+        counts[f"closure_{t}"] = (sum(c for label, c in closures if label == t),
+                                  sum(label == t for label, _ in closures))
+    counts["open"] = (sum(o for _, o in openings), len(openings))
+    counts["open_without_AH"] = (sum(o for label, o in openings if label != "AH"),
+                                 sum(label != "AH" for label, _ in openings))
+    counts["open_AH"] = (counts["open"][0] - counts["open_without_AH"][0], counts["open"][1] - counts["open_without_AH"][1])
+    counts["false_closure"] = metrics.false_closure_frames(aperture, phones)
+    return counts
+
+
+def summarise(per_clip: list[dict], groups: list[str], n_resamples: int = 2000) -> dict:
+    """Pooled figures with bootstrap intervals, overall and per group (a source or a part):
+    {group: {figure: {"value", "low", "high", "events", "clips"}}}."""
+    from engine.metrics import bootstrap_ratio
+
+    out = {}
+    for group in ["all", *sorted(set(groups))]:
+        rows = [c for c, g in zip(per_clip, groups) if group in ("all", g)]
+        figures = {}
+        for figure in rows[0]:
+            num = [r[figure][0] for r in rows]
+            den = [r[figure][1] for r in rows]
+            value, low, high = bootstrap_ratio(num, den, n_resamples)
+            figures[figure] = {"value": value, "low": low, "high": high, "events": int(sum(den)),
+                               "clips": sum(d > 0 for d in den)}
+        out[group] = figures
+    return out
+
+
+# --- predictions ------------------------------------------------------------------------------
+
+def loudness_faces(model, clips: list[DevClip]) -> list[np.ndarray]:
+    """tools.quality's loudness baseline, its jaw scaled by the default model's training statistics
+    (there is no target motion for real speech)."""
+    from tools.quality import loudness_baseline
+
+    jaw = model.layout.face.index("jawOpen")
+    rest = model.face_norm.mean.copy()
+    rest[jaw] = 0.0
+    jaw_p95 = float(model.face_norm.mean[jaw] + 1.645 * model.face_norm.std[jaw])
+    return [loudness_baseline(c.samples, c.n_frames, rest, jaw, jaw_p95) for c in clips]
+
+
+def recognitions(clips: list[DevClip], cache_folder: Path = RECOGNITION_CACHE, log=print) -> list:
+    from engine.recognition import RecognitionCache, recognise
+
+    cache = RecognitionCache(cache_folder)
+    out, started = [], time.perf_counter()
+    for i, c in enumerate(clips):
+        out.append(recognise(c.samples, cache))
+        if (i + 1) % 10 == 0:
+            log(f"  recognised {i + 1}/{len(clips)} clips, {time.perf_counter() - started:.0f} s")
+    return out
+
+
+def constraints_for(condition: str, model, clips: list[DevClip], recognition_settings=None) -> list:
+    """Per clip: None, the recogniser's pins, or the aligned true transcript's pins (with the
+    aligner's message when it refused)."""
+    if condition.endswith("_recognised"):
+        from engine.recognition import RecognitionSettings, recognised_constraints
+
+        settings = recognition_settings or RecognitionSettings()
+        return [recognised_constraints(r, model.layout.face, 30.0, c.n_frames, settings=settings)
+                for c, r in zip(clips, recognitions(clips))]
+    if condition.endswith("_transcript"):
+        from engine.alignment import shared_aligner
+        from engine.transcript_constraints import transcript_constraints
+
+        return [transcript_constraints(c.samples, c.text, model.layout.face, 30.0, c.n_frames,
+                                       aligner=shared_aligner()) for c in clips]
+    return [None] * len(clips)
+
+
+def model_faces(model, clips: list[DevClip], guidance: float, constraints: list) -> list[np.ndarray]:
+    """One take per clip with the default sampler (the model card's), seed = the clip's index."""
+    from engine.pipeline import GenerationJob, GenerationRequest, run
+    from engine.sampling import SampleSettings
+
+    sampler = model.card.get("sampler", {})
+    faces = []
+    for i, (c, pins) in enumerate(zip(clips, constraints)):
+        settings = SampleSettings(seed=i, guidance=guidance, steps=sampler.get("steps"), eta=sampler.get("eta"))
+        faces.append(run(GenerationJob(model, GenerationRequest(c.samples, 30.0, c.n_frames, settings, pins)))[0].face)
+    return faces
+
+
+def guidance_of(condition: str) -> float:
+    return float(condition.split("_")[0].removeprefix("s"))
+
+
+def evaluate(model, clips: list[DevClip], conditions, recognition_settings=None, log=print) -> dict:
+    from tools.quality import DemoHeadAperture
+
+    aperture = DemoHeadAperture(model.layout.face)
+    groups = {"source": [c.source for c in clips], "part": [part_of(c.name) for c in clips]}
+    out = {"clips": len(clips), "audio_seconds": round(sum(c.samples.shape[0] for c in clips) / 16000, 1),
+           "conditions": {}}
+    for condition in conditions:
+        started = time.perf_counter()
+        extra = {}
+        if condition == "loudness":
+            faces = loudness_faces(model, clips)
+        else:
+            pins = constraints_for(condition, model, clips, recognition_settings)
+            if condition.endswith("_transcript"):
+                extra = transcript_report(clips, pins)
+                pins = [p.constraints for p in pins]
+            extra["pinned_frames"] = int(sum(p.face_mask.any(axis=1).sum() for p in pins if p is not None))
+            faces = model_faces(model, clips, guidance_of(condition), pins)
+        per_clip = [clip_counts(aperture(f), c.phones) for c, f in zip(clips, faces)]
+        out["conditions"][condition] = {
+            "all": summarise(per_clip, ["all"] * len(clips))["all"],
+            **{kind: summarise(per_clip, g) for kind, g in groups.items()},
+            "per_clip": {c.name: counts for c, counts in zip(clips, per_clip)}, **extra}
+        log(f"  {condition}: {time.perf_counter() - started:.0f} s")
+    return out
+
+
+def transcript_report(clips: list[DevClip], results) -> dict:
+    refused = [{"clip": c.name, "message": r.message} for c, r in zip(clips, results) if r.alignment is None]
+    return {"aligned": len(clips) - len(refused), "refused": refused}
+
+
+# --- printing ---------------------------------------------------------------------------------
+
+FIGURES = (("closure", "closure"), ("closure_P", "P"), ("closure_B", "B"), ("closure_M", "M"),
+           ("open", "open"), ("open_without_AH", "open w/o AH"), ("false_closure", "false closure"))
+
+
+def _cell(f: dict) -> str:
+    return f"{f['value']:.3f} [{f['low']:.2f}, {f['high']:.2f}]"
+
+
+def print_table(r: dict, label: str = "real_speech_dev") -> None:
+    first = next(iter(r["conditions"].values()))["all"]
+    print(f"{label}: {r['clips']} clips ({r['audio_seconds']} s), {first['closure']['events']} bilabials "
+          f"(P {first['closure_P']['events']}, B {first['closure_B']['events']}, M {first['closure_M']['events']}), "
+          f"{first['open']['events']} open vowels ({first['open_without_AH']['events']} without AH), "
+          f"{first['false_closure']['events']} frames in other phones; one take each, pooled over events, "
+          "[95 % bootstrap interval over clips]")
+    print(f"{'condition':<20}" + "".join(f"{name:>21}" for _, name in FIGURES))
+    for condition, c in r["conditions"].items():
+        print(f"{condition:<20}" + "".join(f"{_cell(c['all'][key]):>21}" for key, _ in FIGURES))
+    for kind in ("source", "part"):
+        for condition, c in r["conditions"].items():
+            for group, figures in c[kind].items():
+                if group == "all":
+                    continue
+                print(f"  {kind} {group:<13}{condition:<20} n={figures['closure']['clips']:>2} clips, "
+                      f"{figures['closure']['events']:>3} bilabials: closure {_cell(figures['closure'])}, "
+                      f"M {_cell(figures['closure_M'])}, open w/o AH {_cell(figures['open_without_AH'])}, "
+                      f"false closure {_cell(figures['false_closure'])}")
+    for condition, c in r["conditions"].items():
+        if "aligned" in c:
+            print(f"  {condition}: {c['aligned']}/{r['clips']} true transcripts aligned")
+            for item in c["refused"]:
+                print(f"    refused {item['clip']}: {item['message']}")
+
+
+def flat(r: dict) -> dict:
+    """{condition: {figure: value}} plus the details, for out/quality.json."""
+    return {**{cond: {k: v["value"] for k, v in c["all"].items()} for cond, c in r["conditions"].items()},
+            "details": r}
+
+
+DEFAULT_CONDITIONS = ("loudness", "s1.0", "s0.5", "s1.0_recognised", "s0.5_recognised", "s1.0_transcript")
+
+
+def run_dev_set(model_dir: Path, folder: Path, conditions=DEFAULT_CONDITIONS, limit: int | None = None,
+                part: str = "all", recognition_settings=None, log=print) -> dict:
+    import torch
+
+    from engine.checkpoint import load_model
+
+    torch.set_num_threads(1)
+    model = load_model(model_dir)
+    clips = load_dev_set(folder, limit, part)
+    result = evaluate(model, clips, conditions, recognition_settings, log)
+    result["folder"] = str(folder)
+    result["reference"] = "the set's phones.json (pocketsphinx forced alignment of the true transcripts)"
+    return result
+
+
+def main(argv=None) -> int:
+    from engine.recognition import RecognitionSettings
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--model", type=Path, default=ROOT / "assets" / "models" / "default")
+    p.add_argument("--clips", type=int, default=None, help="the first N clips only")
+    p.add_argument("--part", choices=("all", "validation", "test"), default="all")
+    p.add_argument("--conditions", default=",".join(DEFAULT_CONDITIONS))
+    p.add_argument("--min-posterior", type=float, default=RecognitionSettings.min_posterior)
+    p.add_argument("--no-agreement", action="store_true", help="gate on the word posterior alone")
+    p.add_argument("--no-open-vowels", action="store_true", help="pin no jaw opening beside recognised bilabials")
+    p.add_argument("--json", type=Path, default=ROOT / "out" / "real_speech_dev.json")
+    args = p.parse_args(argv)
+    folder = dev_set_folder()
+    if folder is None:
+        print("real_speech_dev: skipped, no ../shared/real_speech_dev beside the repository (or REAL_SPEECH_DEV=DIR)")
+        return 0
+    settings = RecognitionSettings(min_posterior=args.min_posterior, allphone_agreement=not args.no_agreement,
+                                   open_vowels=not args.no_open_vowels)
+    r = run_dev_set(args.model, folder, args.conditions.split(","), args.clips, args.part, settings)
+    r["recognition_settings"] = settings.__dict__
+    print_table(r)
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(r, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
