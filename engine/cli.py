@@ -4,6 +4,7 @@
                                   [--seed S] [--guidance s] [--steps N] [--style NAME]
                                   [--transcript TEXT|FILE|auto] [--transcript-strength 1]
                                   [--transcript-span 0.02] [--transcript-rounding]
+                                  [--transcript recognise [--recognition-confidence 0] [--recognition-cache DIR]]
                                   [--max-audio-minutes 30]
                                   [--articulation 1] [--head-motion 1] [--blink-rate 20|model]
                                   [--offset FRAMES]
@@ -13,6 +14,9 @@
      --transcript pins the lip closures of P, B, M (and the tuck of F, V) at the times a forced
      alignment finds; "auto" reads AUDIO's .txt (speech.wav -> speech.txt). A transcript that
      cannot be aligned is reported and ignored: the takes then come from the audio alone.
+     --transcript recognise recognises the speech instead (pocketsphinx, no text needed) and pins
+     only the bilabials it is confident of (--recognition-confidence: the word posterior from
+     which one is pinned; the allphone pass agreeing also pins it); engine/recognition.py.
   python -m engine train --data DIR --out MODEL_DIR [--config configs/X.json [--small]]
                          [--dataset vocaset|hdtf|corpus] [--part face|head] [--steps N] ...
   python -m engine evaluate --model DIR --data DIR [--dataset ...] [--clips N] [--samples K]
@@ -35,6 +39,7 @@ from pathlib import Path
 from .dials import DEFAULT_BLINK_RATE, DEFAULT_HEAD_MOTION, Dials
 from .errors import UserError
 from .recipes import DATASET_KINDS
+from .recognition import RecognitionSettings
 
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "assets" / "models" / "default"
 
@@ -85,10 +90,13 @@ def _blink_rate(text: str) -> float | None:
 
 def _transcript_constraints(args, samples, channels, n_frames):
     """Lip constraints from --transcript (None without one) and what to report about it."""
+    from .recognition import asks_for_recognition
     from .transcript_constraints import TranscriptSettings, resolve_transcript, transcript_constraints
 
     if args.transcript is None:
         return None, {}
+    if asks_for_recognition(args.transcript):
+        return _recognised_constraints(args, samples, channels, n_frames)
     text, note = resolve_transcript(args.transcript, args.audio)
     settings = TranscriptSettings(strength=args.transcript_strength, span_s=args.transcript_span,
                                   rounding=args.transcript_rounding)
@@ -101,6 +109,24 @@ def _transcript_constraints(args, samples, channels, n_frames):
         report["words"] = len(result.alignment.words)
         report["guessed"] = list(result.alignment.guessed)
         report["pinned_frames"] = int(result.constraints.face_mask.any(axis=1).sum())
+    return result.constraints, report
+
+
+def _recognised_constraints(args, samples, channels, n_frames):
+    from .recognition import RecognitionCache, RecognitionSettings, recognised_pins
+    from .transcript_constraints import TranscriptSettings
+
+    settings = RecognitionSettings(min_posterior=args.recognition_confidence)
+    lips = TranscriptSettings(strength=args.transcript_strength, span_s=args.transcript_span)
+    cache = RecognitionCache(args.recognition_cache) if args.recognition_cache else None
+    result = recognised_pins(samples, channels, args.fps, n_frames, settings=settings, transcript_settings=lips,
+                             cache=cache)
+    if result.message:
+        print(f"note: {result.message}", file=sys.stderr)
+    report = {"used": result.recognition is not None, "recognised": True, "message": result.message,
+              "pinned_bilabials": result.pinned}
+    if result.recognition is not None:
+        report["text"] = result.recognition.text
     return result.constraints, report
 
 
@@ -235,12 +261,17 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--max-audio-minutes", type=float, default=None,
                    help="refuse longer audio (default 30); checked from the file header before decoding")
     g.add_argument("--transcript", default=None, metavar="TEXT_OR_FILE",
-                   help="what is said (text, a .txt file, or 'auto' for the .txt beside AUDIO): pins lip closures")
+                   help="what is said (text, a .txt file, or 'auto' for the .txt beside AUDIO): pins lip closures; "
+                        "'recognise': recognised from the audio, only confident closures pinned")
     g.add_argument("--transcript-strength", type=float, default=1.0,
                    help="share of the lip closing that the transcript pins (0 < x <= 1)")
     g.add_argument("--transcript-span", type=float, default=0.02,
                    help="seconds pinned at the middle of each P, B, M, F, V (at least one frame)")
     g.add_argument("--transcript-rounding", action="store_true", help="also pin the lip rounding of UW, OW, W")
+    g.add_argument("--recognition-confidence", type=float, default=RecognitionSettings.min_posterior,
+                   help="with --transcript recognise: the word posterior from which a recognised P, B, M is pinned")
+    g.add_argument("--recognition-cache", type=Path, default=None,
+                   help="with --transcript recognise: a folder keeping recognitions by audio content")
     g.add_argument("--articulation", type=float, default=1.0,
                    help="lip and jaw motion: below 1 softer, above 1 exaggerated (0-2)")
     g.add_argument("--head-motion", type=float, default=DEFAULT_HEAD_MOTION,

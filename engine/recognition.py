@@ -16,7 +16,8 @@ allphone pass also finds a bilabial within `agreement_s` of it (measured: about 
 which in-painting meets exactly; the rest is left to the model.
 
 Recognition costs about 0.4 s per audio second: `recognise` caches it by the audio's content hash
-(in memory, and in a folder when one is given). Importing this module loads no pocketsphinx.
+(in memory, and in a folder when one is given). Importing this module loads neither pocketsphinx
+nor the audio libraries, so UI code may import it at start-up.
 """
 from __future__ import annotations
 
@@ -30,11 +31,9 @@ from typing import Sequence
 
 import numpy as np
 
-from .alignment import FRAME_S, TIME_OFFSET_S, _pcm16, _phone_label, pocketsphinx_available
-from .audio import SAMPLE_RATE
 from .errors import UserError
 from .motion import Constraints
-from .phonemes import BILABIALS, OPEN_VOWELS, SILENCE
+from .phonemes import ARPABET_PHONES, BILABIALS, OPEN_VOWELS, SILENCE
 
 # Bumped whenever recognition output would change, so old cache files are not reused.
 RECOGNISER_VERSION = "ps5-lm+allphone-lw2-v1"
@@ -43,6 +42,10 @@ ALLPHONE_LANGUAGE_WEIGHT = 2.0  # the notes' choice: best F1 with the higher pre
 # the length): long audio is recognised in pieces cut at the quietest frame near each limit.
 MAX_PIECE_S = 40.0
 CUT_SEARCH_S = 5.0
+SAMPLE_RATE = 16000  # engine.audio's rate, which every caller's samples are at
+# engine.alignment's frame shift and boundary offset (not imported: it loads the audio libraries).
+FRAME_S = 0.01
+TIME_OFFSET_S = 0.005
 
 
 @dataclass(frozen=True)
@@ -123,6 +126,10 @@ def allphone_segments(segments, audio_seconds: float, first_frame: int = 0) -> l
             for name, s, e in segments]
 
 
+def _phone_label(name: str) -> str:
+    return name if name in ARPABET_PHONES else SILENCE
+
+
 def _is_filler(word: str) -> bool:
     return word.startswith(("<", "[", "+")) or word == SILENCE
 
@@ -177,6 +184,46 @@ def recognised_constraints(recognition: Recognition, channels: Sequence[str], fp
     return merge_constraints(start, lips)
 
 
+# The --transcript value (and the Transcript section's mode) that asks for recognised pins.
+RECOGNISE = "recognise"
+
+
+def asks_for_recognition(value: str | None) -> bool:
+    return value is not None and value.strip().lower() in (RECOGNISE, "recognize", "auto-recognise")
+
+
+@dataclass(frozen=True)
+class RecognisedPins:
+    constraints: Constraints | None  # merged into the existing ones; those unchanged when nothing was recognised
+    recognition: Recognition | None  # the automatic transcript (text, phones), for showing and correcting
+    pinned: int  # bilabials pinned
+    message: str  # one sentence for the user; empty when everything went as asked
+
+
+def recognised_pins(samples: np.ndarray, channels: Sequence[str], fps: float, n_frames: int,
+                    existing: Constraints | None = None, settings: RecognitionSettings = RecognitionSettings(),
+                    transcript_settings=None, cache: RecognitionCache | None = None, recogniser=None) -> RecognisedPins:
+    """Recognise `samples` (16 kHz mono, audio time 0 = scene frame 0) and pin its confident
+    bilabials. Never fails a generation: without pocketsphinx or lip channels, `existing` comes back
+    with a message saying why."""
+    from .transcript_constraints import has_lip_channels
+
+    settings.validate()
+    fallback = ", so the takes come from the audio alone."
+    if not has_lip_channels(channels):
+        return RecognisedPins(existing, None, 0, "The model has no ARKit lip channels to pin" + fallback)
+    try:
+        recognition = recognise(samples, cache, recogniser)
+    except UserError as error:
+        return RecognisedPins(existing, None, 0, str(error).rstrip(".") + fallback)
+    except (RuntimeError, ValueError, OSError) as error:  # the decoder's own failures
+        return RecognisedPins(existing, None, 0, f"Speech recognition failed ({error})" + fallback)
+    kept = len(confident_bilabials(recognition, settings))
+    pins = recognised_constraints(recognition, channels, fps, n_frames, existing, settings, transcript_settings)
+    note = "" if kept else "No lip closure was recognised with enough confidence to pin."
+    return RecognisedPins(pins, recognition, kept, note)
+
+
 # --- running pocketsphinx ---------------------------------------------------------------------
 
 def piece_bounds(samples: np.ndarray, max_piece_s: float = MAX_PIECE_S, search_s: float = CUT_SEARCH_S
@@ -215,6 +262,8 @@ class Recogniser:
         return self._word, self._phone
 
     def recognise(self, samples: np.ndarray) -> Recognition:
+        from .alignment import _pcm16
+
         audio_seconds = len(samples) / SAMPLE_RATE
         raw = _pcm16(samples)
         frame_bytes = 2 * int(SAMPLE_RATE * FRAME_S)
@@ -318,6 +367,8 @@ def recognise(samples: np.ndarray, cache: RecognitionCache | None = None, recogn
     if found is not None:
         return found
     if recogniser is None:
+        from .alignment import pocketsphinx_available
+
         if not pocketsphinx_available():
             raise UserError("Recognising speech needs the optional package pocketsphinx (Install Dependencies in "
                             "the 3DiFACE preferences).")

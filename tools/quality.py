@@ -8,7 +8,10 @@ step, as the paper), and compared with a loudness baseline (jaw opening follows 
 envelope). Lip aperture is measured in mm on the demo head: shape keys are linear, so the
 inner-lip marker distance is computed exactly from the channel values without Blender. When the
 real-speech list exists (`make real-speech`), a second table scores real recordings
-(tools.transcript_quality.real_speech_quality; keys real_speech.*).
+(tools.transcript_quality.real_speech_quality; keys real_speech.*). When the real-speech
+development set is there (../shared/real_speech_dev beside the repository, or REAL_SPEECH_DEV=DIR),
+a third table scores it per phone and per source with bootstrap intervals, with and without the
+recogniser's pins (tools.real_speech_dev; keys real_speech_dev.*); without it, one line says so.
 """
 from __future__ import annotations
 
@@ -164,6 +167,19 @@ def real_speech_table(model_dir: Path, manifest: Path, takes: int, steps: int) -
     return real
 
 
+def real_speech_dev_table(model_dir: Path, conditions: str | None) -> dict | None:
+    """The development set's figures (printed), when the set is there."""
+    from tools.real_speech_dev import DEFAULT_CONDITIONS, SKIPPED, dev_set_folder, print_table, run_dev_set
+
+    folder = dev_set_folder()
+    if folder is None:
+        print(SKIPPED)
+        return None
+    r = run_dev_set(model_dir, folder, conditions.split(",") if conditions else DEFAULT_CONDITIONS)
+    print_table(r)
+    return r
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--model", type=Path, default=ROOT / "assets" / "models" / "default")
@@ -176,6 +192,8 @@ def main(argv=None) -> int:
     p.add_argument("--real-speech", type=Path, default=ROOT / "data" / "real_speech" / "manifest.tsv",
                    help="real recordings with known text (make real-speech); skipped when missing")
     p.add_argument("--real-takes", type=int, default=5, help="takes per real recording and predictor")
+    p.add_argument("--real-speech-dev-conditions", default=None,
+                   help="conditions of the development-set table (default: tools.real_speech_dev's)")
     args = p.parse_args(argv)
     from engine.sampling import DEFAULT_STEPS
 
@@ -187,6 +205,11 @@ def main(argv=None) -> int:
     real = real_speech_table(args.model, args.real_speech, args.real_takes, steps)
     if real:
         figures["real_speech"] = {**real["results"], "details": real}
+    dev = real_speech_dev_table(args.model, args.real_speech_dev_conditions)
+    if dev:
+        from tools.real_speech_dev import flat as dev_figures
+
+        figures["real_speech_dev"] = dev_figures(dev)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(figures, indent=2))
     if args.write_card:
@@ -194,6 +217,8 @@ def main(argv=None) -> int:
         card["metrics"] = {"held_out_synthetic": flat(q)}
         if "real_speech" in figures:
             card["metrics"]["real_speech"] = {name: r for name, r in figures["real_speech"].items() if name != "details"}
+        if "real_speech_dev" in figures:
+            card["metrics"]["real_speech_dev"] = {k: v for k, v in figures["real_speech_dev"].items() if k != "details"}
         card_path.write_text(json.dumps(card, indent=2))
     return 0
 

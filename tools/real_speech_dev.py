@@ -5,7 +5,7 @@ the recogniser's pins; a development tool, never shipped, and the set is never t
         [--conditions loudness,s1.0,s0.5,...] [--json out/real_speech_dev.json]
 
 The set's phone timings are pocketsphinx forced alignments of the true transcripts (its README):
-they are the reference. Each clip gets one take (seed = its index) per condition, with the default
+they are the reference. Each clip gets one take (seed = its manifest row) per condition, with the default
 sampler; lips are the demo head's inner-lip gap (tools.quality.DemoHeadAperture), closed below 15 %
 and open above 40 % of the clip's 95th-percentile gap (engine.metrics). Figures are pooled over
 events (every bilabial counts once) with a 95 % bootstrap interval over clips. Conditions:
@@ -63,6 +63,7 @@ class DevClip:
     samples: np.ndarray  # 16 kHz mono float32
     phones: list  # (label, start s, end s), the set's reference
     n_frames: int  # at the model's 30 fps
+    index: int  # its row in the manifest: the seed of its takes, whichever part is loaded
 
 
 def load_dev_set(folder: Path, limit: int | None = None, part: str = "all") -> list[DevClip]:
@@ -71,7 +72,7 @@ def load_dev_set(folder: Path, limit: int | None = None, part: str = "all") -> l
 
     clips = []
     lines = (folder / "manifest.tsv").read_text(encoding="utf-8").splitlines()[1:]
-    for line in lines:
+    for index, line in enumerate(lines):
         name, audio_file = line.split("\t")[:2]
         if part != "all" and part_of(name) != part:
             continue
@@ -80,10 +81,19 @@ def load_dev_set(folder: Path, limit: int | None = None, part: str = "all") -> l
                   for p in json.loads((folder / f"{name}.phones.json").read_text(encoding="utf-8"))]
         text = (folder / f"{name}.txt").read_text(encoding="utf-8").strip()
         clips.append(DevClip(name, source_of(name), text, samples, phones,
-                             frames_for_duration(samples.shape[0] / SAMPLE_RATE, 30.0)))
+                             frames_for_duration(samples.shape[0] / SAMPLE_RATE, 30.0), index))
         if limit and len(clips) >= limit:
             break
     return clips
+
+
+def held_out_clips(corpus: Path, limit: int | None) -> list[DevClip]:
+    """The held-out synthetic split (tools.quality's clips, seeds as there) as DevClips: exact
+    phone timings, the voice as the source."""
+    from engine.datasets import load_split
+
+    return [DevClip(u.path.stem, u.voice, u.text, u.samples, list(u.phones), u.face.shape[0], i)
+            for i, u in enumerate(load_split(corpus, "test", limit))]
 
 
 # --- scoring ----------------------------------------------------------------------------------
@@ -171,14 +181,14 @@ def constraints_for(condition: str, model, clips: list[DevClip], recognition_set
 
 
 def model_faces(model, clips: list[DevClip], guidance: float, constraints: list) -> list[np.ndarray]:
-    """One take per clip with the default sampler (the model card's), seed = the clip's index."""
+    """One take per clip with the default sampler (the model card's), seed = the clip's manifest row."""
     from engine.pipeline import GenerationJob, GenerationRequest, run
     from engine.sampling import SampleSettings
 
     sampler = model.card.get("sampler", {})
     faces = []
-    for i, (c, pins) in enumerate(zip(clips, constraints)):
-        settings = SampleSettings(seed=i, guidance=guidance, steps=sampler.get("steps"), eta=sampler.get("eta"))
+    for c, pins in zip(clips, constraints):
+        settings = SampleSettings(seed=c.index, guidance=guidance, steps=sampler.get("steps"), eta=sampler.get("eta"))
         faces.append(run(GenerationJob(model, GenerationRequest(c.samples, 30.0, c.n_frames, settings, pins)))[0].face)
     return faces
 
@@ -262,22 +272,36 @@ def flat(r: dict) -> dict:
             "details": r}
 
 
+SKIPPED = "real_speech_dev: skipped, no ../shared/real_speech_dev beside the repository (or REAL_SPEECH_DEV=DIR)"
 DEFAULT_CONDITIONS = ("loudness", "s1.0", "s0.5", "s1.0_recognised", "s0.5_recognised", "s1.0_transcript")
+
+
+HELD_OUT_CONDITIONS = ("s1.0", "s0.5", "s1.0_recognised", "s0.5_recognised")
 
 
 def run_dev_set(model_dir: Path, folder: Path, conditions=DEFAULT_CONDITIONS, limit: int | None = None,
                 part: str = "all", recognition_settings=None, log=print) -> dict:
+    clips = load_dev_set(folder, limit, part)
+    result = evaluate(_model(model_dir), clips, conditions, recognition_settings, log)
+    result["folder"] = str(folder)
+    result["reference"] = "the set's phones.json (pocketsphinx forced alignment of the true transcripts)"
+    return result
+
+
+def run_held_out(model_dir: Path, corpus: Path, limit: int | None, conditions=HELD_OUT_CONDITIONS,
+                 recognition_settings=None, log=print) -> dict:
+    result = evaluate(_model(model_dir), held_out_clips(corpus, limit), conditions, recognition_settings, log)
+    result["reference"] = "the corpus's exact phone timings (held-out split)"
+    return result
+
+
+def _model(model_dir: Path):
     import torch
 
     from engine.checkpoint import load_model
 
     torch.set_num_threads(1)
-    model = load_model(model_dir)
-    clips = load_dev_set(folder, limit, part)
-    result = evaluate(model, clips, conditions, recognition_settings, log)
-    result["folder"] = str(folder)
-    result["reference"] = "the set's phones.json (pocketsphinx forced alignment of the true transcripts)"
-    return result
+    return load_model(model_dir)
 
 
 def main(argv=None) -> int:
@@ -287,21 +311,32 @@ def main(argv=None) -> int:
     p.add_argument("--model", type=Path, default=ROOT / "assets" / "models" / "default")
     p.add_argument("--clips", type=int, default=None, help="the first N clips only")
     p.add_argument("--part", choices=("all", "validation", "test"), default="all")
-    p.add_argument("--conditions", default=",".join(DEFAULT_CONDITIONS))
+    p.add_argument("--conditions", default=None, help="comma-separated (default: " + ",".join(DEFAULT_CONDITIONS) + ")")
     p.add_argument("--min-posterior", type=float, default=RecognitionSettings.min_posterior)
     p.add_argument("--no-agreement", action="store_true", help="gate on the word posterior alone")
     p.add_argument("--no-open-vowels", action="store_true", help="pin no jaw opening beside recognised bilabials")
+    p.add_argument("--held-out", type=int, default=0, metavar="N",
+                   help="score the first N clips of the held-out synthetic split instead (default conditions: "
+                        + ",".join(HELD_OUT_CONDITIONS) + ")")
+    p.add_argument("--corpus", type=Path, default=ROOT / "data" / "corpus")
     p.add_argument("--json", type=Path, default=ROOT / "out" / "real_speech_dev.json")
     args = p.parse_args(argv)
-    folder = dev_set_folder()
-    if folder is None:
-        print("real_speech_dev: skipped, no ../shared/real_speech_dev beside the repository (or REAL_SPEECH_DEV=DIR)")
-        return 0
     settings = RecognitionSettings(min_posterior=args.min_posterior, allphone_agreement=not args.no_agreement,
                                    open_vowels=not args.no_open_vowels)
-    r = run_dev_set(args.model, folder, args.conditions.split(","), args.clips, args.part, settings)
+    if args.held_out:
+        conditions = args.conditions.split(",") if args.conditions else HELD_OUT_CONDITIONS
+        r = run_held_out(args.model, args.corpus, args.held_out, conditions, settings)
+        label = "held-out synthetic split"
+    else:
+        folder = dev_set_folder()
+        if folder is None:
+            print(SKIPPED)
+            return 0
+        r = run_dev_set(args.model, folder, (args.conditions or ",".join(DEFAULT_CONDITIONS)).split(","),
+                        args.clips, args.part, settings)
+        label = "real_speech_dev"
     r["recognition_settings"] = settings.__dict__
-    print_table(r)
+    print_table(r, label)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(r, indent=2))
     return 0

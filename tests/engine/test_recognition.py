@@ -146,3 +146,45 @@ def test_a_damaged_cache_file_is_recognised_again(tmp_path):
     counting = CountingRecogniser()
     recognise(samples, RecognitionCache(tmp_path), counting)
     assert counting.calls == 1
+
+
+def test_the_frame_constants_agree_with_the_aligner_and_the_audio_rate():
+    from engine import alignment, audio, recognition
+
+    assert (recognition.FRAME_S, recognition.TIME_OFFSET_S) == (alignment.FRAME_S, alignment.TIME_OFFSET_S)
+    assert recognition.SAMPLE_RATE == audio.SAMPLE_RATE
+
+
+class FailingRecogniser:
+    def recognise(self, samples):
+        raise RuntimeError("decoder exploded")
+
+
+def test_recognised_pins_never_fail_a_generation():
+    from engine.recognition import recognised_pins
+
+    existing = Constraints.empty(30, len(CH))
+    r = recognised_pins(np.zeros(16000, np.float32), CH, 30.0, 30, existing, cache=RecognitionCache(),
+                        recogniser=FailingRecogniser())
+    assert r.constraints is existing and r.recognition is None and "decoder exploded" in r.message
+    assert r.message.endswith("from the audio alone.")
+    no_lips = recognised_pins(np.zeros(16000, np.float32), ("eyeBlink_L",), 30.0, 30, None,
+                              cache=RecognitionCache(), recogniser=CountingRecogniser())
+    assert no_lips.constraints is None and "lip channels" in no_lips.message
+
+
+def test_recognised_pins_count_the_pinned_bilabials_and_keep_the_automatic_transcript():
+    from engine.recognition import recognised_pins
+
+    r = recognised_pins(np.ones(16000, np.float32), CH, 30.0, 36, settings=RecognitionSettings(min_posterior=0.5),
+                        cache=RecognitionCache(), recogniser=CountingRecogniser())
+    assert r.pinned == 2 and r.recognition.text == "ma sub" and r.message == ""
+    assert r.constraints.face_mask.any()
+
+
+def test_the_cli_value_that_asks_for_recognition():
+    from engine.recognition import asks_for_recognition
+
+    assert asks_for_recognition("recognise") and asks_for_recognition(" Recognize ")
+    assert not asks_for_recognition("auto") and not asks_for_recognition(None)
+    assert not asks_for_recognition("recognise the speech")  # a transcript that happens to start so
