@@ -295,6 +295,20 @@ def run_held_out(model_dir: Path, corpus: Path, limit: int | None, conditions=HE
     return result
 
 
+def sweep(model_dir: Path, folder: Path, part: str, guidance: float, choices, log=print) -> dict:
+    """The recognised condition at `guidance` on one part for each RecognitionSettings in `choices`
+    (the validation part picks the gate): {repr(settings): figures of the part}."""
+    model, clips = _model(model_dir), load_dev_set(folder, None, part)
+    out = {}
+    for settings in choices:
+        r = evaluate(model, clips, [f"s{guidance}_recognised"], settings, log)
+        out[repr(settings)] = {"settings": settings.__dict__, **next(iter(r["conditions"].values()))}
+        c = out[repr(settings)]["all"]
+        log(f"  {settings}: closure {_cell(c['closure'])}, M {_cell(c['closure_M'])}, "
+            f"open w/o AH {_cell(c['open_without_AH'])}, false closure {_cell(c['false_closure'])}")
+    return out
+
+
 def _model(model_dir: Path):
     import torch
 
@@ -315,6 +329,9 @@ def main(argv=None) -> int:
     p.add_argument("--min-posterior", type=float, default=RecognitionSettings.min_posterior)
     p.add_argument("--no-agreement", action="store_true", help="gate on the word posterior alone")
     p.add_argument("--no-open-vowels", action="store_true", help="pin no jaw opening beside recognised bilabials")
+    p.add_argument("--sweep", default=None, metavar="P1,P2,...",
+                   help="instead: the recognised condition at s = 1 on --part for each word-posterior gate, "
+                        "with the allphone agreement (0.5) or without it (0.5p)")
     p.add_argument("--held-out", type=int, default=0, metavar="N",
                    help="score the first N clips of the held-out synthetic split instead (default conditions: "
                         + ",".join(HELD_OUT_CONDITIONS) + ")")
@@ -323,6 +340,13 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     settings = RecognitionSettings(min_posterior=args.min_posterior, allphone_agreement=not args.no_agreement,
                                    open_vowels=not args.no_open_vowels)
+    if args.sweep:
+        choices = [RecognitionSettings(min_posterior=float(g.rstrip("p")), allphone_agreement=not g.endswith("p"),
+                                       open_vowels=not args.no_open_vowels) for g in args.sweep.split(",")]
+        r = sweep(args.model, dev_set_folder(), args.part, 1.0, choices)
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(r, indent=2))
+        return 0
     if args.held_out:
         conditions = args.conditions.split(",") if args.conditions else HELD_OUT_CONDITIONS
         r = run_held_out(args.model, args.corpus, args.held_out, conditions, settings)
