@@ -32,8 +32,11 @@ RECOGNITION_CACHE = ROOT / "out" / "recognition_cache"
 # Sources by name prefix, most specific first ("cathy_arctic_" before "arctic_").
 SOURCES = (("cathy_arctic_", "cathy_arctic"), ("vctk_", "vctk"), ("arctic_", "arctic"), ("mfa_", "mfa"),
            ("librispeech_", "librispeech"))
-# Threshold choices are made on these sources only; the others are the test part.
-VALIDATION_SOURCES = frozenset({"cathy_arctic", "arctic"})
+# Settings are chosen on the validation part: half the speakers (7 of 13, each source's first ones;
+# by name prefix), so that both parts mix clean studio prompts with harder recordings. The
+# cathy+arctic sources alone were too easy to choose by (every recognised bilabial there is real).
+VALIDATION_SPEAKERS = ("cathy_arctic_", "vctk_p225_", "vctk_p227_", "vctk_p240_", "arctic_aew_", "arctic_slt_",
+                       "librispeech_61-")
 PHONE_TYPES = ("P", "B", "M")
 
 
@@ -52,7 +55,7 @@ def source_of(name: str) -> str:
 
 
 def part_of(name: str) -> str:
-    return "validation" if source_of(name) in VALIDATION_SOURCES else "test"
+    return "validation" if name.startswith(VALIDATION_SPEAKERS) else "test"
 
 
 @dataclass

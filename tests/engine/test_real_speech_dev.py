@@ -9,8 +9,10 @@ from tools import real_speech_dev as dev
 
 @pytest.mark.parametrize("name, source, part", [
     ("cathy_arctic_a0022", "cathy_arctic", "validation"), ("arctic_aew_a0001", "arctic", "validation"),
-    ("vctk_p225_003", "vctk", "test"), ("mfa_acoustic_corpus", "mfa", "test"),
-    ("librispeech_61_70968_0000", "librispeech", "test"), ("jfk", "other", "test")])
+    ("arctic_axb_a0004", "arctic", "test"), ("vctk_p225_003", "vctk", "validation"),
+    ("vctk_p226_003", "vctk", "test"), ("mfa_acoustic_corpus", "mfa", "test"),
+    ("librispeech_61-70968-0000", "librispeech", "validation"), ("librispeech_2412-153948-0000", "librispeech", "test"),
+    ("jfk", "other", "test")])
 def test_sources_and_parts_come_from_the_name_prefix(name, source, part):
     assert (dev.source_of(name), dev.part_of(name)) == (source, part)
 
