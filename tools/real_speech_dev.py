@@ -200,11 +200,31 @@ def guidance_of(condition: str) -> float:
     return float(condition.split("_")[0].removeprefix("s"))
 
 
+def grouped(per_clip: dict[str, dict]) -> dict:
+    """The pooled figures of one condition from its per-clip counts: overall, per source, per part."""
+    names = list(per_clip)
+    rows = [per_clip[n] for n in names]
+    return {"all": summarise(rows, ["all"] * len(rows))["all"],
+            "source": summarise(rows, [source_of(n) for n in names]),
+            "part": summarise(rows, [part_of(n) for n in names])}
+
+
+def merged(results: list[dict]) -> dict:
+    """Saved runs (their JSON) as one table, regrouped with the current parts; later runs'
+    conditions replace earlier ones of the same name."""
+    out = {key: results[0][key] for key in ("clips", "audio_seconds")}
+    out["conditions"] = {}
+    for r in results:
+        for name, c in r["conditions"].items():
+            out["conditions"][name] = {**c, **grouped({k: {f: tuple(v) for f, v in counts.items()}
+                                                       for k, counts in c["per_clip"].items()})}
+    return out
+
+
 def evaluate(model, clips: list[DevClip], conditions, recognition_settings=None, log=print) -> dict:
     from tools.quality import DemoHeadAperture
 
     aperture = DemoHeadAperture(model.layout.face)
-    groups = {"source": [c.source for c in clips], "part": [part_of(c.name) for c in clips]}
     out = {"clips": len(clips), "audio_seconds": round(sum(c.samples.shape[0] for c in clips) / 16000, 1),
            "conditions": {}}
     for condition in conditions:
@@ -219,11 +239,8 @@ def evaluate(model, clips: list[DevClip], conditions, recognition_settings=None,
                 pins = [p.constraints for p in pins]
             extra["pinned_frames"] = int(sum(p.face_mask.any(axis=1).sum() for p in pins if p is not None))
             faces = model_faces(model, clips, guidance_of(condition), pins)
-        per_clip = [clip_counts(aperture(f), c.phones) for c, f in zip(clips, faces)]
-        out["conditions"][condition] = {
-            "all": summarise(per_clip, ["all"] * len(clips))["all"],
-            **{kind: summarise(per_clip, g) for kind, g in groups.items()},
-            "per_clip": {c.name: counts for c, counts in zip(clips, per_clip)}, **extra}
+        per_clip = {c.name: clip_counts(aperture(f), c.phones) for c, f in zip(clips, faces)}
+        out["conditions"][condition] = {**grouped(per_clip), "per_clip": per_clip, **extra}
         log(f"  {condition}: {time.perf_counter() - started:.0f} s")
     return out
 
@@ -335,14 +352,20 @@ def main(argv=None) -> int:
     p.add_argument("--sweep", default=None, metavar="P1,P2,...",
                    help="instead: the recognised condition at s = 1 on --part for each word-posterior gate, "
                         "with the allphone agreement (0.5) or without it (0.5p)")
+    p.add_argument("--tables", default=None, metavar="A.json,B.json",
+                   help="instead: print saved runs of this tool as one table (no generation)")
     p.add_argument("--held-out", type=int, default=0, metavar="N",
                    help="score the first N clips of the held-out synthetic split instead (default conditions: "
                         + ",".join(HELD_OUT_CONDITIONS) + ")")
+    p.add_argument("--label", default="real_speech_dev", help="with --tables: the table's name")
     p.add_argument("--corpus", type=Path, default=ROOT / "data" / "corpus")
     p.add_argument("--json", type=Path, default=ROOT / "out" / "real_speech_dev.json")
     args = p.parse_args(argv)
     settings = RecognitionSettings(min_posterior=args.min_posterior, allphone_agreement=not args.no_agreement,
                                    open_vowels=not args.no_open_vowels)
+    if args.tables:
+        print_table(merged([json.loads(Path(f).read_text()) for f in args.tables.split(",")]), args.label)
+        return 0
     if args.sweep:
         choices = [RecognitionSettings(min_posterior=float(g.rstrip("p")), allphone_agreement=not g.endswith("p"),
                                        open_vowels=not args.no_open_vowels) for g in args.sweep.split(",")]
