@@ -368,6 +368,26 @@ def bootstrap_ratio(numerators, denominators, n_resamples: int = 2000, level: fl
     return float(num.sum() / den.sum()), float(np.percentile(ratios, tail)), float(np.percentile(ratios, 100 - tail))
 
 
+def bootstrap_paired_change(numerators_a, denominators_a, numerators_b, denominators_b, n_resamples: int = 2000,
+                            level: float = 0.95, seed: int = 0) -> tuple[float, float, float]:
+    """Pooled ratio of B minus pooled ratio of A on the same units (clips), with a percentile
+    bootstrap interval that resamples the units once for both: the change a lever makes, without
+    the spread between clips that both conditions share."""
+    a_num, a_den, b_num, b_den = (np.asarray(x, np.float64) for x in
+                                  (numerators_a, denominators_a, numerators_b, denominators_b))
+    if not (a_num.shape == a_den.shape == b_num.shape == b_den.shape) or a_num.ndim != 1:
+        raise ValueError("all four series must be 1-D and of one length")
+    if a_den.sum() <= 0 or b_den.sum() <= 0:
+        return float("nan"), float("nan"), float("nan")
+    draws = np.random.default_rng(seed).integers(0, len(a_num), size=(n_resamples, len(a_num)))
+    a_tot, b_tot = a_den[draws].sum(axis=1), b_den[draws].sum(axis=1)
+    ok = (a_tot > 0) & (b_tot > 0)
+    changes = b_num[draws].sum(axis=1)[ok] / b_tot[ok] - a_num[draws].sum(axis=1)[ok] / a_tot[ok]
+    tail = 100 * (1 - level) / 2
+    return (float(b_num.sum() / b_den.sum() - a_num.sum() / a_den.sum()),
+            float(np.percentile(changes, tail)), float(np.percentile(changes, 100 - tail)))
+
+
 # --- shared helpers ---------------------------------------------------------------------------
 
 def axis_angle_to_matrix(rotvec) -> np.ndarray:

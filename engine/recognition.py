@@ -11,8 +11,9 @@ mostly sit where real ones are (../shared/notes/audio-only-phone-recognition.md)
 2. phonetic ("allphone") decoding of the same audio, a second, independent opinion.
 
 A recognised P, B or M is kept when its word's posterior is at least `min_posterior`, or when the
-allphone pass also finds a bilabial within `agreement_s` of it (measured: about 96 % precision,
-73 % recall). Kept ones become the transcript path's lip constraints (engine.transcript_constraints),
+allphone pass also finds a bilabial within `agreement_s` of it (the notes: about 96 % precision,
+73 % recall at 0.5; the default, 0, keeps every bilabial of the hypothesis: see
+RecognitionSettings). Kept ones become the transcript path's lip constraints (engine.transcript_constraints),
 which in-painting meets exactly; the rest is left to the model.
 
 Recognition costs about 0.4 s per audio second: `recognise` caches it by the audio's content hash
@@ -75,7 +76,12 @@ class Recognition:
 
 @dataclass(frozen=True)
 class RecognitionSettings:
-    min_posterior: float = 0.5  # a recognised bilabial is pinned from this word posterior up ...
+    # A recognised bilabial is pinned from this word posterior up ... Chosen on the validation half
+    # of the real-speech development set (docs/real-speech.md): every gate tried (0, 0.3, 0.5, 0.9)
+    # left false closures where they were without pins (+0.1 to +0.2 points, within the noise), and
+    # 0 closed the most (0.960 against 0.941 at 0.3 and 0.930 at 0.5); the recogniser's bilabials
+    # there are 95 % real ones, 97 % from 0.5 up. Raise it for audio the recogniser does badly on.
+    min_posterior: float = 0.0
     allphone_agreement: bool = True  # ... or when the allphone pass has a bilabial near it
     agreement_s: float = 0.05  # how near (the notes' +-50 ms hit window)
     # Open vowels next to a pinned bilabial in its word get their jaw opening (as with a transcript).

@@ -200,12 +200,13 @@ def guidance_of(condition: str) -> float:
     return float(condition.split("_")[0].removeprefix("s"))
 
 
-def grouped(per_clip: dict[str, dict]) -> dict:
-    """The pooled figures of one condition from its per-clip counts: overall, per source, per part."""
+def grouped(per_clip: dict[str, dict], sources: dict[str, str] | None = None) -> dict:
+    """The pooled figures of one condition from its per-clip counts: overall, per source (by name
+    unless `sources` names them, e.g. the held-out split's voices), per part."""
     names = list(per_clip)
     rows = [per_clip[n] for n in names]
     return {"all": summarise(rows, ["all"] * len(rows))["all"],
-            "source": summarise(rows, [source_of(n) for n in names]),
+            "source": summarise(rows, [(sources or {}).get(n) or source_of(n) for n in names]),
             "part": summarise(rows, [part_of(n) for n in names])}
 
 
@@ -240,7 +241,8 @@ def evaluate(model, clips: list[DevClip], conditions, recognition_settings=None,
             extra["pinned_frames"] = int(sum(p.face_mask.any(axis=1).sum() for p in pins if p is not None))
             faces = model_faces(model, clips, guidance_of(condition), pins)
         per_clip = {c.name: clip_counts(aperture(f), c.phones) for c, f in zip(clips, faces)}
-        out["conditions"][condition] = {**grouped(per_clip), "per_clip": per_clip, **extra}
+        out["conditions"][condition] = {**grouped(per_clip, {c.name: c.source for c in clips}), "per_clip": per_clip,
+                                        **extra}
         log(f"  {condition}: {time.perf_counter() - started:.0f} s")
     return out
 
@@ -279,11 +281,41 @@ def print_table(r: dict, label: str = "real_speech_dev") -> None:
                       f"{figures['closure']['events']:>3} bilabials: closure {_cell(figures['closure'])}, "
                       f"M {_cell(figures['closure_M'])}, open w/o AH {_cell(figures['open_without_AH'])}, "
                       f"false closure {_cell(figures['false_closure'])}")
+    print_changes(r)
     for condition, c in r["conditions"].items():
         if "aligned" in c:
             print(f"  {condition}: {c['aligned']}/{r['clips']} true transcripts aligned")
             for item in c["refused"]:
                 print(f"    refused {item['clip']}: {item['message']}")
+
+
+def paired_changes(r: dict, figures=("closure", "closure_M", "open_without_AH", "open", "false_closure")) -> dict:
+    """For every condition X_recognised beside X: the change per figure on the same clips, with a
+    paired bootstrap interval, overall and per part. {"X_recognised": {group: {figure: (d, lo, hi)}}}."""
+    from engine.metrics import bootstrap_paired_change
+
+    out = {}
+    for name, lever in r["conditions"].items():
+        base = r["conditions"].get(name.removesuffix("_recognised"))
+        if not name.endswith("_recognised") or base is None:
+            continue
+        out[name] = {}
+        for group in ("all", "validation", "test"):
+            clips = [n for n in lever["per_clip"] if n in base["per_clip"] and group in ("all", part_of(n))]
+            if not clips:
+                continue
+            out[name][group] = {f: bootstrap_paired_change(*([c[n][f][i] for n in clips] for c, i in
+                                                             ((base["per_clip"], 0), (base["per_clip"], 1),
+                                                              (lever["per_clip"], 0), (lever["per_clip"], 1))))
+                                for f in figures}
+    return out
+
+
+def print_changes(r: dict) -> None:
+    for name, groups in paired_changes(r).items():
+        for group, figures in groups.items():
+            print(f"  change {name} - {name.removesuffix('_recognised')} ({group}, paired over clips): " + ", ".join(
+                f"{f} {d:+.3f} [{lo:+.3f}, {hi:+.3f}]" for f, (d, lo, hi) in figures.items()))
 
 
 def flat(r: dict) -> dict:

@@ -7,7 +7,7 @@ import pytest
 
 from engine.metrics import (
     axis_angle_to_matrix, beat_alignment, beat_alignment_score, bilabial_closure_share, bilabial_closures,
-    bootstrap_ratio, constraint_error, diversity, false_closure_frames, vowel_openings, dtw_l1, edge_velocity_jump, fdd, gaussian_smooth, head_angular_speed, lip_max_error,
+    bootstrap_paired_change, bootstrap_ratio, constraint_error, diversity, false_closure_frames, vowel_openings, dtw_l1, edge_velocity_jump, fdd, gaussian_smooth, head_angular_speed, lip_max_error,
     lip_sync_dtw, lve_plain, lve_squared, motion_beats, open_vowel_share, phone_frames, speech_onsets,
 )
 
@@ -292,3 +292,19 @@ def test_bootstrap_ratio_pools_events_and_brackets_the_value():
     assert low == pytest.approx(0.451, abs=0.01) and high == pytest.approx(0.549, abs=0.01)
     with pytest.raises(ValueError):
         bootstrap_ratio([1, 2], [3])
+
+
+def test_paired_change_removes_the_spread_the_two_conditions_share():
+    # Clips differ a lot (0.2 to 0.9), the lever adds one hit of ten on every clip: a change of
+    # exactly 0.1 whichever clips are drawn, while each condition alone has a wide interval.
+    den = np.full(6, 10.0)
+    base = np.array([2, 9, 4, 7, 3, 8], float)
+    change, low, high = bootstrap_paired_change(base, den, base + 1, den)
+    assert (change, low, high) == pytest.approx((0.1, 0.1, 0.1))
+    _, alone_low, alone_high = bootstrap_ratio(base, den)
+    assert alone_high - alone_low > 0.2
+    # A lever that helps one clip only: a positive change whose interval reaches 0.
+    change, low, high = bootstrap_paired_change(base, den, base + np.eye(6)[0] * 6, den)
+    assert change == pytest.approx(0.1) and low == pytest.approx(0.0) and high > 0.1
+    with pytest.raises(ValueError):
+        bootstrap_paired_change([1], [1], [1, 2], [1, 2])

@@ -50,3 +50,22 @@ def test_confident_recognised_bilabials_lie_on_real_ones(clips):
             true += any(s - 0.05 < p.end and e + 0.05 > p.start for s, e in reference)
     assert kept >= 10  # these clips hold 27 bilabials
     assert true / kept >= 0.9
+
+
+def test_recognised_pins_close_these_real_bilabials_without_more_false_closures(clips):
+    """Measured (tools/real_speech_dev.py, default sampler at s = 1, seeds = manifest rows): 25 of
+    these 27 bilabials close with the pins, 18 from the audio alone; false closures 118 and 106 of
+    491 frames. The guard allows a margin for other platforms' arithmetic."""
+    from engine.checkpoint import load_model
+    from engine.recognition import RecognitionSettings
+    from tools.quality import DemoHeadAperture
+
+    model = load_model(dev.ROOT / "assets" / "models" / "default")
+    aperture = DemoHeadAperture(model.layout.face)
+    pins = dev.constraints_for("s1.0_recognised", model, clips, RecognitionSettings())
+    counts = [dev.clip_counts(aperture(f), c.phones) for c, f in zip(clips, dev.model_faces(model, clips, 1.0, pins))]
+    closed, bilabials = (sum(c["closure"][i] for c in counts) for i in (0, 1))
+    shut, frames = (sum(c["false_closure"][i] for c in counts) for i in (0, 1))
+    assert bilabials == 27
+    assert closed >= 23
+    assert shut / frames <= 118 / 491 + 0.03
