@@ -5,6 +5,8 @@
 #   make demo         the animator's whole flow headless on the sample clip (see tools/demo.py)
 #   make zip          the installable extension zip, built by Blender's own builder, in out/
 #   make quality      the default model's lip-sync table on the held-out split -> out/quality.json
+#                     (+ the real-speech dev set when ../shared/real_speech_dev or REAL_SPEECH_DEV=DIR
+#                     is there: docs/real-speech.md)
 #   make bench        speed and memory, the paper's sampler beside ours -> out/bench.json
 #   make model        regenerate corpus and default model from nothing (hours on a CPU)
 #   make corpus-deps  Debian speech tools used by the synthetic corpus generator (tools/corpus)
