@@ -84,8 +84,12 @@ class RecognitionSettings:
     min_posterior: float = 0.0
     allphone_agreement: bool = True  # ... or when the allphone pass has a bilabial near it
     agreement_s: float = 0.05  # how near (the notes' +-50 ms hit window)
-    # Open vowels next to a pinned bilabial in its word get their jaw opening (as with a transcript).
+    # An open vowel right before or after a pinned bilabial gets its jaw opening (as with a transcript).
     open_vowels: bool = True
+    # True: only a vowel of the bilabial's own word. Measured on the validation half at s = 1: open
+    # vowels 0.766 with any word against 0.736 (without AH 0.948 / 0.943), closure and false
+    # closures level, so any word it is.
+    same_word_vowels: bool = False
 
     def validate(self) -> None:
         if not 0.0 <= self.min_posterior <= 1.0:
@@ -163,12 +167,14 @@ def confident_bilabials(recognition: Recognition, settings: RecognitionSettings 
 def pinned_phones(recognition: Recognition, settings: RecognitionSettings = RecognitionSettings()
                   ) -> list[tuple[str, float, float]]:
     """(label, start, end) for engine.transcript_constraints.lip_constraints: the confident bilabials,
-    and (settings.open_vowels) the open vowels right before or after one of them in the same word."""
+    and (settings.open_vowels) the open vowels right before or after one of them (in the same word
+    only with settings.same_word_vowels); lip_constraints opens those within its reach of a pin."""
     kept = set(confident_bilabials(recognition, settings))
     phones = recognition.phones
     out = []
     for i, p in enumerate(phones):
-        beside = [q for q in phones[max(i - 1, 0):i + 2] if q in kept and q.word == p.word and q is not p]
+        beside = [q for q in phones[max(i - 1, 0):i + 2]
+                  if q in kept and q is not p and (q.word == p.word or not settings.same_word_vowels)]
         if p in kept or (settings.open_vowels and p.label in OPEN_VOWELS and beside):
             out.append((p.label, p.start, p.end))
     return out

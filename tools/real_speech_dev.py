@@ -381,6 +381,8 @@ def main(argv=None) -> int:
     p.add_argument("--min-posterior", type=float, default=RecognitionSettings.min_posterior)
     p.add_argument("--no-agreement", action="store_true", help="gate on the word posterior alone")
     p.add_argument("--no-open-vowels", action="store_true", help="pin no jaw opening beside recognised bilabials")
+    p.add_argument("--same-word-vowels", action="store_true",
+                   help="open only the vowels beside a pinned bilabial in its own word")
     p.add_argument("--sweep", default=None, metavar="P1,P2,...",
                    help="instead: the recognised condition at s = 1 on --part for each word-posterior gate, "
                         "with the allphone agreement (0.5) or without it (0.5p)")
@@ -394,7 +396,7 @@ def main(argv=None) -> int:
     p.add_argument("--json", type=Path, default=ROOT / "out" / "real_speech_dev.json")
     args = p.parse_args(argv)
     settings = RecognitionSettings(min_posterior=args.min_posterior, allphone_agreement=not args.no_agreement,
-                                   open_vowels=not args.no_open_vowels)
+                                   open_vowels=not args.no_open_vowels, same_word_vowels=args.same_word_vowels)
     if args.tables:
         print_table(merged([json.loads(Path(f).read_text()) for f in args.tables.split(",")]), args.label)
         return 0

@@ -54,7 +54,7 @@ def test_confident_recognised_bilabials_lie_on_real_ones(clips):
 
 def test_recognised_pins_close_these_real_bilabials_without_more_false_closures(clips):
     """Measured (tools/real_speech_dev.py, default sampler at s = 1, seeds = manifest rows): 25 of
-    these 27 bilabials close with the pins, 18 from the audio alone; false closures 118 and 106 of
+    these 27 bilabials close with the pins, 18 from the audio alone; false closures 117 and 106 of
     491 frames. The guard allows a margin for other platforms' arithmetic."""
     from engine.checkpoint import load_model
     from engine.recognition import RecognitionSettings
@@ -68,4 +68,4 @@ def test_recognised_pins_close_these_real_bilabials_without_more_false_closures(
     shut, frames = (sum(c["false_closure"][i] for c in counts) for i in (0, 1))
     assert bilabials == 27
     assert closed >= 23
-    assert shut / frames <= 118 / 491 + 0.03
+    assert shut / frames <= 117 / 491 + 0.03

@@ -70,7 +70,7 @@ def test_gate_keeps_confident_words_and_bilabials_the_allphone_pass_confirms():
     assert confident_bilabials(r, RecognitionSettings(min_posterior=0.95)) == []
 
 
-def test_pinned_phones_add_open_vowels_beside_a_kept_bilabial_in_its_word_only():
+def test_pinned_phones_add_the_open_vowels_right_beside_a_kept_bilabial():
     r = _recognition(posterior_m=0.9, posterior_b=0.9)
     assert pinned_phones(r, RecognitionSettings(min_posterior=0.5)) == [
         ("M", 0.3, 0.38), ("AA", 0.38, 0.6), ("AH", 0.7, 0.8), ("B", 0.8, 0.9)]
@@ -78,6 +78,11 @@ def test_pinned_phones_add_open_vowels_beside_a_kept_bilabial_in_its_word_only()
         ("M", 0.3, 0.38), ("B", 0.8, 0.9)]
     only_b = _recognition(posterior_m=0.1, posterior_b=0.9)
     assert pinned_phones(only_b, RecognitionSettings(min_posterior=0.5)) == [("AH", 0.7, 0.8), ("B", 0.8, 0.9)]
+    # "a boy": the vowel before the B is another word's; it opens unless only the B's own word may.
+    a_boy = Recognition("a boy", (RecognisedPhone("AH", 0.1, 0.2, 0.9, "a"), RecognisedPhone("B", 0.2, 0.3, 0.9, "boy"),
+                                  RecognisedPhone("OY", 0.3, 0.5, 0.9, "boy"), RecognisedPhone("AA", 0.5, 0.6, 0.9, "ah")), ())
+    assert pinned_phones(a_boy, RecognitionSettings()) == [("AH", 0.1, 0.2), ("B", 0.2, 0.3)]
+    assert pinned_phones(a_boy, RecognitionSettings(same_word_vowels=True)) == [("B", 0.2, 0.3)]
 
 
 def test_settings_out_of_range_say_so():
