@@ -193,3 +193,31 @@ def test_the_cli_value_that_asks_for_recognition():
     assert asks_for_recognition("recognise") and asks_for_recognition(" Recognize ")
     assert not asks_for_recognition("auto") and not asks_for_recognition(None)
     assert not asks_for_recognition("recognise the speech")  # a transcript that happens to start so
+
+
+def test_cli_generate_with_recognised_pins(make_model, tmp_path, capsys, monkeypatch):
+    import json
+
+    import soundfile as sf
+
+    from engine import cli, recognition
+    from engine.checkpoint import save_model
+
+    model = tmp_path / "model"
+    save_model(make_model(), model)
+    audio = tmp_path / "line.wav"
+    sf.write(audio, (0.1 * np.sin(np.arange(19200) / 7.0)).astype(np.float32), 16000)
+    counting = CountingRecogniser()
+    monkeypatch.setattr(recognition, "_shared_recogniser", counting)
+    monkeypatch.setattr(recognition, "_shared_cache", RecognitionCache())
+    common = [str(audio), "--model", str(model), "--steps", "2", "--transcript", "recognise"]
+    assert cli.main(["generate", *common, "--out", str(tmp_path / "a.json"),
+                     "--recognition-cache", str(tmp_path / "cache")]) == 0
+    report = json.loads(capsys.readouterr().out)["transcript"]
+    assert report == {"used": True, "recognised": True, "message": "", "pinned_bilabials": 2, "text": "ma sub"}
+    assert json.loads((tmp_path / "a.json").read_text())["meta"]["transcript"]["text"] == "ma sub"
+    assert len(list((tmp_path / "cache").glob("*.json"))) == 1
+    # The same audio again: the folder's recognition, no decoding.
+    assert cli.main(["generate", *common, "--out", str(tmp_path / "b.json"),
+                     "--recognition-cache", str(tmp_path / "cache")]) == 0
+    assert counting.calls == 1
