@@ -28,6 +28,7 @@ import numpy as np
 from ..bridge.binding import Binding, bind_character
 from ..bridge.flame_rig import add_pose_drivers, read_basis
 from ..bridge.read import read_constraints, scene_fps
+from ..bridge.scene import read_scene
 from ..bridge.takes import commit_takes, next_serials
 from ..engine.core.channels import ChannelLayout
 from ..engine.core.errors import UserError
@@ -37,8 +38,8 @@ from ..engine.flame.drive import FlameDrive, drive_all
 from ..engine.flame.fit import FlameFit
 from . import models_folder
 from .extension import engine_imports
-from .planning import AudioPlacement, audio_frames, clip_samples
-from .scene import audio_placement, character_binding, chosen_model, preview_range, regenerate_range, settings_of
+from .planning import AudioPlacement, audio_frames, clip_samples, generate_clip, regenerate_edit_range
+from .scene import audio_placement, character_binding, chosen_model
 from .stepped_session import SteppedSession
 from .takes import source_take, take_span
 from .transcript import TranscriptOutcome, TranscriptPlan, plan_transcript, replace_word_markers, transcript_outcome
@@ -88,34 +89,33 @@ def make_plan(context: bpy.types.Context, mode: str, frame_range: FrameRange | N
         from ..engine.speech.audio import SAMPLE_RATE, load_audio  # soundfile and soxr, no torch
 
     scene = context.scene
-    settings = settings_of(scene)
+    snapshot = read_scene(scene)
     model = chosen_model(scene)
     binding = character_binding(scene, model.layout, context.view_layer)
     drive = None
     if model.layout.kind == "vertex":
         drive = FlameDrive(read_basis(binding), binding.layout)
         drive.check_model(model.layout, binding.mesh_obj.name)
-    fps = scene_fps(scene)
+    fps = snapshot.fps
     placement = audio_placement(scene)
     samples = load_audio(placement.path, max_seconds=max_audio_seconds())
     audio_span = audio_frames(placement, samples.shape[0], SAMPLE_RATE, fps)
     extra = {}
     if mode == GENERATE:
-        window = frame_range or preview_range(scene)
-        clip = audio_span.intersect(window, "frame range" if frame_range else "preview range")
+        clip = generate_clip(audio_span, snapshot, frame_range)
     else:
         source = source_take(scene, binding)
         clip = take_span(source)
-        edit_range = frame_range or regenerate_range(scene)
+        edit_range = regenerate_edit_range(snapshot, frame_range)
         clip.intersect(edit_range, "range")
         extra = dict(source_take=source.name, edit_range=tuple(edit_range),
                      constraints=read_constraints(binding, clip[0], clip[1], *edit_range, scene=scene))
     return Plan(
-        mode=mode, scene_name=scene.name, mesh_name=binding.mesh_obj.name,
+        mode=mode, scene_name=snapshot.name, mesh_name=binding.mesh_obj.name,
         armature_name=binding.armature_obj.name if binding.armature_obj is not None else None,
         model=model, fps=fps, clip_first=clip[0], clip_last=clip[1], targets=binding_targets(binding),
         samples=clip_samples(samples, SAMPLE_RATE, placement, clip[0], fps), audio=placement,
-        takes=settings.takes, seed=settings.seed, guidance=settings.guidance, steps=settings.steps,
+        takes=snapshot.takes, seed=snapshot.seed, guidance=snapshot.guidance, steps=snapshot.steps,
         transcript=plan_transcript(scene, placement, samples, audio_span), drive=drive,
         **extra)
 

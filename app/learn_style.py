@@ -14,12 +14,13 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..bridge.read import face_curves, read_motion, scene_fps
+from ..bridge.read import face_curves, read_motion
+from ..bridge.scene import read_scene
 from ..engine.core.errors import UserError
 from ..engine.core.frame_range import FrameRange
 from . import models_folder
-from .planning import MIN_SECONDS, audio_frames, clip_samples
-from .scene import audio_placement, character_binding, chosen_model, preview_range
+from .planning import MIN_SECONDS, audio_frames, clip_samples, learn_window
+from .scene import audio_placement, character_binding, chosen_model
 from .stepped_session import SteppedSession
 from .user_models import new_model_folder, new_model_id
 from .user_preferences import max_audio_seconds
@@ -70,10 +71,11 @@ def make_plan(context: bpy.types.Context, style_name: str = "", params: str = "D
     scene = context.scene
     model = chosen_model(scene)
     binding = character_binding(scene, model.layout, context.view_layer)
-    fps = scene_fps(scene)
+    snapshot = read_scene(scene)
+    fps = snapshot.fps
     placement = audio_placement(scene)
     samples = load_audio(placement.path, max_seconds=max_audio_seconds())
-    window = frame_range or preview_range(scene) or (scene.frame_start, scene.frame_end)
+    window = learn_window(snapshot, frame_range)
     first, last = audio_frames(placement, samples.shape[0], SAMPLE_RATE, fps).intersect(window, "frame range")
     seconds = (last - first + 1) / fps
     if seconds < MIN_SECONDS:

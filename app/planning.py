@@ -13,12 +13,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..engine.core.errors import UserError
 from ..bridge.take_record import TakeRecord
 from ..engine.core.frame_range import FrameRange
+
+if TYPE_CHECKING:  # bridge/scene.py reads it with bpy; here only its plain fields are used
+    from ..bridge.scene import SceneSnapshot
 
 _EPS = 1e-6
 # Learn Style's least reference: issue 8 / paper Table 3, about 30 s is the least that gives a good style
@@ -53,6 +57,22 @@ def clip_samples(samples: np.ndarray, sample_rate: float, placement: AudioPlacem
     if offset >= 0:
         return samples[offset:]
     return np.concatenate([np.zeros(-offset, samples.dtype), samples])
+
+
+def generate_clip(audio_span: FrameRange, snapshot: SceneSnapshot, frame_range: FrameRange | None) -> FrameRange:
+    """Generate's frames: the audio's, inside the given frame range, else the preview range when on."""
+    window = frame_range or snapshot.preview
+    return audio_span.intersect(window, "frame range" if frame_range else "preview range")
+
+
+def regenerate_edit_range(snapshot: SceneSnapshot, frame_range: FrameRange | None) -> FrameRange:
+    """Regenerate Range's frames: the given range, else the preview range when on, else the Range fields."""
+    return frame_range or FrameRange(*(snapshot.preview or snapshot.range_fields))
+
+
+def learn_window(snapshot: SceneSnapshot, frame_range: FrameRange | None) -> tuple[int, int]:
+    """Learn Style's frames: the given range, else the preview range when on, else the scene's."""
+    return frame_range or snapshot.preview or snapshot.frames
 
 
 def take_summary(record: TakeRecord) -> str:

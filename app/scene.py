@@ -102,12 +102,3 @@ def preview_range(scene: bpy.types.Scene) -> FrameRange | None:
     if not scene.use_preview_range:
         return None
     return FrameRange(scene.frame_preview_start, scene.frame_preview_end)
-
-
-def regenerate_range(scene: bpy.types.Scene) -> FrameRange:
-    """The preview range when it is on, else the Range Start/End fields."""
-    chosen = preview_range(scene)
-    if chosen is None:
-        settings = settings_of(scene)
-        chosen = settings.range_start, settings.range_end
-    return FrameRange(*chosen)

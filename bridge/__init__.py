@@ -4,6 +4,7 @@ binding.py      which shape key / bone each channel of a model's layout drives
 takes.py        writing a Motion as a new take (an Action), listing and switching takes, the
                 all-or-nothing commit of a run's takes
 take_record.py  the record every take carries, as one schema (TakeRecord; no bpy)
+scene.py        the scene's frames and sampler settings as plain values (SceneSnapshot)
 read.py         reading the current animation and the animator's keys (Constraints)
 generated.py    telling the animator's keys from generated ones (also re-keyed generated keys)
 audio_strip.py  the scene's sound strips: file path and the frame its audio starts on

@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 
 import in_process  # noqa: F401  (the repository root as the package `threediface`)
-from threediface.app.planning import AudioPlacement, audio_frames, clip_samples, take_summary
+from threediface.app.planning import (AudioPlacement, audio_frames, clip_samples, generate_clip, learn_window,
+                                      regenerate_edit_range, take_summary)
+from threediface.bridge.scene import SceneSnapshot
 from threediface.bridge.take_record import TakeRecord
 from threediface.engine.core.errors import UserError
 from threediface.engine.core.frame_range import FrameRange
@@ -56,3 +58,31 @@ def test_learn_styles_choices_are_the_engines_parameter_groups():
     from threediface.engine.learning.personalise import PARAM_GROUPS
 
     assert [item[0] for item in PARAM_ITEMS] == ["DEFAULT", *PARAM_GROUPS]
+
+
+def snapshot(preview=None, range_fields=(40, 60)):
+    return SceneSnapshot(name="Scene", fps=FPS, frames=(1, 250), preview=preview, range_fields=range_fields,
+                         takes=2, seed=0, guidance=1.0, steps=10)
+
+
+def test_generate_covers_the_audio_inside_the_given_range_else_the_preview_range():
+    audio = FrameRange(1, 48)
+    assert generate_clip(audio, snapshot(), None) == (1, 48)
+    assert generate_clip(audio, snapshot(preview=(10, 20)), None) == (10, 20)
+    assert generate_clip(audio, snapshot(preview=(10, 20)), FrameRange(30, 90)) == (30, 48)
+    with pytest.raises(UserError, match="The preview range 900-950 does not overlap the clip's frames 1-48."):
+        generate_clip(audio, snapshot(preview=(900, 950)), None)
+
+
+def test_regenerate_remakes_the_given_range_else_the_preview_range_else_the_range_fields():
+    assert regenerate_edit_range(snapshot(), None) == (40, 60)
+    assert regenerate_edit_range(snapshot(preview=(5, 9)), None) == (5, 9)
+    assert regenerate_edit_range(snapshot(preview=(5, 9)), FrameRange(70, 80)) == (70, 80)
+    with pytest.raises(UserError, match="The range 60-40 ends before it starts."):
+        regenerate_edit_range(snapshot(range_fields=(60, 40)), None)
+
+
+def test_learn_style_reads_the_given_range_else_the_preview_range_else_the_scenes_frames():
+    assert learn_window(snapshot(), None) == (1, 250)
+    assert learn_window(snapshot(preview=(5, 9)), None) == (5, 9)
+    assert learn_window(snapshot(preview=(5, 9)), FrameRange(70, 80)) == (70, 80)
