@@ -1,7 +1,7 @@
 """The "3DiFACE" tab's first panel: is the engine ready to run, and on which device."""
 import bpy
 
-from ..app.dependencies import ADDON_PACKAGE
+from ..app import ADDON_PACKAGE
 from ..preferences import draw_dependency_status
 from .progress import draw_progress
 
