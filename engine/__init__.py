@@ -1,7 +1,7 @@
 """3DiFACE engine: audio in, animation curves out, and the training behind it; grouped by concern:
 
-core/        errors, channel layouts, motion arrays, frame timing, safe paths and pickles
-speech/      the audio front end, phones, letter-to-sound, forced alignment, transcript constraints
+core/        errors, channel layouts, motion arrays, frame timing and ranges, safe paths, pickles, npz
+speech/      the audio front end, phones, letter-to-sound, alignment, recognition, transcript constraints
 models/      audio encoders, the 1-D U-Net, the talking-head model, checkpoints and model cards
 generation/  sampler settings, diffusion schedule, the guided sampler, key easing, seams, edit dials, the pipeline
 flame/       the FLAME head model, its channel layout, fitting and driving it

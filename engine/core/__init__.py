@@ -1,1 +1,2 @@
-"""Core types and file safety: errors, channel layouts, motion arrays, frame timing, safe paths and pickles."""
+"""Core types and file safety: errors, channel layouts, motion arrays, frame timing, frame ranges,
+safe paths, pickles and npz files."""

@@ -1,1 +1,2 @@
-"""Speech: the audio front end, the phone set, letter-to-sound, forced alignment, transcript constraints."""
+"""Speech: the audio front end, the phone set, letter-to-sound, forced alignment, speech
+recognition, transcript constraints."""
