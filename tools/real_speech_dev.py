@@ -104,7 +104,7 @@ def held_out_clips(corpus: Path, limit: int | None) -> list[DevClip]:
 def clip_counts(aperture: np.ndarray, phones) -> dict[str, tuple[int, int]]:
     """(hits, events) per figure of one clip: closure per bilabial type and overall, open vowels
     with and without AH, and false-closure frames."""
-    from engine import metrics
+    from engine.research import metrics
 
     closures = metrics.bilabial_closures(aperture, phones)
     openings = metrics.vowel_openings(aperture, phones)

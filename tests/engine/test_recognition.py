@@ -154,7 +154,7 @@ def test_a_damaged_cache_file_is_recognised_again(tmp_path):
 
 
 def test_the_frame_constants_agree_with_the_aligner_and_the_audio_rate():
-    from engine import alignment, audio, recognition
+    from engine.speech import alignment, audio, recognition
 
     assert (recognition.FRAME_S, recognition.TIME_OFFSET_S) == (alignment.FRAME_S, alignment.TIME_OFFSET_S)
     assert recognition.SAMPLE_RATE == audio.SAMPLE_RATE
@@ -200,7 +200,8 @@ def test_cli_generate_with_recognised_pins(make_model, tmp_path, capsys, monkeyp
 
     import soundfile as sf
 
-    from engine import cli, recognition
+    from engine import command_line
+    from engine.speech import recognition
     from engine.models.checkpoint import save_model
 
     model = tmp_path / "model"
@@ -211,13 +212,13 @@ def test_cli_generate_with_recognised_pins(make_model, tmp_path, capsys, monkeyp
     monkeypatch.setattr(recognition, "_shared_recogniser", counting)
     monkeypatch.setattr(recognition, "_shared_cache", RecognitionCache())
     common = [str(audio), "--model", str(model), "--steps", "2", "--transcript", "recognise"]
-    assert cli.main(["generate", *common, "--out", str(tmp_path / "a.json"),
+    assert command_line.main(["generate", *common, "--out", str(tmp_path / "a.json"),
                      "--recognition-cache", str(tmp_path / "cache")]) == 0
     report = json.loads(capsys.readouterr().out)["transcript"]
     assert report == {"used": True, "recognised": True, "message": "", "pinned_bilabials": 2, "text": "ma sub"}
     assert json.loads((tmp_path / "a.json").read_text())["meta"]["transcript"]["text"] == "ma sub"
     assert len(list((tmp_path / "cache").glob("*.json"))) == 1
     # The same audio again: the folder's recognition, no decoding.
-    assert cli.main(["generate", *common, "--out", str(tmp_path / "b.json"),
+    assert command_line.main(["generate", *common, "--out", str(tmp_path / "b.json"),
                      "--recognition-cache", str(tmp_path / "cache")]) == 0
     assert counting.calls == 1
