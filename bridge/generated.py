@@ -19,8 +19,10 @@ import numpy as np
 from . import fcurve_io
 
 GENERATED_PROPERTY = "threediface_generated"
-# Edits smaller than this are not edits (re-keying moves a value by old + (new - old) in float32).
-VALUE_TOLERANCE = 1e-6
+# Re-keying moves a value by old + (new - old) in float32, a rounding of at most one step of
+# float32 at that size; so a change within two such steps is no edit, and anything more is one.
+# (A fixed tolerance hid real edits near 0, where the sampler's range bound puts many values.)
+VALUE_TOLERANCE_ULPS = 2
 _FRAME_TOLERANCE = 1e-3
 
 RecordedCurves = dict[tuple[str, int], tuple[float, np.ndarray]]
@@ -66,7 +68,9 @@ def animator_keys(fcurve: bpy.types.FCurve | None, recorded: RecordedCurves) -> 
         position = np.floor(offset + 0.5).astype(np.int64)
         on_take_frame = (np.abs(offset - position) < _FRAME_TOLERANCE) & (position >= 0) & (position < len(values))
         unchanged = np.zeros(len(co), bool)
-        unchanged[on_take_frame] = np.abs(co[on_take_frame, 1] - values[position[on_take_frame]]) <= VALUE_TOLERANCE
+        keyed, made = co[on_take_frame, 1], values[position[on_take_frame]]
+        step = np.spacing(np.maximum(np.abs(keyed), np.abs(made)).astype(np.float32))
+        unchanged[on_take_frame] = np.abs(keyed - made) <= VALUE_TOLERANCE_ULPS * step
         generated &= unchanged
     own = ~generated
     own_types = np.where(types[own] == fcurve_io.KEY_TYPE_GENERATED, fcurve_io.KEY_TYPE_KEYFRAME, types[own])
