@@ -9,6 +9,7 @@ The id is the extension id because Blender accepts only Python identifiers as co
         [--takes K] [--seed S] [--guidance S] [--steps N] [--range A B]
         [--transcript TEXT|FILE|auto] [--transcript-strength X] [--transcript-span SECONDS]
         [--[no-]transcript-rounding] [--[no-]word-markers]
+        [--articulation X] [--head-motion X] [--blink-rate N|model] [--offset FRAMES]
     blender --command threediface regenerate --blend IN.blend --out OUT.blend --range A B
         [--take NAME] [same options as generate]
     blender --command threediface preview --blend IN.blend --out-dir DIR [--character MESH]
@@ -20,7 +21,8 @@ the scene's start frame), as the Audio panel's button does. generate --range mak
 frames A..B only; regenerate --range remakes A..B of the active take (or --take).
 --transcript pins the lip closures at the times a forced alignment of the text finds (as the
 Transcript panel does): the text itself, a text file, or "auto" for the .txt beside the audio.
-It is stored in the file's Transcript field; --transcript "" clears it. A transcript that
+It is stored in the file's Transcript field; --transcript "" clears it. The dials (Model section;
+ranges and defaults: engine/generation/dials.py) are stored in the file's settings likewise. A transcript that
 cannot be read or aligned is reported as a warning and the takes come from the audio alone.
 """
 from __future__ import annotations
@@ -32,7 +34,7 @@ import sys
 
 import bpy
 
-from .app import UserError, check_writable_folder, dependencies, transcript
+from .app import UserError, check_writable_folder, dependencies, dials, transcript
 from .app.models_folder import CARD_NAME
 from .app.scene import settings_of
 from .app.takes import activate_take_named, take_record
@@ -66,6 +68,7 @@ def _generation_parser(command: str, description: str) -> argparse.ArgumentParse
                         help="also pin the lip rounding of UW, OW, W")
     parser.add_argument("--word-markers", action=argparse.BooleanOptionalAction,
                         help="timeline markers at the aligned words")
+    dials.add_dial_arguments(parser, defaults=False)
     return parser
 
 
@@ -92,6 +95,12 @@ def _apply_settings(args) -> None:
         value = getattr(args, name)
         if value is not None:
             setattr(settings, name, _in_range(settings, name, value))
+    given = {name: getattr(args, name) for name in dials.FLAGS if hasattr(args, name)}  # a dial left out: the file's
+    if "blink_rate" in given:
+        settings.blink_as_model = given["blink_rate"] is None
+    for name, value in given.items():
+        if value is not None:
+            setattr(settings, name, _in_range(settings, name, value))
     if args.audio:
         start = {} if args.audio_start is None else {"frame_start": args.audio_start}
         _call(bpy.ops.threediface.add_sound_strip, filepath=os.path.abspath(args.audio), **start)
@@ -110,7 +119,7 @@ def _apply_settings(args) -> None:
             setattr(settings, name, getattr(args, name))
 
 
-_FLAGS = {"takes": "--takes", "seed": "--seed", "guidance": "--guidance", "steps": "--steps"}
+_FLAGS = {"takes": "--takes", "seed": "--seed", "guidance": "--guidance", "steps": "--steps", **dials.FLAGS}
 
 
 def _in_range(settings, name: str, value):

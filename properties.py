@@ -11,7 +11,7 @@ import os
 
 import bpy
 
-from .app import MAX_SPAN_S, MAX_STRENGTH, TranscriptSettings, UserError, models_folder, sampler
+from .app import MAX_SPAN_S, MAX_STRENGTH, TranscriptSettings, UserError, dials, models_folder, sampler
 from .app.scene import character_object
 from .app.takes import activate_take_named, assigned_take
 
@@ -146,6 +146,37 @@ class THREEDIFACE_SceneSettings(bpy.types.PropertyGroup):
         name="Takes",
         description="How many takes to make at once, each with its own seed",
         default=2, min=1, max=sampler.MAX_TAKES,
+    )
+    articulation: bpy.props.FloatProperty(
+        name="Articulation",
+        description="Lip and jaw motion: below 1 softer, above 1 exaggerated; closed lips stay closed",
+        default=dials.Dials.articulation, min=dials.LIMITS["articulation"][0], max=dials.LIMITS["articulation"][1],
+        step=5, subtype='FACTOR',
+    )
+    head_motion: bpy.props.FloatProperty(
+        name="Head Motion",
+        description="How far the head turns and nods: 0 holds it still, 1 moves it as the model does",
+        default=dials.Dials.head_motion, min=dials.LIMITS["head_motion"][0], max=dials.LIMITS["head_motion"][1],
+        soft_max=2.0, step=5,
+    )
+    blink_rate: bpy.props.FloatProperty(
+        name="Blink Rate",
+        description="Blinks a minute in the generated frames (people in conversation blink about 15-25 times); "
+                    "never on a keyed frame",
+        default=dials.DEFAULT_BLINK_RATE, min=dials.LIMITS["blink_rate"][0], max=dials.LIMITS["blink_rate"][1],
+        step=100, precision=0,
+    )
+    blink_as_model: bpy.props.BoolProperty(
+        name="Model's Blinks",
+        description="Keep the blinks the model makes instead of setting a Blink Rate",
+        default=dials.Dials.blink_rate is None,
+    )
+    offset_frames: bpy.props.FloatProperty(
+        name="Offset",
+        description="Move the motion later (above 0) or earlier (below 0) against the audio, in frames; "
+                    "fractions of a frame work. Keys are still met exactly",
+        default=dials.Dials.offset_frames, min=dials.LIMITS["offset_frames"][0], max=dials.LIMITS["offset_frames"][1],
+        step=10, precision=2,
     )
     range_start: bpy.props.IntProperty(
         name="Range Start",

@@ -20,12 +20,13 @@ of a FLAME head (an official add-on head) drivers where they have none.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import bpy
 import numpy as np
 
 from ..bridge.binding import Binding, bind_character
+from ..bridge.channel_ranges import face_range, head_range
 from ..bridge.flame_rig import add_pose_drivers, read_basis
 from ..bridge.read import read_constraints, scene_fps
 from ..bridge.scene import read_scene
@@ -36,6 +37,7 @@ from ..engine.core.frame_range import FrameRange
 from ..engine.core.motion import Constraints
 from ..engine.flame.drive import FlameDrive, drive_all
 from ..engine.flame.fit import FlameFit
+from ..engine.generation.dials import Dials
 from . import models_folder
 from .extension import engine_imports
 from .planning import AudioPlacement, audio_frames, clip_samples, generate_clip, regenerate_edit_range
@@ -72,6 +74,9 @@ class Plan:
     targets: tuple = ()  # what the binding drove when planned (binding_targets); checked before writing
     transcript: TranscriptPlan | None = None  # None: none given
     drive: FlameDrive | None = None  # a vertex-space model on a FLAME head: constraints are FLAME's
+    dials: Dials = field(default_factory=Dials)
+    face_range: np.ndarray | None = None  # the character's own ranges (bridge/channel_ranges.py)
+    head_range: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
@@ -116,7 +121,8 @@ def make_plan(context: bpy.types.Context, mode: str, frame_range: FrameRange | N
         model=model, fps=fps, clip_first=clip[0], clip_last=clip[1], targets=binding_targets(binding),
         samples=clip_samples(samples, SAMPLE_RATE, placement, clip[0], fps), audio=placement,
         takes=snapshot.takes, seed=snapshot.seed, guidance=snapshot.guidance, steps=snapshot.steps,
-        transcript=plan_transcript(scene, placement, samples, audio_span), drive=drive,
+        transcript=plan_transcript(scene, placement, samples, audio_span), drive=drive, dials=snapshot.dials,
+        face_range=face_range(binding) if drive is None else None, head_range=head_range(binding),
         **extra)
 
 
@@ -165,7 +171,8 @@ class GenerationSession(SteppedSession):
 
             model = models_folder.load(plan.model)
         settings = SampleSettings(takes=plan.takes, seed=plan.seed, guidance=plan.guidance, steps=plan.steps)
-        job = GenerationJob(model, GenerationRequest(plan.samples, plan.fps, plan.n_frames, settings, constraints))
+        job = GenerationJob(model, GenerationRequest(plan.samples, plan.fps, plan.n_frames, settings, constraints,
+                                                     plan.dials, plan.face_range, plan.head_range))
         self.status = "Listening to the audio"
         yield
         for progress in job:
@@ -240,7 +247,10 @@ def _metadata(plan: Plan, k: int, transcript: TranscriptOutcome | None,
               fit: FlameFit | None) -> dict:
     info = {"mode": plan.mode, "seed": plan.seed + k, "guidance": plan.guidance, "steps": plan.steps,
             "model": plan.model.id, "layout_kind": plan.layout.kind,
-            "audio": plan.audio.path, "audio_start_frame": float(plan.audio.start_frame)}
+            "audio": plan.audio.path, "audio_start_frame": float(plan.audio.start_frame),
+            "articulation": plan.dials.articulation, "head_motion": plan.dials.head_motion,
+            "blink_rate": "model" if plan.dials.blink_rate is None else float(plan.dials.blink_rate),
+            "offset_frames": plan.dials.offset_frames}
     if fit is not None:  # a vertex-space model's take: how well the head reproduces its vertices
         info.update(model_space=plan.model.layout.kind, flame_fit_frames=len(fit.rms_error))
         if len(fit.rms_error):

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..engine.core.errors import UserError
+from ..engine.generation.dials import Dials
 from ..bridge.take_record import TakeRecord
 from ..engine.core.frame_range import FrameRange
 
@@ -84,4 +85,21 @@ def take_summary(record: TakeRecord) -> str:
         text += f", from {record.parent}"
         if record.range_start is not None:
             text += f" ({record.range_start}-{record.range_end})"
-    return text
+    dials = dial_summary(record)
+    return f"{text}, {dials}" if dials else text
+
+
+def dial_summary(record: TakeRecord) -> str:
+    """The dials a take was made with, where they differ from the defaults: 'articulation 1.4,
+    head 0, 40 blinks/min, offset +2'; '' for defaults (and takes made before the dials)."""
+    engine = Dials()
+    parts = []
+    if record.articulation is not None and record.articulation != engine.articulation:
+        parts.append(f"articulation {record.articulation:.3g}")
+    if record.head_motion is not None and record.head_motion != engine.head_motion:
+        parts.append(f"head {record.head_motion:.3g}")
+    if record.blink_rate is not None and record.blink_rate != ("model" if engine.blink_rate is None else engine.blink_rate):
+        parts.append("model's blinks" if record.blink_rate == "model" else f"{record.blink_rate:.3g} blinks/min")
+    if record.offset_frames:
+        parts.append(f"offset {record.offset_frames:+.3g}")
+    return ", ".join(parts)

@@ -1,11 +1,12 @@
-"""The scene's frames and sampler settings as plain values, read at one moment, so a use case
+"""The scene's frames, sampler settings and dials as plain values, read at one moment, so a use case
 plans a run from one reading (app/planning.py computes with it, without Blender)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import bpy
 
+from ..engine.generation.dials import Dials
 from .read import scene_fps
 
 
@@ -20,6 +21,7 @@ class SceneSnapshot:
     seed: int
     guidance: float
     steps: int
+    dials: Dials = field(default_factory=Dials)
 
 
 def read_scene(scene: bpy.types.Scene) -> SceneSnapshot:
@@ -27,4 +29,7 @@ def read_scene(scene: bpy.types.Scene) -> SceneSnapshot:
     preview = (scene.frame_preview_start, scene.frame_preview_end) if scene.use_preview_range else None
     return SceneSnapshot(name=scene.name, fps=scene_fps(scene), frames=(scene.frame_start, scene.frame_end),
                          preview=preview, range_fields=(settings.range_start, settings.range_end),
-                         takes=settings.takes, seed=settings.seed, guidance=settings.guidance, steps=settings.steps)
+                         takes=settings.takes, seed=settings.seed, guidance=settings.guidance, steps=settings.steps,
+                         dials=Dials(articulation=settings.articulation, head_motion=settings.head_motion,
+                                     blink_rate=None if settings.blink_as_model else settings.blink_rate,
+                                     offset_frames=settings.offset_frames))

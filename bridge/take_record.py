@@ -45,6 +45,11 @@ class TakeRecord:
     flame_fit_frames: int | None = None
     flame_fit_rms_mm: float | None = None
     flame_fit_worst_mm: float | None = None
+    # the dials (engine/generation/dials.py); None: a take made before they existed
+    articulation: float | None = None
+    head_motion: float | None = None
+    blink_rate: float | str | None = None  # blinks a minute, or "model": the model's own
+    offset_frames: float | None = None
     # its transcript (app/transcript.py); transcript_used None: the run had none
     transcript_used: bool | None = None
     transcript_source: str = ""

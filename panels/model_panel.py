@@ -1,4 +1,4 @@
-"""Model section: the model, its sampling settings, Generate and Regenerate Range."""
+"""Model section: the model, its sampling settings, the dials, Generate and Regenerate Range."""
 import bpy
 
 from ..app.scene import preview_range, settings_of
@@ -20,6 +20,7 @@ class THREEDIFACE_PT_model(SidebarSection, bpy.types.Panel):
         column.prop(settings, "steps")
         column.prop(settings, "seed")
         column.prop(settings, "takes")
+        draw_dials(layout, settings)
 
         generate = layout.column()
         generate.enabled = not running
@@ -37,6 +38,18 @@ class THREEDIFACE_PT_model(SidebarSection, bpy.types.Panel):
             row.prop(settings, "range_start", text="From")
             row.prop(settings, "range_end", text="To")
         box.operator("threediface.regenerate_range", icon='FILE_REFRESH')
+
+
+def draw_dials(layout, settings) -> None:
+    """Articulation, Head Motion, Blink Rate (or the model's own blinks) and Offset."""
+    column = layout.column(align=True)
+    column.prop(settings, "articulation")
+    column.prop(settings, "head_motion")
+    row = column.row(align=True)
+    row.active = not settings.blink_as_model
+    row.prop(settings, "blink_rate")
+    row.prop(settings, "blink_as_model", text="", icon='HIDE_ON' if settings.blink_as_model else 'HIDE_OFF')
+    column.prop(settings, "offset_frames")
 
 
 classes = (THREEDIFACE_PT_model,)

@@ -37,7 +37,7 @@ import time
 from pathlib import Path
 
 from ..core.errors import UserError
-from ..generation.dials import DEFAULT_BLINK_RATE, DEFAULT_HEAD_MOTION, Dials
+from ..generation.dials import Dials, add_dial_arguments
 from ..generation.settings import DEFAULT_STEPS, SampleSettings
 from ..models.card import DEFAULT_MODEL_FOLDER
 from ..research.recipes import DATASET_KINDS
@@ -68,7 +68,7 @@ def _generate(args) -> int:
     started = time.perf_counter()
     constraints, transcript = _transcript_constraints(args, samples, model.layout.face, n)
     dials = Dials(articulation=args.articulation, head_motion=args.head_motion, blink_rate=args.blink_rate,
-                  offset_frames=args.offset)
+                  offset_frames=args.offset_frames)
     takes = run(GenerationJob(model, GenerationRequest(samples, args.fps, n, settings, constraints, dials)))
     meta = {"audio": str(args.audio), "model": str(args.model), "seed": args.seed, "guidance": args.guidance,
             "guidance_limit": settings.guidance_limit, "dials": vars(dials),
@@ -82,10 +82,6 @@ def _generate(args) -> int:
         summary["transcript"] = transcript
     print(json.dumps(summary))
     return 0
-
-
-def _blink_rate(text: str) -> float | None:
-    return None if text == "model" else float(text)
 
 
 def _transcript_constraints(args, samples, channels, n_frames):
@@ -278,14 +274,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="with --transcript recognise: the word posterior from which a recognised P, B, M is pinned")
     generate.add_argument("--recognition-cache", type=Path, default=None,
                           help="with --transcript recognise: a folder keeping recognitions by audio content")
-    generate.add_argument("--articulation", type=float, default=1.0,
-                          help="lip and jaw motion: below 1 softer, above 1 exaggerated (0-2)")
-    generate.add_argument("--head-motion", type=float, default=DEFAULT_HEAD_MOTION,
-                          help=f"head rotation amplitude, 0: a still head (0-4, default {DEFAULT_HEAD_MOTION:g})")
-    generate.add_argument("--blink-rate", type=_blink_rate, default=DEFAULT_BLINK_RATE,
-                          help=f"blinks a minute (0-60, default {DEFAULT_BLINK_RATE:g}); 'model': as the model blinks")
-    generate.add_argument("--offset", type=float, default=0.0,
-                          help="move the motion later (> 0) or earlier (< 0) by this many frames; fractions allowed")
+    add_dial_arguments(generate, defaults=True)
     generate.set_defaults(func=_generate)
     train = sub.add_parser("train", help="train the face or head model on a dataset folder")
     train.add_argument("--data", type=Path, required=True, help="a synthetic corpus, VOCASET or HDTF folder")

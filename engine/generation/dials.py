@@ -22,6 +22,8 @@ from ..core.errors import UserError
 # takes blink far less, so by default the take is brought into that range.
 DEFAULT_BLINK_RATE = 20.0
 DEFAULT_HEAD_MOTION = 1.0
+DEFAULT_ARTICULATION = 1.0
+DEFAULT_OFFSET_FRAMES = 0.0
 ARTICULATION_PREFIXES = ("jaw", "mouth")
 LIMITS = {"articulation": (0.0, 2.0), "head_motion": (0.0, 4.0), "blink_rate": (0.0, 60.0),
           "offset_frames": (-12.0, 12.0)}
@@ -29,10 +31,10 @@ LIMITS = {"articulation": (0.0, 2.0), "head_motion": (0.0, 4.0), "blink_rate": (
 
 @dataclass
 class Dials:
-    articulation: float = 1.0  # lip and jaw motion: 0.5 softer, 1 as the model, 1.5 exaggerated
+    articulation: float = DEFAULT_ARTICULATION  # lip and jaw motion: 0.5 softer, 1 as the model, 1.5 exaggerated
     head_motion: float = DEFAULT_HEAD_MOTION  # head rotation amplitude; 0: a still head
     blink_rate: float | None = DEFAULT_BLINK_RATE  # blinks a minute; None: the model's own
-    offset_frames: float = 0.0  # scene frames: positive moves the motion later, negative earlier
+    offset_frames: float = DEFAULT_OFFSET_FRAMES  # scene frames: positive moves the motion later, negative earlier
 
     def check(self) -> None:
         """One sentence for a dial outside its range."""
@@ -47,3 +49,36 @@ class Dials:
 def articulation_gain(channels, articulation: float) -> np.ndarray:
     """(F,) gain: the dial on lip and jaw channels, 1 elsewhere."""
     return np.array([articulation if c.startswith(ARTICULATION_PREFIXES) else 1.0 for c in channels], np.float32)
+
+
+# The dials on a command line (`python -m engine generate` and `blender --command threediface
+# generate/regenerate`): one flag per dial, the same names and help on both.
+FLAGS = {"articulation": "--articulation", "head_motion": "--head-motion", "blink_rate": "--blink-rate",
+         "offset_frames": "--offset"}
+_HELP = {
+    "articulation": "lip and jaw motion: below 1 softer, above 1 exaggerated",
+    "head_motion": "head rotation amplitude, 0: a still head",
+    "blink_rate": "blinks a minute; 'model': as the model blinks",
+    "offset_frames": "move the motion later (> 0) or earlier (< 0) by this many frames; fractions allowed",
+}
+
+
+def parse_blink_rate(text: str) -> float | None:
+    """--blink-rate: a number of blinks a minute, or "model" (None: the model's own blinks)."""
+    return None if text.strip().lower() == "model" else float(text)
+
+
+def add_dial_arguments(parser, *, defaults: bool) -> None:
+    """The four dial flags on an argparse parser; `defaults` False leaves a flag not given out of
+    the parsed namespace (the batch command then keeps the .blend's setting; "model" parses to None)."""
+    import argparse
+
+    engine = Dials()
+    for name, flag in FLAGS.items():
+        low, high = LIMITS[name]
+        default = getattr(engine, name)
+        shown = "model" if default is None else f"{default:g}"
+        parser.add_argument(flag, dest=name, metavar="N|model" if name == "blink_rate" else None,
+                            type=parse_blink_rate if name == "blink_rate" else float,
+                            default=default if defaults else argparse.SUPPRESS,
+                            help=f"{_HELP[name]} ({low:g} to {high:g}, default {shown})")

@@ -5,7 +5,7 @@ import pytest
 
 import in_process  # noqa: F401  (the repository root as the package `threediface`)
 from threediface.app.planning import (AudioPlacement, audio_frames, clip_samples, generate_clip, learn_window,
-                                      regenerate_edit_range, take_summary)
+                                      regenerate_edit_range, take_summary, dial_summary)
 from threediface.bridge.scene import SceneSnapshot
 from threediface.bridge.take_record import TakeRecord
 from threediface.engine.core.errors import UserError
@@ -51,6 +51,14 @@ def test_a_takes_row_names_its_seed_guidance_and_what_it_was_made_from():
     regenerated = TakeRecord(seed=4, guidance=1.0, parent="Face Take 1", range_start=40, range_end=60)
     assert take_summary(regenerated) == "seed 4, guidance 1, from Face Take 1 (40-60)"
     assert take_summary(TakeRecord()) == "seed ?, guidance 0"
+
+
+def test_a_takes_row_names_the_dials_that_differ_from_the_defaults():
+    defaults = TakeRecord(seed=1, guidance=1.0, articulation=1.0, head_motion=1.0, blink_rate=20.0, offset_frames=0.0)
+    assert take_summary(defaults) == "seed 1, guidance 1"
+    dialled = TakeRecord(seed=1, guidance=1.0, articulation=1.4, head_motion=0.0, blink_rate=40.0, offset_frames=2.0)
+    assert take_summary(dialled) == "seed 1, guidance 1, articulation 1.4, head 0, 40 blinks/min, offset +2"
+    assert dial_summary(TakeRecord(blink_rate="model", offset_frames=-0.5)) == "model's blinks, offset -0.5"
 
 
 def test_learn_styles_choices_are_the_engines_parameter_groups():
