@@ -16,8 +16,9 @@ pytestmark = pytest.mark.blender
 
 _PRELUDE = SCENE_PRELUDE + r"""
 from layout_probe import RecordingLayout
-blinks = addon.engine.generation.blinks
-rotations = addon.bridge.rotations
+import importlib
+blinks = importlib.import_module(ADDON_MODULE + ".engine.generation.blinks")
+rotations = importlib.import_module(ADDON_MODULE + ".bridge.rotations")
 JAW = fcurve_io.shape_key_data_path("jawOpen")
 NECK = fcurve_io.pose_bone_data_path("neck", "rotation_quaternion")
 ENGINE = addon.app.dials.Dials()
