@@ -13,7 +13,7 @@ The id is the extension id because Blender accepts only Python identifiers as co
     blender --command threediface regenerate --blend IN.blend --out OUT.blend --range A B
         [--take NAME] [same options as generate]
     blender --command threediface preview --blend IN.blend --out-dir DIR [--character MESH]
-        [--frames N] [--size PIXELS] [--columns C]
+        [--frames N] [--size PIXELS] [--columns C] [--video]
 
 Options left out keep the settings saved in the .blend (Scene > 3DiFACE), so a file set up in
 the UI runs the same way here. --audio adds the file as a sound strip at --audio-start (default:
@@ -212,19 +212,22 @@ def regenerate_cli(argv: list[str]) -> int:
 def preview_cli(argv: list[str]) -> int:
     from .app.preview import render_preview
 
-    parser = _parser("preview", "Render a contact sheet (PNG) and a video with the audio (MP4) of the active take.")
-    parser.add_argument("--out-dir", required=True, help="folder for contact_sheet.png and preview.mp4")
+    parser = _parser("preview", "Render a contact sheet (PNG) of the active take, and with --video a video "
+                                "with the audio (MP4).")
+    parser.add_argument("--out-dir", required=True, help="folder for contact_sheet.png (and preview.mp4)")
     parser.add_argument("--character", help="name of the mesh object to show (default: the file's character)")
     parser.add_argument("--frames", type=int, default=12, help="frames on the contact sheet")
     parser.add_argument("--columns", type=int, default=4, help="contact sheet columns")
     parser.add_argument("--size", type=int, default=320, help="frame width and height in pixels")
+    parser.add_argument("--video", action="store_true",
+                        help="also render preview.mp4 with the audio, each frame --size pixels (every frame renders: slower)")
     args = parser.parse_args(argv)
     _open(args.blend)
     if args.character:
         settings_of(bpy.context.scene).character = _object(args.character, 'MESH')
     sheet, video = render_preview(bpy.context.scene, args.out_dir, frames=args.frames, size=args.size,
-                                  columns=args.columns)
-    print(f"wrote {sheet} and {video}")
+                                  columns=args.columns, video=args.video)
+    print(f"wrote {sheet} and {video}" if video else f"wrote {sheet}")
     return 0
 
 
@@ -266,7 +269,7 @@ SUBCOMMANDS = {
     "deps": (deps_command, "show the optional Python packages; --install installs them"),
     "generate": (generate_cli, "open a .blend, make takes from speech audio, save it"),
     "regenerate": (regenerate_cli, "open a .blend, remake a frame range of a take around the keys, save it"),
-    "preview": (preview_cli, "render a contact sheet (PNG) and a video with the audio (MP4) of a take"),
+    "preview": (preview_cli, "render a contact sheet (PNG) of a take; --video adds a video with the audio (MP4)"),
 }
 
 COMMAND_ID = "threediface"

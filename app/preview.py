@@ -1,4 +1,5 @@
-"""A quick look at a take, rendered headless with Workbench: a contact sheet and a video with the audio.
+"""A quick look at a take, rendered headless with Workbench: a contact sheet, and a video with the
+audio when asked for (the sheet is one render, app/preview_sheet.py; the video renders every frame).
 
 render_preview() renders from a linked copy of the scene (same objects, own render settings and
 camera) that it removes afterwards, so the scene itself is left as it was. The frames shown are
@@ -6,8 +7,8 @@ the character's active take, else the scene's frame range. The video carries the
 strips (with a plain audio file as the source, a strip is added to the copy only).
 
 The output folder is checked and made before anything renders (one sentence when it cannot
-be), and both files are rendered into a hidden work folder inside it and moved into place only
-when both are done, so a failed render leaves no half-written file (and no folder it made).
+be), and the files are rendered into a hidden work folder inside it and moved into place only
+when all are done, so a failed render leaves no half-written file (and no folder it made).
 """
 from __future__ import annotations
 
@@ -23,13 +24,13 @@ import numpy as np
 from ..bridge import audio_strip
 from ..engine.core.errors import UserError
 from ..engine.core.safe_paths import check_writable_folder
+from .preview_sheet import FaceBox, build_sheet, clip_range, face_box
 from .scene import audio_placement, character_object, settings_of
 from .takes import assigned_take, take_span
 
 CONTACT_SHEET_NAME = "contact_sheet.png"
 VIDEO_NAME = "preview.mp4"
 _LENS_MM = 50.0
-_MARGIN = 1.6  # the moving part of the character (the face) fills 1 / _MARGIN of the frame
 
 
 def _preview_frames(scene: bpy.types.Scene, mesh: bpy.types.Object) -> tuple[int, int]:
@@ -37,37 +38,16 @@ def _preview_frames(scene: bpy.types.Scene, mesh: bpy.types.Object) -> tuple[int
     return take_span(take) if take is not None else (scene.frame_start, scene.frame_end)
 
 
-def _moving_vertices(mesh: bpy.types.Object) -> np.ndarray:
-    """World positions of the vertices that some shape key moves: the face, whatever the body."""
-    key = mesh.data.shape_keys
-    count = len(mesh.data.vertices)
-    rest = np.empty(count * 3, np.float32)
-    key.reference_key.data.foreach_get("co", rest)
-    moves = np.zeros(count, bool)
-    shape = np.empty(count * 3, np.float32)
-    for block in key.key_blocks:
-        if block != key.reference_key:
-            block.data.foreach_get("co", shape)
-            distance = np.linalg.norm((shape - rest).reshape(count, 3), axis=1)
-            if distance.max() > 0:  # a tenth of the key's largest move: its own region, not the falloff
-                moves |= distance > 0.1 * distance.max()
-    points = rest.reshape(count, 3)[moves] if moves.any() else rest.reshape(count, 3)
-    world = np.array(mesh.matrix_world, np.float64)
-    return points @ world[:3, :3].T + world[:3, 3]
-
-
-def _add_front_camera(scene: bpy.types.Scene, mesh: bpy.types.Object) -> bpy.types.Object:
-    """A camera looking along +Y (Blender's front view) at the part of the character that moves."""
-    points = _moving_vertices(mesh)
-    low, high = points.min(axis=0), points.max(axis=0)
-    centre, size = (low + high) / 2, high - low
+def _add_front_camera(scene: bpy.types.Scene, box: FaceBox) -> bpy.types.Object:
+    """A camera looking along +Y (Blender's front view) at the face, clipped for its size."""
     camera_data = bpy.data.cameras.new("3DiFACE Preview Camera")
     camera_data.lens = _LENS_MM
-    half_fov = camera_data.angle / 2
-    distance = _MARGIN * max(size[0], size[2]) / 2 / math.tan(half_fov)
+    distance = box.tile / 2 / math.tan(camera_data.angle / 2)
+    clip_range(camera_data, distance, box)
     camera = bpy.data.objects.new("3DiFACE Preview Camera", camera_data)
     scene.collection.objects.link(camera)
-    camera.location = (centre[0], low[1] - distance, centre[2])
+    centre = box.centre
+    camera.location = (centre[0], box.low[1] - distance, centre[2])
     camera.rotation_euler = (math.pi / 2, 0.0, 0.0)
     scene.camera = camera
     return camera
@@ -86,6 +66,9 @@ def _setup_render(scene: bpy.types.Scene, size: int) -> None:
     render.resolution_x = render.resolution_y = size
     render.resolution_percentage = 100
     render.film_transparent = False
+    # One sample and FXAA: Workbench's default 8 samples cost 8 times the rendering on a CPU
+    # (software OpenGL), for edges a preview does not need.
+    scene.display.render_aa = 'FXAA'
     scene.display.shading.light = 'STUDIO'
     scene.display.shading.color_type = 'MATERIAL'
     scene.view_settings.view_transform = 'Standard'
@@ -99,33 +82,21 @@ def _render(scene: bpy.types.Scene, **options) -> None:
         raise UserError(f"Rendering the preview failed ({detail}).") from None
 
 
-def _contact_sheet(scene: bpy.types.Scene, frames: list[int], columns: int, path: Path, work: Path) -> None:
-    tiles = []
-    _set_output(scene.render.image_settings, 'IMAGE', 'PNG')
-    for index, frame in enumerate(frames):
-        scene.frame_set(frame)
-        scene.render.filepath = str(work / f"frame_{index:03d}.png")
-        _render(scene, write_still=True)
-        image = bpy.data.images.load(scene.render.filepath)
-        pixels = np.empty(image.size[0] * image.size[1] * 4, np.float32)
-        image.pixels.foreach_get(pixels)
-        tiles.append(pixels.reshape(image.size[1], image.size[0], 4))
-        bpy.data.images.remove(image)
-    height, width = tiles[0].shape[:2]
-    rows = math.ceil(len(tiles) / columns)
-    sheet = np.ones((rows * height, columns * width, 4), np.float32)
-    for index, tile in enumerate(tiles):
-        row = rows - 1 - index // columns  # image rows start at the bottom
-        column = index % columns
-        sheet[row * height:(row + 1) * height, column * width:(column + 1) * width] = tile
-    image = bpy.data.images.new("3DiFACE Contact Sheet", columns * width, rows * height, alpha=False)
+def _contact_sheet(scene: bpy.types.Scene, mesh: bpy.types.Object, frames: list[int], columns: int,
+                   box: FaceBox, size: int, path: Path) -> None:
+    """One render of every shown frame side by side (app/preview_sheet.py)."""
+    sheet = build_sheet(scene, mesh, frames, columns, box)
     try:
-        image.pixels.foreach_set(sheet.ravel())
-        image.filepath_raw = str(path)
-        image.file_format = 'PNG'
-        image.save()
+        _setup_render(sheet.scene, size)
+        rows = math.ceil(len(frames) / columns)
+        sheet.scene.render.resolution_x, sheet.scene.render.resolution_y = columns * size, rows * size
+        _set_output(sheet.scene.render.image_settings, 'IMAGE', 'PNG')
+        sheet.scene.render.image_settings.color_mode = 'RGB'
+        sheet.scene.render.filepath = str(path)
+        with bpy.context.temp_override(scene=sheet.scene):
+            _render(sheet.scene, write_still=True)
     finally:
-        bpy.data.images.remove(image)
+        sheet.remove()
 
 
 def _video(scene: bpy.types.Scene, first: int, last: int, path: Path, work: Path) -> None:
@@ -139,11 +110,11 @@ def _video(scene: bpy.types.Scene, first: int, last: int, path: Path, work: Path
     os.replace(scene.render.frame_path(frame=first), path)
 
 
-def _make_out_dir(out_dir: str | os.PathLike) -> tuple[Path, Path, list[Path]]:
+def _make_out_dir(out_dir: str | os.PathLike, names: tuple[str, ...]) -> tuple[Path, Path, list[Path]]:
     """The output folder, made now, a hidden work folder in it, and the folders this made (to
     remove them again if the render fails)."""
     folder = check_writable_folder(out_dir, "output folder")
-    for name in (CONTACT_SHEET_NAME, VIDEO_NAME):
+    for name in names:
         target = folder / name
         if os.path.lexists(target) and not target.is_file():  # a folder, a FIFO, a link to nothing
             raise UserError(f"'{target}' is in the way of the preview: it is not a file that can be replaced.")
@@ -165,9 +136,9 @@ def _remove_folders(made: list[Path]) -> None:
             pass
 
 
-def _publish(work: Path, out_dir: Path) -> tuple[Path, Path]:
+def _publish(work: Path, out_dir: Path, names: tuple[str, ...]) -> tuple[Path, ...]:
     """Move the finished files from the work folder into the output folder (same file system)."""
-    targets = out_dir / CONTACT_SHEET_NAME, out_dir / VIDEO_NAME
+    targets = tuple(out_dir / name for name in names)
     moved = []
     try:
         for target in targets:
@@ -181,8 +152,10 @@ def _publish(work: Path, out_dir: Path) -> tuple[Path, Path]:
 
 
 def render_preview(scene: bpy.types.Scene, out_dir: str | os.PathLike, *, frames: int = 12, size: int = 320,
-                   columns: int = 4) -> tuple[Path, Path]:
-    """Write out_dir/contact_sheet.png (`frames` frames) and out_dir/preview.mp4 (with audio)."""
+                   columns: int = 4, video: bool = False) -> tuple[Path, Path | None]:
+    """Write out_dir/contact_sheet.png (`frames` frames, each `size` pixels square) and, with
+    `video`, out_dir/preview.mp4 (with audio, `size` pixels square); returns their paths (None:
+    no video asked for)."""
     if frames < 1 or columns < 1 or size < 16:
         raise UserError("The preview needs at least 1 frame, 1 column and 16 pixels.")
     mesh = character_object(scene)
@@ -190,22 +163,25 @@ def render_preview(scene: bpy.types.Scene, out_dir: str | os.PathLike, *, frames
         raise UserError(f"'{mesh.name}' has no shape keys, so there is no face to preview.")
     first, last = _preview_frames(scene, mesh)
     settings = settings_of(scene)
-    file_audio = audio_placement(scene) if settings.audio_source == 'FILE' and settings.audio_file else None
-    out_dir, work, made = _make_out_dir(out_dir)
+    file_audio = audio_placement(scene) if video and settings.audio_source == 'FILE' and settings.audio_file else None
+    names = (CONTACT_SHEET_NAME, VIDEO_NAME) if video else (CONTACT_SHEET_NAME,)
+    out_dir, work, made = _make_out_dir(out_dir, names)
     copy = scene.copy()  # a linked copy: the same objects and strips, its own settings
     camera = None
     try:
-        camera = _add_front_camera(copy, mesh)
-        _setup_render(copy, size)
-        if file_audio is not None:
-            audio_strip.add_sound_strip(copy, file_audio.path, round(file_audio.start_frame))
         shown = sorted({int(round(f)) for f in np.linspace(first, last, min(frames, last - first + 1))})
-        # Rendered with the copy as the context's scene: otherwise Blender evaluates no animation
+        # Evaluated with the copy as the context's scene: otherwise Blender evaluates no animation
         # for it and every frame shows the same face.
         with bpy.context.temp_override(scene=copy):
-            _contact_sheet(copy, shown, min(columns, len(shown)), work / CONTACT_SHEET_NAME, work)
-            _video(copy, first, last, work / VIDEO_NAME, work)
-        written = _publish(work, out_dir)
+            box = face_box(copy, mesh, shown)
+            _contact_sheet(copy, mesh, shown, min(columns, len(shown)), box, size, work / CONTACT_SHEET_NAME)
+            if video:
+                camera = _add_front_camera(copy, box)
+                _setup_render(copy, size)
+                if file_audio is not None:
+                    audio_strip.add_sound_strip(copy, file_audio.path, round(file_audio.start_frame))
+                _video(copy, first, last, work / VIDEO_NAME, work)
+        written = _publish(work, out_dir, names)
     except BaseException:
         shutil.rmtree(work, ignore_errors=True)  # before its folder can go
         _remove_folders(made)
@@ -217,4 +193,4 @@ def render_preview(scene: bpy.types.Scene, out_dir: str | os.PathLike, *, frames
             bpy.data.objects.remove(camera)
             bpy.data.cameras.remove(camera_data)
         shutil.rmtree(work, ignore_errors=True)
-    return written
+    return written[0], written[1] if video else None

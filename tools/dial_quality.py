@@ -23,6 +23,17 @@ ROWS = (("defaults", {}), ("articulation 0.7", {"articulation": 0.7}), ("articul
         ("offset -2", {"offset_frames": -2.0}))
 
 
+def motion_lag(a, b, most: int = 6) -> float:
+    """Frames by which curve b follows curve a (parabolic peak of their cross-correlation within
+    +- most frames): how far the Offset dial moved the motion."""
+    a, b = np.asarray(a, np.float64) - np.mean(a), np.asarray(b, np.float64) - np.mean(b)
+    lags = np.arange(-most, most + 1)
+    corr = np.array([np.dot(a[most:-most], b[most + k:b.size - most + k]) for k in lags])
+    i = int(np.clip(np.argmax(corr), 1, lags.size - 2))
+    y0, y1, y2 = corr[i - 1], corr[i], corr[i + 1]
+    return float(lags[i] + 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2))
+
+
 def row_figures(model, clips, aperture, dials) -> dict:
     from engine.generation.pipeline import GenerationJob, GenerationRequest, run
     from engine.generation.settings import SampleSettings

@@ -11,6 +11,7 @@ outside unchanged and does not overshoot the key.
 import pytest
 
 from snippets import DEMO_CLIP, SCENE_PRELUDE, run_snippet
+from tools.dial_quality import motion_lag
 
 pytestmark = pytest.mark.blender
 
@@ -88,18 +89,6 @@ def _run(code: str, **names):
     return run_snippet(prelude, code, None, timeout=900, CLIP=str(DEMO_CLIP), **names).result
 
 
-def _lag(a, b, most=6):
-    """Frames by which b follows a (parabolic peak of their cross-correlation)."""
-    import numpy as np
-
-    a, b = np.asarray(a) - np.mean(a), np.asarray(b) - np.mean(b)
-    lags = np.arange(-most, most + 1)
-    corr = np.array([np.dot(a[most:-most], b[most + k:b.size - most + k]) for k in lags])
-    i = int(np.argmax(corr))
-    y0, y1, y2 = corr[i - 1], corr[i], corr[i + 1]
-    return lags[i] + 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2)
-
-
 @pytest.fixture(scope="module")
 def dialled():
     pytest.importorskip("torch")
@@ -129,7 +118,7 @@ def test_blink_rate_zero_removes_blinks_and_forty_adds_them(dialled):
 
 
 def test_offset_moves_the_motion_two_frames_later(dialled):
-    assert abs(_lag(dialled["jaw_base"], dialled["jaw_later"]) - 2.0) < 0.5
+    assert abs(motion_lag(dialled["jaw_base"], dialled["jaw_later"]) - 2.0) < 0.5
 
 
 def test_each_take_records_its_dials_and_its_row_shows_those_set(dialled):

@@ -550,7 +550,7 @@ out["regenerate"] = run(["regenerate", "--blend", f"{FOLDER}/gen.blend", "--out"
 out["bad"] = run(["generate", "--blend", f"{FOLDER}/in.blend", "--out", f"{FOLDER}/bad.blend",
                   "--character", "Nobody"])
 out["preview"] = run(["preview", "--blend", f"{FOLDER}/regen.blend", "--out-dir", f"{FOLDER}/preview",
-                      "--frames", "6", "--columns", "3", "--size", "96"])
+                      "--frames", "6", "--columns", "3", "--size", "96", "--video"])
 out["left_behind"] = [[s.name for s in bpy.data.scenes], len(bpy.data.cameras),
                       [i.name for i in bpy.data.images if i.type != "RENDER_RESULT"]]
 bpy.ops.wm.open_mainfile(filepath=f"{FOLDER}/regen.blend")

@@ -376,12 +376,12 @@ PREVIEW_CASES = {
     "out_dir_with_a_nul": (("{TREE}/pre\x00view", []), "The output folder contains a NUL character"),
     "out_dir_unwritable": (("/sys/threediface-preview/out", []), "The output folder '/sys/threediface-preview/out'"),
     "contact_sheet_name_is_a_folder": (("{TREE}/sheet-taken", []), "contact_sheet.png' is in the way of the preview"),
-    "video_name_is_a_folder": (("{TREE}/video-taken", []), "preview.mp4' is in the way of the preview"),
+    "video_name_is_a_folder": (("{TREE}/video-taken", ["--video"]), "preview.mp4' is in the way of the preview"),
     "character_without_shape_keys": (("{TREE}/plain", ["--character", "Plain"]),
                                      "'Plain' has no shape keys, so there is no face to preview"),
     # H.264 needs an even width: the video fails after the contact sheet rendered.
-    "render_fails_into_a_new_folder": (("{TREE}/odd/size", ["--size", "33"]), "Rendering the preview failed ("),
-    "render_fails_over_an_older_preview": (("{TREE}/older", ["--size", "33"]), "Rendering the preview failed ("),
+    "render_fails_into_a_new_folder": (("{TREE}/odd/size", ["--size", "33", "--video"]), "Rendering the preview failed ("),
+    "render_fails_over_an_older_preview": (("{TREE}/older", ["--size", "33", "--video"]), "Rendering the preview failed ("),
 }
 
 
@@ -390,7 +390,8 @@ def preview_run(tiny_model, tmp_path_factory):
     tree = tmp_path_factory.mktemp("preview-tree")
     _tree_with_decoy(tree, tiny_model)
     cases = {label: argv for label, (argv, _) in PREVIEW_CASES.items()}
-    cases["fresh_nested_folder"] = ("{TREE}/new/deeper", [])
+    cases["fresh_nested_folder"] = ("{TREE}/new/deeper", ["--video"])
+    cases["sheet_only_folder"] = ("{TREE}/sheet-only", [])
     return blender(_PREVIEW, tiny_model, timeout=400, TESTS=TESTS, TREE=str(tree), CLIP=str(DEMO_CLIP),
                    CASES=cases), tree
 
@@ -406,6 +407,14 @@ def test_every_unusable_preview_folder_is_one_error_line_and_writes_nothing(prev
         assert file_changes == [], (label, file_changes)
         assert blend_unchanged, f"{label}: the .blend on disk changed"
     assert not os.path.exists("/sys/threediface-preview")
+
+
+def test_a_preview_without_video_writes_exactly_the_contact_sheet(preview_run):
+    out, _ = preview_run
+    status, stderr, file_changes, blend_unchanged = out["sheet_only_folder"]
+    assert status == 0, stderr
+    assert file_changes == ["tree: added sheet-only", "tree: added sheet-only/contact_sheet.png"], file_changes
+    assert blend_unchanged
 
 
 def test_a_preview_into_a_new_folder_writes_exactly_its_two_files(preview_run):

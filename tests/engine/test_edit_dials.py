@@ -16,6 +16,7 @@ from engine.generation.pipeline import GenerationJob, GenerationRequest, run
 from engine.generation.settings import SampleSettings
 from engine.models.checkpoint import load_model
 from engine.research.datasets import load_split
+from tools.dial_quality import motion_lag
 from tools.key_grid import regenerate, speech_with_pauses
 from tools.quality import DemoHeadAperture
 
@@ -107,21 +108,11 @@ def test_head_motion_zero_holds_the_head_still_and_more_moves_it_more(model, cli
     assert (more.head.std(axis=0) > 1.5 * base.head.std(axis=0)).all()
 
 
-def _lag(a, b, most=6):
-    """Frames by which b follows a (parabolic peak of their cross-correlation)."""
-    a, b = a - a.mean(), b - b.mean()
-    lags = np.arange(-most, most + 1)
-    corr = np.array([np.dot(a[most:-most], b[most + k:b.size - most + k]) for k in lags])
-    i = int(np.argmax(corr))
-    y0, y1, y2 = corr[i - 1], corr[i], corr[i + 1]
-    return lags[i] + 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2)
-
-
 @pytest.mark.parametrize("offset", [3.0, -1.5])
 def test_offset_moves_the_motion_by_the_asked_frames(model, clip, base, offset):
     jaw = model.layout.face.index("jawOpen")
     moved = _generate(model, clip[0], dials=Dials(offset_frames=offset))
-    assert abs(_lag(base.face[:, jaw], moved.face[:, jaw]) - offset) < 0.5
+    assert abs(motion_lag(base.face[:, jaw], moved.face[:, jaw]) - offset) < 0.5
 
 
 def test_blink_rate_sets_the_number_of_blinks(model, clip, base):
