@@ -151,9 +151,19 @@ def build_sheet(scene: bpy.types.Scene, mesh: bpy.types.Object, frames: list[int
                 box: FaceBox) -> Sheet:
     """A new scene with each of `frames` (as evaluated in `scene`, the context's scene) on a tile
     of a grid `columns` wide, and an orthographic camera that sees the whole grid."""
+    sheet = Sheet(bpy.data.scenes.new("3DiFACE Contact Sheet"), [], [])
+    try:
+        _fill_sheet(sheet, scene, mesh, frames, columns, box)
+    except BaseException:
+        sheet.remove()
+        raise
+    return sheet
+
+
+def _fill_sheet(sheet: Sheet, scene: bpy.types.Scene, mesh: bpy.types.Object, frames: list[int], columns: int,
+                box: FaceBox) -> None:
     rows = math.ceil(len(frames) / columns)
     tile = box.tile
-    sheet = Sheet(bpy.data.scenes.new("3DiFACE Contact Sheet"), [], [])
     sheet.scene.world = scene.world
     shown = _face_neighbours(scene, mesh, box)
     near, far = float(box.low[1]), float(box.high[1])
@@ -168,8 +178,7 @@ def build_sheet(scene: bpy.types.Scene, mesh: bpy.types.Object, frames: list[int
             sheet.objects.append(copy)
             sheet.meshes.append(copy.data)
             sheet.scene.collection.objects.link(copy)
-    camera_data = bpy.data.cameras.new("3DiFACE Sheet Camera")
-    sheet.camera_data = camera_data
+    camera_data = sheet.camera_data = bpy.data.cameras.new("3DiFACE Sheet Camera")
     camera_data.type = 'ORTHO'
     camera_data.ortho_scale = max(columns, rows) * tile
     camera = bpy.data.objects.new("3DiFACE Sheet Camera", camera_data)
@@ -180,4 +189,3 @@ def build_sheet(scene: bpy.types.Scene, mesh: bpy.types.Object, frames: list[int
     camera.rotation_euler = (math.pi / 2, 0.0, 0.0)
     camera_data.clip_start, camera_data.clip_end = tile / 100, far - near + 2 * tile
     sheet.scene.camera = camera
-    return sheet

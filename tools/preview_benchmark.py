@@ -87,7 +87,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     rows = ([("before", args.before)] if args.before else []) + [("this checkout", ROOT)]
     print(f"{'checkout':16} {'sheet s':>8} {'sheet + MP4 s':>14}   ({args.frames} frames, {args.size} px, "
-          "demo clip 3.2 s at 24 fps)")
+          "demo clip 4.0 s at 24 fps)")
     for label, source in rows:
         result = measure(source, args.frames, args.size)
         print(f"{label:16} {result['sheet']:8.2f} {result['video']:14.2f}", flush=True)
