@@ -21,9 +21,10 @@ the scene's start frame), as the Audio panel's button does. generate --range mak
 frames A..B only; regenerate --range remakes A..B of the active take (or --take).
 --transcript pins the lip closures at the times a forced alignment of the text finds (as the
 Transcript panel does): the text itself, a text file, or "auto" for the .txt beside the audio.
-It is stored in the file's Transcript field; --transcript "" clears it. The dials (Model section;
-ranges and defaults: engine/generation/dials.py) are stored in the file's settings likewise. A transcript that
+It is stored in the file's Transcript field; --transcript "" clears it. A transcript that
 cannot be read or aligned is reported as a warning and the takes come from the audio alone.
+The dials (the Model section's; ranges and defaults in engine/generation/dials.py) are stored
+in the file's settings likewise.
 """
 from __future__ import annotations
 
@@ -220,7 +221,8 @@ def preview_cli(argv: list[str]) -> int:
     parser.add_argument("--columns", type=int, default=4, help="contact sheet columns")
     parser.add_argument("--size", type=int, default=320, help="frame width and height in pixels")
     parser.add_argument("--video", action="store_true",
-                        help="also render preview.mp4 with the audio, each frame --size pixels (every frame renders: slower)")
+                        help="also render preview.mp4 with the audio, each frame --size pixels "
+                             "(every frame renders: slower)")
     args = parser.parse_args(argv)
     _open(args.blend)
     if args.character:

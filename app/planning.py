@@ -98,7 +98,8 @@ def dial_summary(record: TakeRecord) -> str:
         parts.append(f"articulation {record.articulation:.3g}")
     if record.head_motion is not None and record.head_motion != engine.head_motion:
         parts.append(f"head {record.head_motion:.3g}")
-    if record.blink_rate is not None and record.blink_rate != ("model" if engine.blink_rate is None else engine.blink_rate):
+    default_blinks = "model" if engine.blink_rate is None else engine.blink_rate
+    if record.blink_rate is not None and record.blink_rate != default_blinks:
         parts.append("model's blinks" if record.blink_rate == "model" else f"{record.blink_rate:.3g} blinks/min")
     if record.offset_frames:
         parts.append(f"offset {record.offset_frames:+.3g}")
