@@ -86,11 +86,11 @@ def audio_placement(scene: bpy.types.Scene) -> AudioPlacement:
         info = audio_strip.pick_sound_strip(scene)
         if info is None:
             raise UserError("The scene has no unmuted sound strip: add the audio file as a strip in the Audio panel.")
-    if not os.path.isfile(info.filepath):
-        if info.is_packed:
-            raise UserError(f"The audio of strip '{info.name}' is packed into the .blend: unpack it "
-                            "(File > External Data > Unpack Resources) so it can be read.")
-        raise UserError(f"The audio file of strip '{info.name}' ({info.filepath}) does not exist.")
+    if info.is_packed and not os.path.isfile(info.filepath):
+        raise UserError(f"The audio of strip '{info.name}' is packed into the .blend: unpack it "
+                        "(File > External Data > Unpack Resources) so it can be read.")
+    # A FIFO, a device or a link loop gets its own sentence, not 'does not exist'.
+    audio_strip.checked_audio_file(info.filepath, f"audio file of strip '{info.name}'")
     return AudioPlacement(info.filepath, info.audio_start_frame, info.frame_final_start,
                           info.frame_final_end - 1, f"strip '{info.name}'")
 

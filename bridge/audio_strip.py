@@ -50,13 +50,13 @@ def pick_sound_strip(scene: bpy.types.Scene) -> SoundStripInfo | None:
     return next((info for info in strips if not info.mute), None)
 
 
-def checked_audio_file(filepath: str) -> str:
+def checked_audio_file(filepath: str, what: str = "audio file") -> str:
     """The absolute path of a user-chosen audio file; one sentence when it is a folder, missing,
     empty, a FIFO, a device or a link loop (each its own, never a misleading 'does not exist')."""
     path = os.path.abspath(bpy.path.abspath(filepath))
     if os.path.isdir(path):
-        raise UserError(f"The audio file '{filepath}' is a folder, not an audio file.")
-    return str(regular_file(path, "audio file"))
+        raise UserError(f"The {what} '{filepath}' is a folder, not an audio file.")
+    return str(regular_file(path, what))
 
 
 def add_sound_strip(scene: bpy.types.Scene, filepath: str, frame_start: int, *, channel: int | None = None) -> SoundStripInfo:

@@ -176,6 +176,13 @@ gone = shutil.copy(CLIP, FOLDER + "/gone.wav")
 bpy.ops.threediface.add_sound_strip(filepath=gone)
 os.remove(gone)
 attempt("strip_file_deleted")
+scene, head, rig = reopen()
+looped = shutil.copy(CLIP, FOLDER + "/looped.wav")
+bpy.ops.threediface.add_sound_strip(filepath=looped)
+os.remove(looped)
+os.symlink(looped, looped)  # the strip's file becomes a link to itself
+attempt("strip_file_is_a_link_loop")
+os.remove(looped)
 
 # Character
 scene, head, rig = reopen()
@@ -383,7 +390,8 @@ EXPECTED_ERRORS = {
     "strip_of_text": "Blender could not read 'text.wav' as audio",
     "strip_of_zero_bytes": "is empty (0 bytes)",
     "strip_of_folder": "is a folder, not an audio file",
-    "strip_file_deleted": "gone.wav) does not exist",
+    "strip_file_deleted": "gone.wav' does not exist",
+    "strip_file_is_a_link_loop": "looped.wav' is a link that points back to itself",
     "character_without_shape_keys": "'Plain' has no shape keys to animate",
     "character_linked_from_a_library": "is linked from a library and cannot be animated here",
     "model_for_other_shape_keys": "None of the model's 3 face channels match a shape key of '3DiFACE_DemoHead'",
