@@ -17,6 +17,10 @@
      --transcript recognise recognises the speech instead (pocketsphinx, no text needed) and pins
      only the bilabials it is confident of (--recognition-confidence: the word posterior from
      which one is pinned; the allphone pass agreeing also pins it); engine/speech/recognition.py.
+  python -m engine batch --dir LINES/ --out-dir DIR [--format csv|json|npz] [--overwrite] [generate's options]
+     every audio file of LINES/ (sorted; a .txt beside one is its transcript) to DIR/<name>.<format>;
+     lines whose output exists are skipped, a line that fails is reported in one sentence and the
+     rest go on; exit status 1 when any failed (engine/core/batch.py).
   python -m engine train --data DIR --out MODEL_DIR [--config configs/X.json [--small]]
                          [--dataset vocaset|hdtf|corpus] [--part face|head] [--steps N] ...
   python -m engine evaluate --model DIR --data DIR [--dataset ...] [--clips N] [--samples K]
@@ -46,20 +50,35 @@ from ..speech.transcript_constraints import TranscriptSettings
 
 
 def _generate(args) -> int:
-    from ..core.timing import frames_for_duration
-    from ..generation.pipeline import GenerationJob, GenerationRequest, run
     from ..models.checkpoint import load_model
-    from ..speech.audio import MAX_AUDIO_SECONDS, SAMPLE_RATE, load_audio
-    from .export import check_output_path, write_takes
+    from .export import check_output_path
 
     # Mistakes in the command line are reported before minutes of work, not after.
     check_output_path(args.out)
+    _check_generation_options(args)
+    summary = _generate_file(args, load_model(args.model))
+    print(json.dumps(summary))
+    return 0
+
+
+def _check_generation_options(args) -> None:
+    from ..speech.audio import MAX_AUDIO_SECONDS
+
     if not (math.isfinite(args.fps) and args.fps > 0):
         raise UserError("The scene frame rate must be a positive number (--fps).")
     minutes = MAX_AUDIO_SECONDS / 60 if args.max_audio_minutes is None else args.max_audio_minutes
     if not (math.isfinite(minutes) and minutes > 0):
         raise UserError("The maximum audio length must be a positive number of minutes (--max-audio-minutes).")
-    model = load_model(args.model)
+
+
+def _generate_file(args, model) -> dict:
+    """Takes for args.audio written to args.out; returns the summary of the run."""
+    from ..core.timing import frames_for_duration
+    from ..generation.pipeline import GenerationJob, GenerationRequest, run
+    from ..speech.audio import MAX_AUDIO_SECONDS, SAMPLE_RATE, load_audio
+    from .export import write_takes
+
+    minutes = MAX_AUDIO_SECONDS / 60 if args.max_audio_minutes is None else args.max_audio_minutes
     samples = load_audio(args.audio, max_seconds=60 * minutes)
     n = frames_for_duration(samples.shape[0] / SAMPLE_RATE, args.fps)
     limit = {} if args.guidance_limit is None else {"guidance_limit": args.guidance_limit}
@@ -80,8 +99,36 @@ def _generate(args) -> int:
                "written": [str(p) for p in paths]}
     if transcript:
         summary["transcript"] = transcript
-    print(json.dumps(summary))
-    return 0
+    return summary
+
+
+def add_batch_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--dir", type=Path, required=True, help="the folder of audio files (a .txt beside one is its transcript)")
+    parser.add_argument("--out-dir", type=Path, required=True, help="the folder for one output file per audio file")
+    parser.add_argument("--format", choices=("csv", "json", "npz"), default="json", help="output format")
+    parser.add_argument("--overwrite", action="store_true", help="remake lines whose output exists")
+
+
+def batch_command(args) -> int:
+    """Every audio file of --dir (sorted) to --out-dir/<name>.<format>; one sentence per failure."""
+    from ..core.batch import dialogue_lines, run_lines
+    from ..models.checkpoint import load_model
+
+    if args.transcript is not None:
+        raise UserError("batch reads each audio file's transcript from the .txt beside it; leave out --transcript.")
+    _check_generation_options(args)
+    lines = dialogue_lines(args.dir, args.out_dir, "." + args.format)
+    model = load_model(args.model)
+
+    def make(line) -> str:
+        one = argparse.Namespace(**{**vars(args), "audio": line.audio, "out": line.out,
+                                    "transcript": None if line.transcript is None else str(line.transcript)})
+        summary = _generate_file(one, model)
+        return f"{summary['frames']} frames in {summary['seconds']} s -> {', '.join(summary['written'])}"
+
+    outcome = run_lines(lines, make, overwrite=args.overwrite, echo=lambda text: print(text, flush=True),
+                        warn=lambda text: print(text, file=sys.stderr, flush=True))
+    return outcome.exit_status
 
 
 def _blink_rate(text: str) -> float | None:
@@ -246,47 +293,56 @@ def _personalise(args) -> int:
     return 0
 
 
+def _add_generation_options(parser: argparse.ArgumentParser) -> None:
+    """The options of one generation, shared by generate and batch."""
+    parser.add_argument("--model", type=Path, default=DEFAULT_MODEL_FOLDER)
+    parser.add_argument("--fps", type=float, default=30.0)
+    parser.add_argument("--takes", type=int, default=SampleSettings.takes)
+    parser.add_argument("--seed", type=int, default=SampleSettings.seed)
+    parser.add_argument("--guidance", type=float, default=SampleSettings.guidance,
+                        help="classifier-free guidance scale s (below 1: more varied)")
+    parser.add_argument("--guidance-limit", type=float, default=None,
+                        help="s acts on the steps below this share of the noise schedule "
+                             f"(default {SampleSettings.guidance_limit}; 1: every step, as the paper)")
+    parser.add_argument("--steps", type=int, default=DEFAULT_STEPS,
+                        help="sampling steps; 0 = the full 1000-step DDPM")
+    parser.add_argument("--style", default=None)
+    parser.add_argument("--max-audio-minutes", type=float, default=None,
+                        help="refuse longer audio (default 30); checked from the file header before decoding")
+    parser.add_argument("--transcript", default=None, metavar="TEXT_OR_FILE",
+                        help="what is said (text, a .txt file, or 'auto' for the .txt beside AUDIO): pins lip closures; "
+                             "'recognise': recognised from the audio, only confident closures pinned")
+    parser.add_argument("--transcript-strength", type=float, default=TranscriptSettings.strength,
+                        help="share of the lip closing that the transcript pins (0 < x <= 1)")
+    parser.add_argument("--transcript-span", type=float, default=TranscriptSettings.span_s,
+                        help="seconds pinned at the middle of each P, B, M, F, V (at least one frame)")
+    parser.add_argument("--transcript-rounding", action="store_true", help="also pin the lip rounding of UW, OW, W")
+    parser.add_argument("--recognition-confidence", type=float, default=RecognitionSettings.min_posterior,
+                        help="with --transcript recognise: the word posterior from which a recognised P, B, M is pinned")
+    parser.add_argument("--recognition-cache", type=Path, default=None,
+                        help="with --transcript recognise: a folder keeping recognitions by audio content")
+    parser.add_argument("--articulation", type=float, default=1.0,
+                        help="lip and jaw motion: below 1 softer, above 1 exaggerated (0-2)")
+    parser.add_argument("--head-motion", type=float, default=DEFAULT_HEAD_MOTION,
+                        help=f"head rotation amplitude, 0: a still head (0-4, default {DEFAULT_HEAD_MOTION:g})")
+    parser.add_argument("--blink-rate", type=_blink_rate, default=DEFAULT_BLINK_RATE,
+                        help=f"blinks a minute (0-60, default {DEFAULT_BLINK_RATE:g}); 'model': as the model blinks")
+    parser.add_argument("--offset", type=float, default=0.0,
+                        help="move the motion later (> 0) or earlier (< 0) by this many frames; fractions allowed")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m engine", description="3DiFACE engine without Blender.")
     sub = parser.add_subparsers(dest="command", required=True)
     generate = sub.add_parser("generate", help="generate takes of face and head motion from an audio file")
     generate.add_argument("audio", type=Path)
-    generate.add_argument("--model", type=Path, default=DEFAULT_MODEL_FOLDER)
     generate.add_argument("--out", type=Path, required=True, help="output file: .npz, .json or .csv")
-    generate.add_argument("--fps", type=float, default=30.0)
-    generate.add_argument("--takes", type=int, default=SampleSettings.takes)
-    generate.add_argument("--seed", type=int, default=SampleSettings.seed)
-    generate.add_argument("--guidance", type=float, default=SampleSettings.guidance,
-                          help="classifier-free guidance scale s (below 1: more varied)")
-    generate.add_argument("--guidance-limit", type=float, default=None,
-                          help="s acts on the steps below this share of the noise schedule "
-                               f"(default {SampleSettings.guidance_limit}; 1: every step, as the paper)")
-    generate.add_argument("--steps", type=int, default=DEFAULT_STEPS,
-                          help="sampling steps; 0 = the full 1000-step DDPM")
-    generate.add_argument("--style", default=None)
-    generate.add_argument("--max-audio-minutes", type=float, default=None,
-                          help="refuse longer audio (default 30); checked from the file header before decoding")
-    generate.add_argument("--transcript", default=None, metavar="TEXT_OR_FILE",
-                          help="what is said (text, a .txt file, or 'auto' for the .txt beside AUDIO): pins lip closures; "
-                               "'recognise': recognised from the audio, only confident closures pinned")
-    generate.add_argument("--transcript-strength", type=float, default=TranscriptSettings.strength,
-                          help="share of the lip closing that the transcript pins (0 < x <= 1)")
-    generate.add_argument("--transcript-span", type=float, default=TranscriptSettings.span_s,
-                          help="seconds pinned at the middle of each P, B, M, F, V (at least one frame)")
-    generate.add_argument("--transcript-rounding", action="store_true", help="also pin the lip rounding of UW, OW, W")
-    generate.add_argument("--recognition-confidence", type=float, default=RecognitionSettings.min_posterior,
-                          help="with --transcript recognise: the word posterior from which a recognised P, B, M is pinned")
-    generate.add_argument("--recognition-cache", type=Path, default=None,
-                          help="with --transcript recognise: a folder keeping recognitions by audio content")
-    generate.add_argument("--articulation", type=float, default=1.0,
-                          help="lip and jaw motion: below 1 softer, above 1 exaggerated (0-2)")
-    generate.add_argument("--head-motion", type=float, default=DEFAULT_HEAD_MOTION,
-                          help=f"head rotation amplitude, 0: a still head (0-4, default {DEFAULT_HEAD_MOTION:g})")
-    generate.add_argument("--blink-rate", type=_blink_rate, default=DEFAULT_BLINK_RATE,
-                          help=f"blinks a minute (0-60, default {DEFAULT_BLINK_RATE:g}); 'model': as the model blinks")
-    generate.add_argument("--offset", type=float, default=0.0,
-                          help="move the motion later (> 0) or earlier (< 0) by this many frames; fractions allowed")
+    _add_generation_options(generate)
     generate.set_defaults(func=_generate)
+    batch = sub.add_parser("batch", help="generate every audio file of a folder into one output file each")
+    add_batch_arguments(batch)
+    _add_generation_options(batch)
+    batch.set_defaults(func=batch_command)
     train = sub.add_parser("train", help="train the face or head model on a dataset folder")
     train.add_argument("--data", type=Path, required=True, help="a synthetic corpus, VOCASET or HDTF folder")
     train.add_argument("--out", type=Path, required=True)
