@@ -13,6 +13,7 @@ The id is the extension id because Blender accepts only Python identifiers as co
         [--take NAME] [same options as generate]
     blender --command threediface preview --blend IN.blend --out-dir DIR [--character MESH]
         [--frames N] [--size PIXELS] [--columns C]
+    blender --command threediface batch | export | import-take ...   (batch_dialogue.py)
 
 Options left out keep the settings saved in the .blend (Scene > 3DiFACE), so a file set up in
 the UI runs the same way here. --audio adds the file as a sound strip at --audio-start (default:
@@ -38,17 +39,21 @@ from .app.scene import settings_of
 from .app.takes import activate_take_named, take_record
 
 
-def _parser(command: str, description: str) -> argparse.ArgumentParser:
+def _parser(command: str, description: str, *, blend_required: bool = True) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=f"blender --command threediface {command}", description=description)
-    parser.add_argument("--blend", required=True, help="the .blend file to open")
+    parser.add_argument("--blend", required=blend_required, help="the .blend file to open")
     return parser
 
 
-def _generation_parser(command: str, description: str) -> argparse.ArgumentParser:
-    parser = _parser(command, description)
-    parser.add_argument("--out", required=True, help="where to save the result (.blend)")
-    parser.add_argument("--audio", help="speech audio file, added as a sound strip")
-    parser.add_argument("--audio-start", type=int, help="frame the audio strip starts on (default: scene start)")
+def _generation_parser(command: str, description: str, *, one_clip: bool = True) -> argparse.ArgumentParser:
+    """generate's and regenerate's options; without one_clip (batch) the audio, its transcript,
+    the range and the output come from each line instead."""
+    parser = _parser(command, description, blend_required=one_clip)
+    parser.set_defaults(out=None, audio=None, audio_start=None, range=None, transcript=None)
+    if one_clip:
+        parser.add_argument("--out", required=True, help="where to save the result (.blend)")
+        parser.add_argument("--audio", help="speech audio file, added as a sound strip")
+        parser.add_argument("--audio-start", type=int, help="frame the audio strip starts on (default: scene start)")
     parser.add_argument("--character", help="name of the mesh object to animate")
     parser.add_argument("--armature", help="name of the armature whose neck bone turns the head")
     parser.add_argument("--model", help="'default', an installed model's name, or a model folder")
@@ -57,9 +62,10 @@ def _generation_parser(command: str, description: str) -> argparse.ArgumentParse
     parser.add_argument("--guidance", "--s", type=float, dest="guidance",
                         help="guidance (the paper's scale s; --s is the older name)")
     parser.add_argument("--steps", type=int, help="denoising steps")
-    parser.add_argument("--range", type=int, nargs=2, metavar=("A", "B"), help="frame range A..B")
-    parser.add_argument("--transcript", metavar="TEXT|FILE|auto",
-                        help="what is said: the text, a text file, or 'auto' for the .txt beside the audio")
+    if one_clip:
+        parser.add_argument("--range", type=int, nargs=2, metavar=("A", "B"), help="frame range A..B")
+        parser.add_argument("--transcript", metavar="TEXT|FILE|auto",
+                            help="what is said: the text, a text file, or 'auto' for the .txt beside the audio")
     parser.add_argument("--transcript-strength", type=float, help="share of each lip closure pinned (0 < x <= 1)")
     parser.add_argument("--transcript-span", type=float, help="seconds pinned at the middle of each P, B, M, F, V")
     parser.add_argument("--transcript-rounding", action=argparse.BooleanOptionalAction,
@@ -251,6 +257,14 @@ def deps_command(args: list[str]) -> int:
     return 2 if dependencies.missing_dependencies() else 0
 
 
+def _later(name: str):
+    """A sub-command of batch_dialogue.py, which imports this module's helpers."""
+    def run(argv: list[str]) -> int:
+        from . import batch_dialogue
+        return getattr(batch_dialogue, name)(argv)
+    return run
+
+
 # name -> (function, one-line help). The function takes the remaining arguments (list[str]) and
 # returns an exit status. Add a sub-command with one line here.
 SUBCOMMANDS = {
@@ -258,6 +272,9 @@ SUBCOMMANDS = {
     "generate": (generate_cli, "open a .blend, make takes from speech audio, save it"),
     "regenerate": (regenerate_cli, "open a .blend, remake a frame range of a take around the keys, save it"),
     "preview": (preview_cli, "render a contact sheet (PNG) and a video with the audio (MP4) of a take"),
+    "batch": (_later("batch_cli"), "make takes (or .blend, .csv, .json files) for every audio file of a folder"),
+    "export": (_later("export_cli"), "write every take to glTF, or one take to Live Link Face CSV or ARKit JSON"),
+    "import-take": (_later("import_cli"), "add a Live Link Face CSV or ARKit JSON file as a new take, save"),
 }
 
 COMMAND_ID = "threediface"

@@ -11,6 +11,7 @@ SUBMODULES = (
     "generate",
     "transcript",
     "takes",
+    "take_files",
     "learn_style",
 )
 

@@ -46,6 +46,10 @@ class THREEDIFACE_PT_takes(SidebarSection, bpy.types.Panel):
         active = assigned_take(character_object(context.scene, context.view_layer, required=False))
         if active is not None:
             layout.label(text=f"Playing: {active.name}", icon='PLAY')
+        files = layout.row(align=True)
+        files.operator("threediface.export_gltf", text="Export glTF…", icon='EXPORT')
+        files.operator("threediface.export_take_file", text="Take to CSV / JSON…")
+        layout.operator("threediface.import_take_file", text="Import Take (CSV / JSON)…", icon='IMPORT')
 
 
 classes = (THREEDIFACE_UL_takes, THREEDIFACE_PT_takes)
