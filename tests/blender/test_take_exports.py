@@ -35,6 +35,12 @@ scene.threediface.takes = 2
 bpy.ops.threediface.generate()
 t1, t2 = takes_of(head)
 bpy.ops.threediface.activate_take(take=t1)
+# The tiny model's two takes are close: the animator lifts take 2's jaw, so a mix-up shows.
+fc = next(f for f in compat.channelbag_for_slot(bpy.data.actions[t2], bpy.data.actions[t2].slots[0]).fcurves if f.data_path == JAW)
+co = fcurve_io.key_field(fc, "co", np.float32, 2)
+co[:, 1] += 0.2
+fc.keyframe_points.foreach_set("co", co.ravel())
+fc.update()
 jaw = {t: curves(bpy.data.actions[t])[("KEY", JAW, 0)][1].tolist() for t in (t1, t2)}
 before = fingerprint()
 out = {"takes": [t1, t2], "jaw": jaw, "export": call(bpy.ops.threediface.export_gltf, filepath=GLB)}
@@ -94,4 +100,4 @@ def test_gltf_export_writes_one_animation_per_take_that_a_fresh_file_imports(tin
         assert n >= len(original) - 1
         np.testing.assert_allclose(back[:n], original[:n], atol=1e-5)
     a, b = np.array(by_take[t1]), np.array(by_take[t2])
-    assert np.abs(a[:len(b)] - b[:len(a)]).max() > 1e-4, "both animations hold the same take"
+    assert np.abs(a[:len(b)] - b[:len(a)]).min() > 0.1, "both animations hold the same take"
