@@ -101,3 +101,100 @@ def test_gltf_export_writes_one_animation_per_take_that_a_fresh_file_imports(tin
         np.testing.assert_allclose(back[:n], original[:n], atol=1e-5)
     a, b = np.array(by_take[t1]), np.array(by_take[t2])
     assert np.abs(a[:len(b)] - b[:len(a)]).min() > 0.1, "both animations hold the same take"
+
+
+_FILES = r"""
+import contextlib, io
+scene = fresh_scene(fps=24)
+head, rig = add_head()
+bpy.ops.threediface.add_sound_strip(filepath=CLIP)
+bpy.ops.threediface.generate()
+(take,) = takes_of(head)
+original = curves(bpy.data.actions[take])
+out = {"take": take, "layout": list(bridge_takes.take_record(bpy.data.actions[take]).layout)}
+before = fingerprint()
+out["export"] = [call(bpy.ops.threediface.export_take_file, filepath=f"{FOLDER}/take.{fmt}", take=take)
+                 for fmt in ("csv", "json")]
+out["export_untouched"] = fingerprint_diff(before, fingerprint())
+# Broken and hostile files: one sentence each, the scene untouched.
+bad = {"empty.csv": b"", "garbage.csv": bytes(range(256)) * 8, "header_only.csv": b"Timecode,BlendShapeCount,JawOpen\n",
+       "nan.json": b'{"format": "3diface-arkit-take", "version": 1, "fps": 30, "blendshapes": ["jawOpen"], "weights": [[NaN]]}',
+       "deep.json": b"[" * 100000, "words.csv": b"Timecode,JawOpen\nnoon,abc\n", "take.txt": b"hello"}
+for name, data in bad.items():
+    with open(f"{FOLDER}/{name}", "wb") as handle:
+        handle.write(data)
+out["refused"] = {name: call(bpy.ops.threediface.import_take_file, filepath=f"{FOLDER}/{name}") for name in bad}
+out["refused"]["missing"] = call(bpy.ops.threediface.import_take_file, filepath=f"{FOLDER}/nowhere.csv")
+out["refused"]["fifo"] = (os.mkfifo(f"{FOLDER}/pipe.csv"), call(bpy.ops.threediface.import_take_file, filepath=f"{FOLDER}/pipe.csv"))[1]
+out["refused_export"] = call(bpy.ops.threediface.export_take_file, filepath=f"{FOLDER}/take.fbx", take=take)
+out["refused_untouched"] = fingerprint_diff(before, fingerprint())
+# Back in as new takes: the same values to CSV precision.
+for fmt in ("csv", "json"):
+    out[f"import_{fmt}"] = call(bpy.ops.threediface.import_take_file, filepath=f"{FOLDER}/take.{fmt}", take_name=f"Mocap {fmt}")
+back = {fmt: curves(bpy.data.actions[f"Mocap {fmt}"]) for fmt in ("csv", "json")}
+out["compare"] = {}
+for fmt, got in back.items():
+    worst, missing = 0.0, []
+    for target, (frames, values, _) in original.items():
+        if target not in got:
+            missing.append(list(target))
+            continue
+        frames2, values2, _ = got[target]
+        if list(frames2) != list(frames):
+            missing.append(["frames"] + list(target))
+            continue
+        worst = max(worst, float(np.abs(values2 - values).max()))
+    out["compare"][fmt] = [worst, missing]
+out["imported_record"] = bridge_takes.take_metadata(bpy.data.actions["Mocap csv"])
+out["active"] = addon.app.takes.assigned_take(head).name
+# The command line: export a named take and import it into a copy of the file.
+bpy.ops.wm.save_as_mainfile(filepath=f"{FOLDER}/scene.blend")
+def run(argv):
+    text = io.StringIO()
+    with contextlib.redirect_stdout(text), contextlib.redirect_stderr(text):
+        status = addon.batch_command.main(argv)
+    return [status, text.getvalue()]
+out["cli_export"] = run(["export", "--blend", f"{FOLDER}/scene.blend", "--take", take, "--out", f"{FOLDER}/cli.csv"])
+out["cli_gltf"] = run(["export", "--blend", f"{FOLDER}/scene.blend", "--out", f"{FOLDER}/cli.glb"])
+out["cli_import"] = run(["import-take", "--blend", f"{FOLDER}/scene.blend", "--file", f"{FOLDER}/cli.csv",
+                         "--out", f"{FOLDER}/imported.blend", "--name", "From CLI"])
+out["cli_bad"] = run(["import-take", "--blend", f"{FOLDER}/scene.blend", "--file", f"{FOLDER}/garbage.csv",
+                      "--out", f"{FOLDER}/never.blend"])
+out["cli_no_take"] = run(["export", "--blend", f"{FOLDER}/scene.blend", "--take", "Nope", "--out", f"{FOLDER}/n.csv"])
+bpy.ops.wm.open_mainfile(filepath=f"{FOLDER}/imported.blend")
+out["cli_takes"] = takes_of(bpy.data.objects["3DiFACE_DemoHead"])
+emit(out)
+"""
+
+
+def test_a_take_goes_to_csv_and_json_and_back_as_a_new_take_with_the_same_values(tiny_model, tmp_path):
+    out = blender(_FILES, tiny_model, CLIP=str(DEMO_CLIP), FOLDER=str(tmp_path), SCENE_STEPS=2)
+    assert [result[0] for result in out["export"]] == [["FINISHED"]] * 2, out["export"]
+    assert out["export_untouched"] == ""
+    header = (tmp_path / "take.csv").read_text().splitlines()[0].split(",")
+    assert header[:3] == ["Timecode", "BlendShapeCount", "EyeBlinkLeft"] and "JawOpen" in header and "HeadYaw" in header
+    assert json.loads((tmp_path / "take.json").read_text())["format"] == "3diface-arkit-take"
+    for name, (result, message) in out["refused"].items():
+        assert result == ["ERROR"], (name, message)
+        assert_one_sentence(message)
+    assert out["refused_export"][0] == ["ERROR"] and ".csv" in out["refused_export"][1]
+    assert out["refused_untouched"] == "", "a refused file changed the scene"
+    for fmt in ("csv", "json"):
+        assert out[f"import_{fmt}"][0] == ["FINISHED"], out[f"import_{fmt}"]
+        worst, missing = out["compare"][fmt]
+        assert missing == [], missing  # every face curve and the neck, on the same frames
+        assert worst < 2e-6, f"{fmt}: the values moved by {worst}"
+    record = out["imported_record"]
+    assert record["mode"] == "IMPORT" and record["source_file"].endswith("take.csv")
+    assert out["active"] == "Mocap json"  # an imported take plays at once, ready for Regenerate Range
+    status, text = out["cli_export"]
+    assert status == 0 and "cli.csv" in text, text
+    assert (tmp_path / "cli.csv").read_text() == (tmp_path / "take.csv").read_text()
+    assert out["cli_gltf"][0] == 0 and (tmp_path / "cli.glb").stat().st_size > 1000, out["cli_gltf"]
+    assert out["cli_import"][0] == 0, out["cli_import"]
+    assert out["cli_takes"] == [out["take"], "Mocap csv", "Mocap json", "From CLI"]
+    for key in ("cli_bad", "cli_no_take"):
+        status, text = out[key]
+        assert status == 1 and text.startswith("error: ") and text.count("\n") == 1, text
+        assert_one_sentence(text.removeprefix("error: ").strip())
+    assert not (tmp_path / "never.blend").exists()
