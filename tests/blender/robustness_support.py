@@ -6,6 +6,7 @@ handles, key types) and ID properties, objects (type, parent, transforms, pose-b
 and modes), shape-key values and slider ranges, action assignments (action and slot), and the
 scene's frame, rate and 3DiFACE settings and sound strips.
 """
+import re
 from pathlib import Path
 
 from snippets import SCENE_PRELUDE, run_snippet
@@ -97,6 +98,12 @@ def write_wav(path, seconds, rate=16000, channels=1, subtype="PCM_16", fmt=None,
 JAW = fcurve_io.shape_key_data_path("jawOpen")
 NECK = fcurve_io.pose_bone_data_path("neck", "rotation_quaternion")
 """
+
+
+def assert_one_sentence(message: str) -> None:
+    """A user error as the extension must give it: one sentence ending in '.', no traceback."""
+    assert message and "\n" not in message and "Traceback" not in message, message
+    assert message.endswith(".") and not re.search(r"[.!?] +[A-Z]", message), message
 
 
 def blender(code: str, tiny_model: Path | None, *, timeout: float = 300, env: dict | None = None, **names):

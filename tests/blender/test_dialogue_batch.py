@@ -3,12 +3,11 @@
 takes of one .blend or into one file per line, says how far it is, skips what is done, and
 reports a broken line in one sentence without stopping."""
 import json
-import re
 from pathlib import Path
 
 import pytest
 
-from robustness_support import blender
+from robustness_support import assert_one_sentence, blender
 from snippets import save_tiny_model
 
 pytestmark = pytest.mark.blender
@@ -56,11 +55,6 @@ out["refused"] = [run(["batch", "--dir", f"{FOLDER}/nowhere", "--out-dir", f"{FO
                   run(["batch", "--dir", lines, "--format", "csv", *common[2:]])]
 emit(out)
 """
-
-
-def assert_one_sentence(message: str) -> None:
-    assert message and "\n" not in message and "Traceback" not in message, message
-    assert message.endswith(".") and not re.search(r"[.!?] +[A-Z]", message), message
 
 
 def _failures(stderr: str) -> list[str]:

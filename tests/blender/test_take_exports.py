@@ -3,13 +3,12 @@ glTF with one named animation per take that a fresh file imports back, and a tak
 Face CSV / ARKit JSON exported and imported back as a new take (operators and command line);
 broken or hostile files are one sentence and leave the scene untouched."""
 import json
-import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from robustness_support import blender
+from robustness_support import assert_one_sentence, blender
 from snippets import DEMO_CLIP, save_tiny_model
 
 pytestmark = pytest.mark.blender
@@ -19,12 +18,6 @@ pytestmark = pytest.mark.blender
 def tiny_model(tmp_path_factory) -> Path:
     pytest.importorskip("torch")
     return save_tiny_model(tmp_path_factory.mktemp("tiny-model") / "tiny")
-
-
-def assert_one_sentence(message: str) -> None:
-    assert message and "\n" not in message and "Traceback" not in message, message
-    assert message.endswith("."), message
-    assert not re.search(r"[.!?] +[A-Z]", message), message
 
 
 _GLTF = r"""
