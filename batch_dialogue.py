@@ -52,20 +52,36 @@ def _start(args) -> None:
     args.character = args.character or _DEMO_HEAD
 
 
-def _make_line(args, line) -> str:
-    """Generate one line into the open scene; returns the take names."""
+def _transcript_text(line) -> str:
+    if line.transcript is None:
+        return ""
+    try:
+        return line.transcript.read_text(encoding="utf-8", errors="replace")
+    except OSError as error:
+        raise UserError(f"The transcript '{line.transcript}' could not be read ({error.strerror or error}).") from None
+
+
+_LINE_SETTINGS = ("audio_file", "audio_source", "sound_strip", "transcript")
+
+
+def _make_line(line) -> list[str]:
+    """Generate one line into the open scene; returns the take names. A line that fails leaves
+    the scene as it was (its sound strip removed, the audio and transcript settings put back)."""
     scene = bpy.context.scene
+    settings = settings_of(scene)
+    kept = {name: getattr(settings, name) for name in _LINE_SETTINGS}
     strips_before = set(scene.sequence_editor.strips_all.keys()) if scene.sequence_editor else set()
+    before = {action.name for action in bpy.data.actions}
     try:
         _call(bpy.ops.threediface.add_sound_strip, filepath=str(line.audio), frame_start=scene.frame_start)
-        settings = settings_of(scene)
-        settings.transcript = line.transcript.read_text(encoding="utf-8", errors="replace") if line.transcript else ""
-        before = {action.name for action in bpy.data.actions}
+        settings.transcript = _transcript_text(line)
         _call(bpy.ops.threediface.generate)
     except UserError:
         editor = scene.sequence_editor
-        for name in set(editor.strips_all.keys()) - strips_before if editor else ():
+        for name in (set(editor.strips_all.keys()) - strips_before) if editor else ():
             editor.strips.remove(editor.strips_all[name])
+        for name, value in kept.items():
+            setattr(settings, name, value)
         raise
     solo_sound_strip(scene, settings.sound_strip)
     return sorted(action.name for action in bpy.data.actions if action.name not in before)
@@ -74,7 +90,7 @@ def _make_line(args, line) -> str:
 def _into_file(args, line) -> str:
     _start(args)
     _apply_settings(args)
-    made = _make_line(args, line)
+    made = _make_line(line)
     if args.format == "blend":
         _save(str(line.out))
     else:
@@ -99,7 +115,7 @@ def batch_cli(argv: list[str]) -> int:
     out = os.path.abspath(args.blend)
     _start(args)
     _apply_settings(args)
-    outcome = run_lines(lines, lambda line: ", ".join(_make_line(args, line)), overwrite=args.overwrite,
+    outcome = run_lines(lines, lambda line: ", ".join(_make_line(line)), overwrite=args.overwrite,
                         done=has_take_for, echo=echo, warn=warn)
     if outcome.made:
         _save(out)

@@ -43,12 +43,12 @@ def export_take_file(scene: bpy.types.Scene, action: bpy.types.Action, path: str
     target = check_writable_folder(Path(path).parent or ".", "folder of the export") / Path(path).name
     if target.is_dir():
         raise UserError(f"'{path}' is a folder: name the file to write.")
-    binding = take_binding(action, scene)
     record = take_record(action)
-    motion = read_take_motion(binding, action, scene=scene)
     layout = ChannelLayout(record.layout_kind, record.layout)
     if layout.kind != "arkit":
         raise UserError(f"The take '{action.name}' drives {layout.kind} channels; Live Link and ARKit files hold ARKit shapes only.")
+    binding = take_binding(action, scene)
+    motion = read_take_motion(binding, action, scene=scene)
     arkit = livelink.take_from_motion(motion, layout)
     target.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".csv":

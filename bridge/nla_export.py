@@ -51,8 +51,8 @@ def _slot_target(action: bpy.types.Action, slot: bpy.types.ActionSlot):
 def _state(block) -> tuple:
     anim = block.animation_data
     if anim is None:
-        return (block, False, None, None, None, ())
-    return (block, True, anim.action, anim.action_slot, anim.use_nla, tuple(anim.nla_tracks))
+        return (block, False, None, None, None)
+    return (block, True, anim.action, anim.action_slot, anim.use_nla)
 
 
 @contextmanager
@@ -86,7 +86,7 @@ def takes_on_nla_tracks(takes: list[bpy.types.Action]):
     finally:
         for block, track in reversed(added):
             block.animation_data.nla_tracks.remove(track)
-        for block, had_data, action, slot, use_nla, _ in states:
+        for block, had_data, action, slot, use_nla in states:
             if not had_data:
                 block.animation_data_clear()
                 continue
