@@ -105,6 +105,10 @@ bpy.ops.threediface.generate()
 (take,) = takes_of(head)
 original = curves(bpy.data.actions[take])
 out = {"take": take, "layout": list(bridge_takes.take_record(bpy.data.actions[take]).layout)}
+from layout_probe import RecordingLayout
+layout = RecordingLayout()  # the Takes section as drawn: its buttons exist and are registered
+addon.panels.takes_panel.THREEDIFACE_PT_takes.draw(SimpleNamespace(layout=layout), bpy.context)
+out["panel"] = layout.operators
 before = fingerprint()
 out["export"] = [call(bpy.ops.threediface.export_take_file, filepath=f"{FOLDER}/take.{fmt}", take=take)
                  for fmt in ("csv", "json")]
@@ -162,6 +166,7 @@ emit(out)
 
 def test_a_take_goes_to_csv_and_json_and_back_as_a_new_take_with_the_same_values(tiny_model, tmp_path):
     out = blender(_FILES, tiny_model, CLIP=str(DEMO_CLIP), FOLDER=str(tmp_path), SCENE_STEPS=2)
+    assert {"threediface.export_gltf", "threediface.export_take_file", "threediface.import_take_file"} <= set(out["panel"])
     assert [result[0] for result in out["export"]] == [["FINISHED"]] * 2, out["export"]
     assert out["export_untouched"] == ""
     header = (tmp_path / "take.csv").read_text().splitlines()[0].split(",")
