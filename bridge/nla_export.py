@@ -48,6 +48,33 @@ def _slot_target(action: bpy.types.Action, slot: bpy.types.ActionSlot):
     return None
 
 
+def _property_values(targets) -> list[tuple]:
+    """(owner, attribute, index, value) of every property a take animates: sampling the tracks
+    leaves the last sampled values in properties that nothing else animates."""
+    values = []
+    for action, slot, block in targets:
+        channelbag = action_compat.channelbag_for_slot(action, slot)
+        for fcurve in (channelbag.fcurves if channelbag is not None else ()):
+            owner_path, _, attribute = fcurve.data_path.rpartition(".")
+            try:
+                owner = block.path_resolve(owner_path) if owner_path else block
+                value = getattr(owner, attribute)
+            except (ValueError, AttributeError):  # a curve for a key or bone that is gone
+                continue
+            is_array = hasattr(value, "__len__")
+            values.append((owner, attribute, fcurve.array_index if is_array else None,
+                           value[fcurve.array_index] if is_array else value))
+    return values
+
+
+def _put_back(values: list[tuple]) -> None:
+    for owner, attribute, index, value in values:
+        if index is None:
+            setattr(owner, attribute, value)
+        else:
+            getattr(owner, attribute)[index] = value
+
+
 def _state(block) -> tuple:
     anim = block.animation_data
     if anim is None:
@@ -68,6 +95,7 @@ def takes_on_nla_tracks(takes: list[bpy.types.Action]):
         raise UserError("The takes animate nothing that is still in the file, so there is nothing to export.")
     blocks = list({id(block): block for _, _, block in targets}.values())
     states = [_state(block) for block in blocks]
+    values = _property_values(targets)
     added = []
     try:
         for block in blocks:
@@ -92,6 +120,7 @@ def takes_on_nla_tracks(takes: list[bpy.types.Action]):
                 continue
             block.animation_data.use_nla = use_nla
             action_compat.assign(block, action, slot)
+        _put_back(values)
 
 
 def export_gltf(path: str, takes: list[bpy.types.Action], export_format: str) -> list[str]:

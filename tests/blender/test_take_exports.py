@@ -35,6 +35,20 @@ co[:, 1] += 0.2
 fc.keyframe_points.foreach_set("co", co.ravel())
 fc.update()
 jaw = {t: curves(bpy.data.actions[t])[("KEY", JAW, 0)][1].tolist() for t in (t1, t2)}
+# A second mesh of the character (teeth) whose own shape keys each take animates through a slot
+# of its own, as takes of multi-mesh characters do: it must get its weights in every animation.
+bpy.ops.mesh.primitive_cube_add(size=0.02)
+teeth = bpy.context.active_object
+teeth.name = "Teeth"
+teeth.shape_key_add(name="Basis")
+teeth.shape_key_add(name="jawOpen").data[0].co.z -= 0.01
+teeth.data.shape_keys.name = "TeethKeys"
+for t in (t1, t2):
+    action = bpy.data.actions[t]
+    frames = np.array(curves(action)[("KEY", JAW, 0)][0], np.float64)
+    fc = compat.new_fcurve(compat.new_keyframe_channelbag(action, action.slots.new(id_type='KEY', name="TeethKeys")), JAW, 0, None)
+    fcurve_io.write_keys(fc, frames, np.array(jaw[t], np.float32),
+                         np.full(len(jaw[t]), fcurve_io.KEY_TYPE_GENERATED, np.int32))
 before = fingerprint()
 out = {"takes": [t1, t2], "jaw": jaw, "export": call(bpy.ops.threediface.export_gltf, filepath=GLB)}
 out["export_gltf"] = call(bpy.ops.threediface.export_gltf, filepath=GLTF)
@@ -59,8 +73,8 @@ for action in bpy.data.actions:
     for slot in action.slots:
         bag = compat.channelbag_for_slot(action, slot)
         fc = next((f for f in (bag.fcurves if bag else []) if f.data_path == JAW), None)
-        if fc is not None:
-            out["imported_jaw"][action.name] = fcurve_io.key_field(fc, "co", np.float32, 2)[:, 1].tolist()
+        if fc is not None:  # per animation and mesh (Blender 5 imports one action with a slot per mesh)
+            out["imported_jaw"].setdefault(action.name, []).append(fcurve_io.key_field(fc, "co", np.float32, 2)[:, 1].tolist())
 emit(out)
 """
 
@@ -83,16 +97,19 @@ def test_gltf_export_writes_one_animation_per_take_that_a_fresh_file_imports(tin
     for name, targets in animations.items():
         assert ("3DiFACE_DemoHead", "weights") in targets, (name, targets)
         assert ("neck", "rotation") in targets, (name, targets)
+        assert ("Teeth", "weights") in targets, (name, targets)
     # Re-imported: each take is an animation of its own with shape-key weights, and they differ.
+    # Head and teeth both carry the take's jaw values here, so each take's two meshes match it.
     jaws = out["imported_jaw"]
-    assert len(jaws) == 2, out["imported"]
-    by_take = {t: next(v for k, v in jaws.items() if k.startswith(t)) for t in (t1, t2)}
+    by_take = {t: [v for k, vs in jaws.items() if k.startswith(t) for v in vs] for t in (t1, t2)}
+    assert sum(map(len, jaws.values())) == 4 and all(len(v) == 2 for v in by_take.values()), out["imported"]
     for take in (t1, t2):
-        original, back = np.array(out["jaw"][take]), np.array(by_take[take])
-        n = min(len(original), len(back))
-        assert n >= len(original) - 1
-        np.testing.assert_allclose(back[:n], original[:n], atol=1e-5)
-    a, b = np.array(by_take[t1]), np.array(by_take[t2])
+        original = np.array(out["jaw"][take])
+        for back in map(np.array, by_take[take]):
+            n = min(len(original), len(back))
+            assert n >= len(original) - 1
+            np.testing.assert_allclose(back[:n], original[:n], atol=1e-5)
+    a, b = np.array(by_take[t1][0]), np.array(by_take[t2][0])
     assert np.abs(a[:len(b)] - b[:len(a)]).min() > 0.1, "both animations hold the same take"
 
 
