@@ -14,3 +14,12 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if HELPERS in Path(item.path).resolve().parents:
             item.add_marker(pytest.mark.blender)
+
+
+@pytest.fixture(scope="session")
+def tiny_model(tmp_path_factory) -> Path:
+    """The small random ARKit model (snippets.save_tiny_model); modules may define their own."""
+    pytest.importorskip("torch")
+    from snippets import save_tiny_model
+
+    return save_tiny_model(tmp_path_factory.mktemp("tiny-model") / "tiny")

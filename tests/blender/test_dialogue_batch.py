@@ -8,15 +8,8 @@ from pathlib import Path
 import pytest
 
 from robustness_support import assert_one_sentence, blender
-from snippets import save_tiny_model
 
 pytestmark = pytest.mark.blender
-
-
-@pytest.fixture(scope="session")
-def tiny_model(tmp_path_factory) -> Path:
-    pytest.importorskip("torch")
-    return save_tiny_model(tmp_path_factory.mktemp("tiny-model") / "tiny")
 
 
 _BATCH = r"""

@@ -9,15 +9,9 @@ import numpy as np
 import pytest
 
 from robustness_support import assert_one_sentence, blender
-from snippets import DEMO_CLIP, save_tiny_model
+from snippets import DEMO_CLIP
 
 pytestmark = pytest.mark.blender
-
-
-@pytest.fixture(scope="session")
-def tiny_model(tmp_path_factory) -> Path:
-    pytest.importorskip("torch")
-    return save_tiny_model(tmp_path_factory.mktemp("tiny-model") / "tiny")
 
 
 _GLTF = r"""
