@@ -7,7 +7,8 @@ The id is the extension id because Blender accepts only Python identifiers as co
     blender --command threediface generate --blend IN.blend --out OUT.blend [--audio FILE]
         [--audio-start FRAME] [--character MESH] [--armature RIG] [--model ID|FOLDER]
         [--takes K] [--seed S] [--guidance S] [--steps N] [--range A B]
-        [--transcript TEXT|FILE|auto] [--transcript-strength X] [--transcript-span SECONDS]
+        [--transcript TEXT|FILE|auto|recognise] [--recognition-confidence X]
+        [--transcript-strength X] [--transcript-span SECONDS]
         [--[no-]transcript-rounding] [--[no-]word-markers]
     blender --command threediface regenerate --blend IN.blend --out OUT.blend --range A B
         [--take NAME] [same options as generate]
@@ -20,8 +21,11 @@ the scene's start frame), as the Audio panel's button does. generate --range mak
 frames A..B only; regenerate --range remakes A..B of the active take (or --take).
 --transcript pins the lip closures at the times a forced alignment of the text finds (as the
 Transcript panel does): the text itself, a text file, or "auto" for the .txt beside the audio.
-It is stored in the file's Transcript field; --transcript "" clears it. A transcript that
-cannot be read or aligned is reported as a warning and the takes come from the audio alone.
+It is stored in the file's Transcript field; --transcript "" clears it. "recognise" pins the
+bilabials speech recognition hears in the audio instead (Source: Recognise from Audio), which
+is also what a file with the Automatic source does when it has no text. A transcript that
+cannot be read, aligned or recognised is reported as a warning and the takes come from the
+audio alone.
 """
 from __future__ import annotations
 
@@ -58,8 +62,11 @@ def _generation_parser(command: str, description: str) -> argparse.ArgumentParse
                         help="guidance (the paper's scale s; --s is the older name)")
     parser.add_argument("--steps", type=int, help="denoising steps")
     parser.add_argument("--range", type=int, nargs=2, metavar=("A", "B"), help="frame range A..B")
-    parser.add_argument("--transcript", metavar="TEXT|FILE|auto",
-                        help="what is said: the text, a text file, or 'auto' for the .txt beside the audio")
+    parser.add_argument("--transcript", metavar="TEXT|FILE|auto|recognise",
+                        help="what is said: the text, a text file, 'auto' for the .txt beside the audio, or "
+                             "'recognise' for the words speech recognition hears")
+    parser.add_argument("--recognition-confidence", type=float,
+                        help="pin a recognised P, B, M from this word confidence up (0..1, default 0)")
     parser.add_argument("--transcript-strength", type=float, help="share of each lip closure pinned (0 < x <= 1)")
     parser.add_argument("--transcript-span", type=float, help="seconds pinned at the middle of each P, B, M, F, V")
     parser.add_argument("--transcript-rounding", action=argparse.BooleanOptionalAction,
@@ -96,10 +103,13 @@ def _apply_settings(args) -> None:
         start = {} if args.audio_start is None else {"frame_start": args.audio_start}
         _call(bpy.ops.threediface.add_sound_strip, filepath=os.path.abspath(args.audio), **start)
     if args.transcript is not None:  # after the audio: "auto" reads the .txt beside it
-        text, note = transcript.transcript_argument(scene, args.transcript)
+        note = transcript.apply_transcript_argument(scene, args.transcript)
         if note:
             print(f"warning: {note}", file=sys.stderr)
-        settings.transcript = text
+    if args.recognition_confidence is not None:
+        if not 0.0 <= args.recognition_confidence <= 1.0:  # NaN fails too
+            raise UserError(f"--recognition-confidence must be between 0 and 1, not {args.recognition_confidence}.")
+        settings.recognition_confidence = args.recognition_confidence
     given = {"strength": args.transcript_strength, "span_s": args.transcript_span}
     wanted = dataclasses.replace(transcript.engine_settings(settings),
                                  **{name: value for name, value in given.items() if value is not None})

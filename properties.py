@@ -12,6 +12,7 @@ import os
 import bpy
 
 from .app import MAX_SPAN_S, MAX_STRENGTH, TranscriptSettings, UserError, models_folder, sampler
+from .app import transcript as transcripts
 from .app.scene import character_object
 from .app.takes import activate_take_named, assigned_take
 
@@ -168,6 +169,26 @@ class THREEDIFACE_SceneSettings(bpy.types.PropertyGroup):
         description="What is said in the audio (English). Generate and Regenerate Range pin the lip closures "
                     "of P, B, M and the lip tuck of F, V at the times a forced alignment finds; your own keys "
                     "always win. Empty: the .txt beside the audio when that option is on, else no transcript",
+    )
+    transcript_source: bpy.props.EnumProperty(
+        name="Source",
+        description="Where the lip closures that Generate and Regenerate Range pin come from",
+        items=(
+            (transcripts.AUTOMATIC, "Automatic", "The Transcript field when it has text, else the .txt beside the audio "
+             "(when that option is on), else the words recognised in the audio"),
+            (transcripts.TYPED, "Typed or .txt Only", "The Transcript field, else the .txt beside the audio; without "
+             "either, the audio alone"),
+            (transcripts.RECOGNISE, "Recognise from Audio", "Always the words pocketsphinx recognises in the audio "
+             "(once per audio file, then remembered); the field is left aside"),
+            (transcripts.NO_TRANSCRIPT, "None", "The audio alone: nothing is pinned"),
+        ),
+        default=transcripts.AUTOMATIC,
+    )
+    recognition_confidence: bpy.props.FloatProperty(
+        name="Recognition Confidence",
+        description="Pin a recognised P, B or M from this word confidence up (or when the phonetic pass agrees); "
+                    "0, measured best on real speech, pins every one the recogniser heard",
+        default=transcripts.DEFAULT_RECOGNITION_CONFIDENCE, min=0.0, max=1.0, subtype='FACTOR',
     )
     transcript_beside_audio: bpy.props.BoolProperty(
         name="Use .txt Beside Audio",

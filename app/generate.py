@@ -42,7 +42,8 @@ from .planning import AudioPlacement, audio_frames, clip_samples, generate_clip,
 from .scene import audio_placement, character_binding, chosen_model
 from .stepped_session import SteppedSession
 from .takes import source_take, take_span
-from .transcript import TranscriptOutcome, TranscriptPlan, plan_transcript, replace_word_markers, transcript_outcome
+from .transcript import (RECOGNISED_SOURCE, TranscriptOutcome, TranscriptPlan, plan_transcript, recognised_outcome,
+                         recognition_steps, replace_word_markers, transcript_outcome)
 from .user_preferences import max_audio_seconds
 
 
@@ -116,7 +117,7 @@ def make_plan(context: bpy.types.Context, mode: str, frame_range: FrameRange | N
         model=model, fps=fps, clip_first=clip[0], clip_last=clip[1], targets=binding_targets(binding),
         samples=clip_samples(samples, SAMPLE_RATE, placement, clip[0], fps), audio=placement,
         takes=snapshot.takes, seed=snapshot.seed, guidance=snapshot.guidance, steps=snapshot.steps,
-        transcript=plan_transcript(scene, placement, samples, audio_span), drive=drive,
+        transcript=plan_transcript(scene, placement, samples, audio_span, model.layout.face), drive=drive,
         **extra)
 
 
@@ -140,7 +141,9 @@ class GenerationSession(SteppedSession):
     def __init__(self, plan: Plan):
         self.plan = plan
         self.fraction = 0.0
-        self.status = "Aligning the transcript" if plan.transcript is not None else "Loading the model"
+        self.status = "Loading the model"
+        if plan.transcript is not None:
+            self.status = "Recognising speech" if plan.transcript.recognition else "Aligning the transcript"
         self.transcript: TranscriptOutcome | None = None
         self.fits: list[FlameFit] | None = None  # plan.drive: the FLAME fit of each take
         self._written: tuple[list[str], list[str]] = ([], [])  # take names, pose keys given drivers
@@ -152,7 +155,12 @@ class GenerationSession(SteppedSession):
         constraints = plan.constraints
         if plan.drive is not None and constraints is not None:
             constraints = plan.drive.vertex_constraints(constraints)
-        if plan.transcript is not None:
+        if plan.transcript is not None and plan.transcript.recognition is not None:
+            self.transcript = yield from self._recognised(constraints)
+            constraints = self.transcript.constraints
+            self.status = "Loading the model"
+            yield
+        elif plan.transcript is not None:
             self.transcript = transcript_outcome(
                 plan.transcript, plan.model.layout.face, plan.fps, plan.clip_first, plan.n_frames,
                 constraints, plan.edit_range)
@@ -185,6 +193,22 @@ class GenerationSession(SteppedSession):
                 self.status = f"Fitting FLAME: take {take + 1}, frame {frame + 1} of {frames}"
                 yield
         self._motions = motions
+
+    def _recognised(self, constraints):
+        """Speech recognition's pins (app/transcript.py), a step per decoder pass."""
+        plan = self.plan
+        steps = recognition_steps(plan.transcript, plan.model.layout.face)
+        while True:
+            try:
+                share = next(steps)
+            except StopIteration as finished:
+                recognition, message = finished.value
+                break
+            self.fraction, self.status = share, f"Recognising speech: {round(100 * share)} %"
+            yield
+        self.fraction = 0.0
+        return recognised_outcome(plan.transcript, recognition, message, plan.model.layout.face, plan.fps,
+                                  plan.clip_first, plan.n_frames, constraints, plan.edit_range)
 
     @property
     def done(self) -> bool:
@@ -265,7 +289,7 @@ def _write_takes(plan: Plan, motions, transcript: TranscriptOutcome | None,
     names = [f"{binding.mesh_obj.name} Take {serial}" for serial in next_serials(len(motions))]
     records = [_metadata(plan, k, transcript, fits[k] if fits is not None else None) for k in range(len(motions))]
     written = commit_takes(binding, motions, plan.clip_first, names, records, parent=parent, scene=scene)
-    if transcript is not None:  # a run with a transcript replaces our markers, also by none
+    if transcript is not None and transcript.source != RECOGNISED_SOURCE:  # an aligned text replaces our markers
         replace_word_markers(scene, transcript.markers)
     driven = add_pose_drivers(binding.key, binding.armature_obj) if binding.has_jaw else []
     return written, driven

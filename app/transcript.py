@@ -1,8 +1,16 @@
 """The optional transcript in Generate and Regenerate Range: which text, its lip constraints, word markers.
 
-Which transcript: the Transcript field when it holds text; when it is empty and "Use .txt
-Beside Audio" is on, the .txt file next to the audio file (speech.wav -> speech.txt);
-otherwise none, and nothing changes.
+Which transcript (the Source setting): Automatic takes the Transcript field when it holds text;
+when it is empty and "Use .txt Beside Audio" is on, the .txt file next to the audio file
+(speech.wav -> speech.txt); otherwise the words pocketsphinx recognises in the audio, whose
+confident bilabials are pinned (engine/speech/recognition.py: real-speech closure 0.82 -> 0.95,
+docs/real-speech.md). "Typed or .txt" never recognises, "Recognise from Audio" always does,
+"None" uses the audio alone.
+
+Recognition runs on the whole audio file once per audio content (RecognitionCache: in memory
+for the session and as JSON in the extension's user folder), stepped by the session between
+decoder passes, so Esc can stop it; the recognised text goes into the take's record, where the
+Transcript section shows it and can copy it into the Transcript field for correcting.
 
 Frames: the engine aligns the whole audio file, whose first sample plays at scene frame
 `audio_start_frame` (fractional with a sound offset). The aligned times are moved onto the
@@ -40,12 +48,17 @@ import numpy as np
 from ..bridge.take_record import TakeRecord
 from ..engine.core.errors import UserError
 from ..engine.core.motion import Constraints
+from ..engine.speech.recognition import RecognitionCache, RecognitionSettings
 from ..engine.speech.transcript_constraints import TranscriptSettings, resolve_transcript
-from .extension import engine_imports
+from .extension import ADDON_PACKAGE, engine_imports
 from .planning import AudioPlacement
-from .scene import audio_placement, settings_of
+from .scene import audio_placement, character_object, settings_of
 
 FIELD_SOURCE = "the Transcript field"
+RECOGNISED_SOURCE = "speech recognition"
+# The Source setting's values (properties.py); AUTOMATIC is the default.
+AUTOMATIC, TYPED, RECOGNISE, NO_TRANSCRIPT = "AUTO", "TYPED", "RECOGNISE", "NONE"
+DEFAULT_RECOGNITION_CONFIDENCE = RecognitionSettings.min_posterior
 
 
 @dataclass(frozen=True)
@@ -59,6 +72,7 @@ class TranscriptPlan:
     audio_start_frame: float  # the scene frame where the file's first sample plays
     audio_frames: tuple[int, int]  # the scene frames the audio plays on: only words there get markers
     markers: bool
+    recognition: RecognitionSettings | None = None  # set: recognise the audio instead of aligning `text`
 
 
 @dataclass(frozen=True)
@@ -70,11 +84,16 @@ class TranscriptOutcome:
     words: int = 0
     guessed: tuple[str, ...] = ()  # words the dictionary lacked, pronounced by letter-to-sound
     markers: tuple[tuple[str, int], ...] = ()  # (word, scene frame) to place
+    recognised: str | None = None  # speech recognition: the automatic transcript ("" when none was heard)
+    pinned: int = 0  # speech recognition: the bilabials pinned on the run's frames
 
     def metadata(self) -> dict:
         """What a take records about its transcript (ID-property values)."""
-        return {"transcript_used": self.used, "transcript_source": self.source, "transcript_words": self.words,
+        info = {"transcript_used": self.used, "transcript_source": self.source, "transcript_words": self.words,
                 "transcript_guessed": ", ".join(self.guessed), "transcript_message": self.message}
+        if self.recognised is not None:
+            info.update(transcript_recognised=self.recognised, transcript_pinned=self.pinned)
+        return info
 
     def record(self) -> TakeRecord:
         """The transcript part of the record the run's takes carry."""
@@ -89,12 +108,17 @@ def beside_audio(audio_path: str) -> str:
 
 
 def chosen_source(settings, audio_path: str | None) -> str | None:
-    """Where the next run's transcript comes from (FIELD_SOURCE or a .txt path), or None."""
+    """Where the next run's transcript comes from (FIELD_SOURCE, a .txt path or RECOGNISED_SOURCE), or None."""
+    mode = settings.transcript_source
+    if mode == NO_TRANSCRIPT:
+        return None
+    if mode == RECOGNISE:
+        return RECOGNISED_SOURCE
     if settings.transcript.strip():
         return FIELD_SOURCE
     if settings.transcript_beside_audio and audio_path and os.path.isfile(beside_audio(audio_path)):
         return beside_audio(audio_path)
-    return None
+    return RECOGNISED_SOURCE if mode == AUTOMATIC else None
 
 
 def engine_settings(settings) -> TranscriptSettings:
@@ -103,12 +127,22 @@ def engine_settings(settings) -> TranscriptSettings:
 
 
 def plan_transcript(scene: bpy.types.Scene, placement: AudioPlacement, samples: np.ndarray,
-                    audio_frames: tuple[int, int]) -> TranscriptPlan | None:
-    """The run's transcript, or None when there is none (the run is then exactly as without)."""
+                    audio_frames: tuple[int, int], channels: tuple[str, ...] | None = None) -> TranscriptPlan | None:
+    """The run's transcript, or None when there is none (the run is then exactly as without).
+    `channels`, the model's face channels: without lip channels, Automatic does not recognise."""
+    from ..engine.speech.transcript_constraints import has_lip_channels
+
     settings = settings_of(scene)
     source = chosen_source(settings, placement.path)
     if source is None:
         return None
+    if source == RECOGNISED_SOURCE and settings.transcript_source == AUTOMATIC and channels is not None \
+            and not has_lip_channels(channels):
+        return None  # nothing to pin: not worth seconds of recognition, nor a warning
+    if source == RECOGNISED_SOURCE:
+        return TranscriptPlan("", source, "", engine_settings(settings), samples, placement.start_frame,
+                              audio_frames, settings.word_markers,
+                              RecognitionSettings(min_posterior=settings.recognition_confidence))
     if source == FIELD_SOURCE:
         text, message = settings.transcript, ""
     else:
@@ -173,6 +207,99 @@ def transcript_outcome(plan: TranscriptPlan, channels: tuple[str, ...], fps: flo
                              tuple(alignment.guessed), markers)
 
 
+# --- Speech recognition -----------------------------------------------------------------------
+
+_cache: RecognitionCache | None = None
+
+
+def recognition_cache() -> RecognitionCache:
+    """The session's recognitions, kept in memory and in the extension's user folder."""
+    global _cache
+    if _cache is None:
+        try:
+            folder = bpy.utils.extension_path_user(ADDON_PACKAGE, path="recognition", create=True)
+        except (ValueError, RuntimeError, OSError):  # not installed as an extension: memory only
+            folder = None
+        _cache = RecognitionCache(folder)
+    return _cache
+
+
+def recognition_steps(plan: TranscriptPlan, channels: tuple[str, ...]):
+    """Recognise the plan's audio file: yields the share done, returns (Recognition or None, message).
+    Never raises what a decoder raises: the audio alone still works."""
+    from ..engine.speech.alignment import FALLBACK
+    from ..engine.speech.recognition import recognise_steps
+    from ..engine.speech.transcript_constraints import has_lip_channels
+
+    if not has_lip_channels(channels):
+        return None, "The model has no ARKit lip channels to pin" + FALLBACK
+    try:
+        recognition = yield from recognise_steps(plan.samples, recognition_cache())
+    except UserError as error:
+        return None, str(error).rstrip(".") + FALLBACK
+    except Exception as error:  # noqa: BLE001 - whatever the decoder raises, the audio alone still works
+        return None, f"Speech recognition failed ({error})" + FALLBACK
+    return recognition, ""
+
+
+def _on_clip(recognition, seconds: float):
+    """The recognition with every time moved by `seconds` (file time -> clip time)."""
+    phones = tuple(dataclasses.replace(p, start=p.start + seconds, end=p.end + seconds) for p in recognition.phones)
+    allphone = tuple((label, start + seconds, end + seconds) for label, start, end in recognition.allphone)
+    return dataclasses.replace(recognition, phones=phones, allphone=allphone)
+
+
+def recognised_outcome(plan: TranscriptPlan, recognition, message: str, channels: tuple[str, ...], fps: float,
+                       clip_first: int, n_frames: int, existing: Constraints | None = None,
+                       edit_range: tuple[int, int] | None = None) -> TranscriptOutcome:
+    """The recognised bilabials' pins on clip frames clip_first.. merged into `existing` (the
+    animator's win), inside `edit_range` only when one is given; `recognition` None: `message` says why."""
+    from ..engine.speech.alignment import FALLBACK
+    from ..engine.speech.recognition import confident_bilabials, recognised_constraints
+    from ..engine.speech.transcript_constraints import merge_constraints
+
+    if recognition is None:
+        return TranscriptOutcome(existing, False, message, plan.source)
+    text = recognition.text
+    on_clip = _on_clip(recognition, (plan.audio_start_frame - clip_first) / fps)
+    lips = recognised_constraints(on_clip, channels, fps, n_frames, None, plan.recognition, plan.settings)
+    first, last = (clip_first, clip_first + n_frames - 1) if edit_range is None else edit_range
+    if edit_range is not None:
+        frames = clip_first + np.arange(n_frames)
+        lips.face_mask[(frames < first) | (frames > last)] = False
+    middles = [clip_first + round(0.5 * (p.start + p.end) * fps) for p in confident_bilabials(on_clip, plan.recognition)]
+    pinned = sum(max(first, clip_first) <= frame <= min(last, clip_first + n_frames - 1) for frame in middles)
+    if not pinned:
+        return TranscriptOutcome(existing, False, "No lip closure was recognised with enough confidence to pin"
+                                 + FALLBACK, plan.source, recognised=text)
+    base = existing if existing is not None else Constraints.empty(n_frames, len(channels))
+    return TranscriptOutcome(merge_constraints(base, lips), True, "", plan.source, recognised=text, pinned=pinned)
+
+
+def recognised_text(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer | None = None) -> tuple[str, int] | None:
+    """(automatic transcript, bilabials pinned) of the character's active take, or None when speech
+    recognition did not make it."""
+    from .takes import assigned_take, take_record
+
+    take = assigned_take(character_object(scene, view_layer, required=False))
+    record = take_record(take) if take is not None else None
+    if record is None or record.transcript_recognised is None:
+        return None
+    return record.transcript_recognised, record.transcript_pinned
+
+
+def copy_recognised_text(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer | None = None) -> str:
+    """Put the active take's automatic transcript into the Transcript field for correcting; the sentence to report."""
+    found = recognised_text(scene, view_layer)
+    if found is None or not found[0].strip():
+        raise UserError("The active take has no recognised words to copy.")
+    settings = settings_of(scene)
+    settings.transcript = found[0]
+    if settings.transcript_source in (RECOGNISE, NO_TRANSCRIPT):
+        settings.transcript_source = AUTOMATIC  # so the corrected text is what the next run aligns
+    return "Copied the recognised words into the Transcript field: correct them there, and the next run aligns them."
+
+
 # --- Word markers -------------------------------------------------------------------------------
 
 
@@ -209,6 +336,13 @@ def report_lines(record: TakeRecord) -> list[tuple[str, str]]:
     if record.transcript_used is None:
         return []
     source = record.transcript_source
+    if source == RECOGNISED_SOURCE:
+        if not record.transcript_used:  # a note when it ran and found nothing, a warning when it failed
+            level = 'INFO' if record.transcript_recognised is not None else 'WARNING'
+            return [(level, f"Speech recognition pinned nothing: {record.transcript_message}")]
+        closures = f"{record.transcript_pinned} lip closure{'' if record.transcript_pinned == 1 else 's'}"
+        return [('INFO', f"Recognised: {record.transcript_recognised}"),
+                ('INFO', f"Speech recognition pinned {closures} heard in the audio.")]
     if not record.transcript_used:
         return [('WARNING', f"The transcript from {source} was not used: {record.transcript_message}")]
     lines = [('INFO', f"The transcript from {source} was used: {record.transcript_words} words aligned, "
@@ -221,6 +355,22 @@ def report_lines(record: TakeRecord) -> list[tuple[str, str]]:
 def pocketsphinx_missing() -> bool:
     # find_spec only: importing the aligner on a redraw would cost a second.
     return importlib.util.find_spec("pocketsphinx") is None
+
+
+def apply_transcript_argument(scene: bpy.types.Scene, value: str) -> str | None:
+    """The batch command's --transcript: "recognise" chooses speech recognition, anything else is
+    stored in the Transcript field (transcript_argument) and used; the note to print, or None."""
+    from ..engine.speech.recognition import asks_for_recognition
+
+    settings = settings_of(scene)
+    if asks_for_recognition(value):
+        settings.transcript_source = RECOGNISE
+        return None
+    text, note = transcript_argument(scene, value)
+    settings.transcript = text
+    if settings.transcript_source in (RECOGNISE, NO_TRANSCRIPT):
+        settings.transcript_source = AUTOMATIC
+    return note
 
 
 def transcript_argument(scene: bpy.types.Scene, value: str) -> tuple[str, str | None]:

@@ -51,6 +51,8 @@ class TakeRecord:
     transcript_words: int = 0
     transcript_guessed: str = ""
     transcript_message: str = ""
+    transcript_recognised: str | None = None  # speech recognition's automatic transcript
+    transcript_pinned: int = 0  # speech recognition: bilabials pinned
     other: dict = field(default_factory=dict)  # keys that scripts or later versions added
 
     @classmethod

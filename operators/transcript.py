@@ -1,7 +1,9 @@
-"""The transcript's word markers: remove the ones it placed (the animator's own stay)."""
+"""The transcript's word markers: remove the ones it placed (the animator's own stay); the
+recognised words of the active take copied into the Transcript field, for correcting."""
 import bpy
 
 from ..app import transcript
+from .reporting import reports_user_errors
 
 
 class THREEDIFACE_OT_clear_word_markers(bpy.types.Operator):
@@ -16,4 +18,17 @@ class THREEDIFACE_OT_clear_word_markers(bpy.types.Operator):
         return {'FINISHED'}
 
 
-classes = (THREEDIFACE_OT_clear_word_markers,)
+class THREEDIFACE_OT_copy_recognised_text(bpy.types.Operator):
+    bl_idname = "threediface.copy_recognised_text"
+    bl_label = "Copy to Transcript"
+    bl_description = ("Put the words speech recognition heard for the active take into the Transcript field, "
+                      "so you can correct them; the next run then aligns your text")
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @reports_user_errors
+    def execute(self, context):
+        self.report({'INFO'}, transcript.copy_recognised_text(context.scene, context.view_layer))
+        return {'FINISHED'}
+
+
+classes = (THREEDIFACE_OT_clear_word_markers, THREEDIFACE_OT_copy_recognised_text)

@@ -274,52 +274,77 @@ class Recogniser:
         return self._word, self._phone
 
     def recognise(self, samples: np.ndarray) -> Recognition:
+        steps = self.steps(samples)
+        while True:
+            try:
+                next(steps)
+            except StopIteration as finished:
+                return finished.value
+
+    def steps(self, samples: np.ndarray):
+        """recognise() as a generator: yields the share done (0..1) after each decoder pass over
+        a piece (at most MAX_PIECE_S: three passes, words, their phones, allphone), returns the
+        Recognition. The decoders hold the GIL while they work, so a caller that must stay
+        responsive (Blender's modal operator) gets control back between passes; closing the
+        generator early leaves the decoders ready for the next audio."""
         from .alignment import _pcm16
 
         audio_seconds = len(samples) / SAMPLE_RATE
         raw = _pcm16(samples)
         frame_bytes = 2 * int(SAMPLE_RATE * FRAME_S)
         words, phones, allphone = [], [], []
+        total, done = 3 * max(len(raw), 1), 0  # the word pass, its alignment, the allphone pass
         with self._lock:
             word, phone = self._decoders()
             for first, end in piece_bounds(samples):
                 piece = raw[first * frame_bytes:end * frame_bytes]
-                text, piece_phones = _word_pass(word, piece, audio_seconds, first)
-                words.append(text)
-                phones.extend(piece_phones)
-                _decode(phone, piece)
+                for fed in _word_pass(word, piece, audio_seconds, first, words, phones):
+                    done += fed
+                    yield min(done / total, 1.0)
+                for fed in _decode(phone, piece):
+                    done += fed
+                    yield min(done / total, 1.0)
                 allphone.extend(allphone_segments([(g.word, g.start_frame, g.end_frame) for g in phone.seg()],
                                                   audio_seconds, first))
         return Recognition(" ".join(w for w in words if w), tuple(phones), tuple(allphone))
 
 
-def _decode(decoder, raw: bytes, fresh: bool = True) -> None:
+def _decode(decoder, raw: bytes, fresh: bool = True):
+    """Decode `raw` as one utterance; yields the bytes decoded, once, when done.
+
+    One full-utterance call and not 0.1 s chunks: fed in chunks, the same decoder gave other
+    words on one of two real clips tried (with its default batch cepstral mean), and the pins
+    must be those the measurements were made with."""
     # A reused decoder depends on the audio before unless its stream restarts (3-7 % of phones
     # change, measured); start_stream() warns it is deprecated, but it is what makes runs repeatable.
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
         if fresh:
             decoder.start_stream()
-        decoder.start_utt()
-        decoder.process_raw(raw, full_utt=True)
-        decoder.end_utt()
+    decoder.start_utt()
+    decoder.process_raw(raw, full_utt=True)
+    decoder.end_utt()
+    yield len(raw)
 
 
-def _word_pass(decoder, raw: bytes, audio_seconds: float, first_frame: int) -> tuple[str, list[RecognisedPhone]]:
-    _decode(decoder, raw)
+def _word_pass(decoder, raw: bytes, audio_seconds: float, first_frame: int, words: list, phones: list):
+    """The word hypothesis of `raw` and its phones, appended to `words` and `phones`; yields as _decode."""
+    yield from _decode(decoder, raw)
     hyp = decoder.hyp()
     if hyp is None or not hyp.hypstr.strip():
-        return "", []
+        yield len(raw)  # no alignment pass to run
+        return
     posteriors = word_posteriors([(g.word, g.start_frame, g.end_frame, g.prob) for g in decoder.seg()])
     try:
         decoder.set_alignment()
-        _decode(decoder, raw, fresh=False)
+        yield from _decode(decoder, raw, fresh=False)
         alignment = [(w.name, w.start, [(p.name, p.start, p.duration) for p in w]) for w in decoder.get_alignment()]
     except (RuntimeError, ValueError):  # no alignment of the hypothesis: nothing to pin in this piece
         alignment = []
     finally:
         decoder.activate_search()  # back to the language-model search for the next piece
-    return hyp.hypstr, hypothesis_phones(alignment, posteriors, audio_seconds, first_frame)
+    words.append(hyp.hypstr)
+    phones.extend(hypothesis_phones(alignment, posteriors, audio_seconds, first_frame))
 
 
 # --- caching ----------------------------------------------------------------------------------
@@ -372,6 +397,17 @@ _shared_cache = RecognitionCache()
 def recognise(samples: np.ndarray, cache: RecognitionCache | None = None, recogniser: Recogniser | None = None
               ) -> Recognition:
     """The (cached) recognition of 16 kHz mono `samples`. Raises UserError without pocketsphinx."""
+    steps = recognise_steps(samples, cache, recogniser)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as finished:
+            return finished.value
+
+
+def recognise_steps(samples: np.ndarray, cache: RecognitionCache | None = None, recogniser: Recogniser | None = None):
+    """recognise() as a generator (Recogniser.steps): yields the share done, returns the Recognition;
+    a cached one comes back without a step. A recogniser without steps() is run in one step."""
     global _shared_recogniser
     cache = cache if cache is not None else _shared_cache
     key = audio_key(samples)
@@ -387,6 +423,10 @@ def recognise(samples: np.ndarray, cache: RecognitionCache | None = None, recogn
         if _shared_recogniser is None:
             _shared_recogniser = Recogniser()
         recogniser = _shared_recogniser
-    result = recogniser.recognise(samples)
+    if hasattr(recogniser, "steps"):
+        result = yield from recogniser.steps(samples)
+    else:
+        result = recogniser.recognise(samples)
+        yield 1.0
     cache.put(key, result)
     return result

@@ -216,6 +216,7 @@ bpy.ops.threediface.add_sound_strip(filepath=CLIP, frame_start=1)
 scene.timeline_markers.new("Animator Cue", frame=40)
 settings = scene.threediface
 settings.transcript_beside_audio = False  # whatever lies beside the shipped clip
+settings.transcript_source = "TYPED"  # never recognise: an empty field means the audio alone here
 
 def run(text):
     settings.transcript = text
