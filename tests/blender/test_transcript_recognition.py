@@ -251,7 +251,11 @@ def test_batch_command_recognises_with_transcript_recognise(stand_in_run):
 
 # --- A real recording of the development set ------------------------------------------------
 
-DEV_SET = Path(os.environ.get("REAL_SPEECH_DEV", REPO_ROOT.parent.parent / "shared" / "real_speech_dev"))
+# REAL_SPEECH_DEV, else ../shared/real_speech_dev beside the checkout or beside its worktrees folder.
+DEV_SET = next((folder for folder in ([Path(os.environ["REAL_SPEECH_DEV"])] if os.environ.get("REAL_SPEECH_DEV") else
+                                      [REPO_ROOT.parent / "shared" / "real_speech_dev",
+                                       REPO_ROOT.parent.parent / "shared" / "real_speech_dev"])
+                if folder.is_dir()), REPO_ROOT.parent / "shared" / "real_speech_dev")
 REAL_CLIP = "arctic_aew_a0003"
 
 _REAL = PRELUDE + r"""

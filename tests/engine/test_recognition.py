@@ -222,3 +222,61 @@ def test_cli_generate_with_recognised_pins(make_model, tmp_path, capsys, monkeyp
     assert command_line.main(["generate", *common, "--out", str(tmp_path / "b.json"),
                      "--recognition-cache", str(tmp_path / "cache")]) == 0
     assert counting.calls == 1
+
+
+class SteppedRecogniser(CountingRecogniser):
+    """A recogniser that works in steps, as Recogniser.steps does."""
+
+    def steps(self, samples):
+        self.calls += 1
+        yield 0.5
+        yield 1.0
+        return _recognition(0.9, 0.9, [("M", 0.3, 0.38)])
+
+
+def test_recognise_steps_report_progress_cache_the_result_and_skip_steps_when_cached():
+    from engine.speech.recognition import recognise_steps
+
+    samples = np.sin(np.arange(8000, dtype=np.float32) / 7.0)
+    cache, stepped = RecognitionCache(), SteppedRecogniser()
+    steps = recognise_steps(samples, cache, stepped)
+    assert [next(steps), next(steps)] == [0.5, 1.0]
+    with pytest.raises(StopIteration) as finished:
+        next(steps)
+    assert finished.value.value.text == "ma sub" and cache.get(audio_key(samples)) == finished.value.value
+    with pytest.raises(StopIteration):  # cached: the recognition at once, no step
+        next(recognise_steps(samples, cache, stepped))
+    assert stepped.calls == 1
+    # Stopped part way (the animator cancelled): nothing is cached, the next run recognises.
+    other = samples * 0.5
+    partial = recognise_steps(other, cache, stepped)
+    next(partial)
+    partial.close()
+    assert cache.get(audio_key(other)) is None
+    # A recogniser with recognise() only is one step.
+    counting = CountingRecogniser()
+    assert list(recognise_steps(other, RecognitionCache(), counting)) == [1.0] and counting.calls == 1
+
+
+def test_the_stepped_pocketsphinx_recogniser_matches_one_call_and_survives_being_stopped():
+    pytest.importorskip("pocketsphinx")
+    from pathlib import Path
+
+    from engine.speech.audio import load_audio
+    from engine.speech.recognition import Recogniser
+
+    samples = load_audio(Path(__file__).resolve().parents[2] / "assets" / "audio" / "demo_speech.wav")
+    recogniser = Recogniser()
+    steps = recogniser.steps(samples)
+    next(steps)
+    steps.close()  # stopped after the first decoder pass: the decoders must be ready for the next audio
+    shares, steps = [], recogniser.steps(samples)
+    while True:
+        try:
+            shares.append(next(steps))
+        except StopIteration as finished:
+            stepped = finished.value
+            break
+    assert len(shares) == 3 and shares == sorted(shares) and shares[-1] == pytest.approx(1.0)
+    assert stepped == Recogniser().recognise(samples)  # a fresh decoder: the same recognition
+    assert any(p.label in ("P", "B", "M") for p in stepped.phones), stepped.text
