@@ -7,7 +7,9 @@ start_session() turns a plan into the one GenerationSession that may run at a ti
 advance() steps the engine (the model is loaded, lazily importing torch, on the first step),
 finish() writes the takes, close() releases the slot. With a transcript (app/transcript.py)
 the first step aligns it and merges its lip constraints into the animator's; whatever goes
-wrong there only leaves the run audio-only, with the reason in session.transcript.
+wrong there only leaves the run audio-only, with the reason in session.transcript. Without
+one (the Automatic or Recognise source), the first steps recognise the audio file instead, a
+decoder pass per step, and its confident bilabials are pinned the same way.
 The operators drive a session: execute() drains it at once (background mode, scripts, the
 batch command) and modal() advances it on a window timer; both go through the same methods.
 Nothing in the file changes before finish(), so a cancelled or failed run leaves the scene

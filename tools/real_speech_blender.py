@@ -76,7 +76,9 @@ def measure(folder: Path, n_clips: int, timeout: float = 3600) -> dict:
     from tools.real_speech_dev import clip_counts, grouped, load_dev_set
 
     clips = spread(load_dev_set(folder), n_clips)
-    wanted = [(c.name, str(folder / f"{c.name}.wav"), c.index, c.n_frames) for c in clips]
+    rows = (folder / "manifest.tsv").read_text(encoding="utf-8").splitlines()[1:]
+    audio_files = dict(row.split("\t")[:2] for row in rows)
+    wanted = [(c.name, str(folder / audio_files[c.name]), c.index, c.n_frames) for c in clips]
     started = time.perf_counter()
     runs = run_in_blender(f"CLIPS = {wanted!r}\nSOURCES = {SOURCES!r}\n" + MEASURE, timeout=timeout,
                           env={"OMP_NUM_THREADS": "1"})

@@ -274,12 +274,7 @@ class Recogniser:
         return self._word, self._phone
 
     def recognise(self, samples: np.ndarray) -> Recognition:
-        steps = self.steps(samples)
-        while True:
-            try:
-                next(steps)
-            except StopIteration as finished:
-                return finished.value
+        return _drained(self.steps(samples))
 
     def steps(self, samples: np.ndarray):
         """recognise() as a generator: yields the share done (0..1) after each decoder pass over
@@ -397,7 +392,11 @@ _shared_cache = RecognitionCache()
 def recognise(samples: np.ndarray, cache: RecognitionCache | None = None, recogniser: Recogniser | None = None
               ) -> Recognition:
     """The (cached) recognition of 16 kHz mono `samples`. Raises UserError without pocketsphinx."""
-    steps = recognise_steps(samples, cache, recogniser)
+    return _drained(recognise_steps(samples, cache, recogniser))
+
+
+def _drained(steps):
+    """What a generator returns, run to its end."""
     while True:
         try:
             next(steps)
