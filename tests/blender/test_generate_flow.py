@@ -340,6 +340,7 @@ head, rig = add_head()
 bpy.ops.threediface.add_sound_strip(filepath=CLIP)
 settings = scene.threediface
 settings.steps = 8
+settings.transcript_source = "NONE"  # the sampler's steps from the first tick (test_transcript_recognition cancels recognition)
 generation = addon.app.generate
 before = snapshot()
 session = generation.start_session(generation.make_plan(bpy.context, generation.GENERATE))
