@@ -7,7 +7,9 @@ start_session() turns a plan into the one GenerationSession that may run at a ti
 advance() steps the engine (the model is loaded, lazily importing torch, on the first step),
 finish() writes the takes, close() releases the slot. With a transcript (app/transcript.py)
 the first step aligns it and merges its lip constraints into the animator's; whatever goes
-wrong there only leaves the run audio-only, with the reason in session.transcript.
+wrong there only leaves the run audio-only, with the reason in session.transcript. Without
+one (the Automatic or Recognise source), the first steps recognise the audio file instead, a
+decoder pass per step, and its confident bilabials are pinned the same way.
 The operators drive a session: execute() drains it at once (background mode, scripts, the
 batch command) and modal() advances it on a window timer; both go through the same methods.
 Nothing in the file changes before finish(), so a cancelled or failed run leaves the scene
@@ -44,7 +46,8 @@ from .planning import AudioPlacement, audio_frames, clip_samples, generate_clip,
 from .scene import audio_placement, character_binding, chosen_model
 from .stepped_session import SteppedSession
 from .takes import source_take, take_span
-from .transcript import TranscriptOutcome, TranscriptPlan, plan_transcript, replace_word_markers, transcript_outcome
+from .transcript import (RECOGNISED_SOURCE, TranscriptOutcome, TranscriptPlan, plan_transcript, recognised_outcome,
+                         recognition_steps, replace_word_markers, transcript_outcome)
 from .user_preferences import max_audio_seconds
 
 
@@ -121,7 +124,8 @@ def make_plan(context: bpy.types.Context, mode: str, frame_range: FrameRange | N
         model=model, fps=fps, clip_first=clip[0], clip_last=clip[1], targets=binding_targets(binding),
         samples=clip_samples(samples, SAMPLE_RATE, placement, clip[0], fps), audio=placement,
         takes=snapshot.takes, seed=snapshot.seed, guidance=snapshot.guidance, steps=snapshot.steps,
-        transcript=plan_transcript(scene, placement, samples, audio_span), drive=drive, dials=snapshot.dials,
+        transcript=plan_transcript(scene, placement, samples, audio_span, model.layout.face), drive=drive,
+        dials=snapshot.dials,
         face_range=face_range(binding) if drive is None else None, head_range=head_range(binding),
         **extra)
 
@@ -146,7 +150,9 @@ class GenerationSession(SteppedSession):
     def __init__(self, plan: Plan):
         self.plan = plan
         self.fraction = 0.0
-        self.status = "Aligning the transcript" if plan.transcript is not None else "Loading the model"
+        self.status = "Loading the model"
+        if plan.transcript is not None:
+            self.status = "Recognising speech" if plan.transcript.recognition else "Aligning the transcript"
         self.transcript: TranscriptOutcome | None = None
         self.fits: list[FlameFit] | None = None  # plan.drive: the FLAME fit of each take
         self._written: tuple[list[str], list[str]] = ([], [])  # take names, pose keys given drivers
@@ -158,7 +164,12 @@ class GenerationSession(SteppedSession):
         constraints = plan.constraints
         if plan.drive is not None and constraints is not None:
             constraints = plan.drive.vertex_constraints(constraints)
-        if plan.transcript is not None:
+        if plan.transcript is not None and plan.transcript.recognition is not None:
+            self.transcript = yield from self._recognised(constraints)
+            constraints = self.transcript.constraints
+            self.status = "Loading the model"
+            yield
+        elif plan.transcript is not None:
             self.transcript = transcript_outcome(
                 plan.transcript, plan.model.layout.face, plan.fps, plan.clip_first, plan.n_frames,
                 constraints, plan.edit_range)
@@ -192,6 +203,22 @@ class GenerationSession(SteppedSession):
                 self.status = f"Fitting FLAME: take {take + 1}, frame {frame + 1} of {frames}"
                 yield
         self._motions = motions
+
+    def _recognised(self, constraints):
+        """Speech recognition's pins (app/transcript.py), a step per decoder pass."""
+        plan = self.plan
+        steps = recognition_steps(plan.transcript, plan.model.layout.face)
+        while True:
+            try:
+                share = next(steps)
+            except StopIteration as finished:
+                recognition, message = finished.value
+                break
+            self.fraction, self.status = share, f"Recognising speech: {round(100 * share)} %"
+            yield
+        self.fraction = 0.0
+        return recognised_outcome(plan.transcript, recognition, message, plan.model.layout.face, plan.fps,
+                                  plan.clip_first, plan.n_frames, constraints, plan.edit_range)
 
     @property
     def done(self) -> bool:
@@ -275,7 +302,7 @@ def _write_takes(plan: Plan, motions, transcript: TranscriptOutcome | None,
     names = [f"{binding.mesh_obj.name} Take {serial}" for serial in next_serials(len(motions))]
     records = [_metadata(plan, k, transcript, fits[k] if fits is not None else None) for k in range(len(motions))]
     written = commit_takes(binding, motions, plan.clip_first, names, records, parent=parent, scene=scene)
-    if transcript is not None:  # a run with a transcript replaces our markers, also by none
+    if transcript is not None and transcript.source != RECOGNISED_SOURCE:  # an aligned text replaces our markers
         replace_word_markers(scene, transcript.markers)
     driven = add_pose_drivers(binding.key, binding.armature_obj) if binding.has_jaw else []
     return written, driven
