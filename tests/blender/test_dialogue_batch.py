@@ -77,7 +77,8 @@ def test_a_folder_of_lines_becomes_files_or_takes_and_a_rerun_skips_them(tiny_mo
     assert status == 1 and stdout.splitlines()[-1].startswith("0 made, 2 skipped"), stdout
     audio = [Path(a).name for a, _ in out["takes"]]
     assert audio == ["01_hello.wav", "03_bye.flac"]
-    assert out["takes"][0][1] != "" and out["takes"][1][1] == ""  # only the first line had a transcript
+    # Only the first line had a transcript; the other's bilabials come from recognition (the Automatic source).
+    assert out["takes"][0][1] == "the Transcript field" and out["takes"][1][1] == "speech recognition"
     assert [mute for _, mute in out["strips"]] == [True, False]  # the latest line plays, the others wait muted
 
     status, stdout, stderr = out["demo"]
