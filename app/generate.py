@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..bridge.binding import Binding, bind_character
+from ..bridge.binding import Binding, bind_character, lip_sync_warning
 from ..bridge.flame_rig import add_pose_drivers, read_basis
 from ..bridge.read import read_constraints, scene_fps
 from ..bridge.scene import read_scene
@@ -72,6 +72,7 @@ class Plan:
     targets: tuple = ()  # what the binding drove when planned (binding_targets); checked before writing
     transcript: TranscriptPlan | None = None  # None: none given
     drive: FlameDrive | None = None  # a vertex-space model on a FLAME head: constraints are FLAME's
+    warnings: tuple[str, ...] = ()  # reported after the run (lip-sync channels the character lacks)
 
     @property
     def n_frames(self) -> int:
@@ -117,7 +118,7 @@ def make_plan(context: bpy.types.Context, mode: str, frame_range: FrameRange | N
         samples=clip_samples(samples, SAMPLE_RATE, placement, clip[0], fps), audio=placement,
         takes=snapshot.takes, seed=snapshot.seed, guidance=snapshot.guidance, steps=snapshot.steps,
         transcript=plan_transcript(scene, placement, samples, audio_span), drive=drive,
-        **extra)
+        warnings=(lip_sync_warning(binding),) if binding.lip_sync_missing else (), **extra)
 
 
 _running: GenerationSession | None = None
@@ -201,7 +202,8 @@ class GenerationSession(SteppedSession):
     def report_lines(self) -> list[tuple[str, str]]:
         """(report level, sentence) after finish(): the FLAME fit of each take, drivers added."""
         names, driven = self._written
-        lines = [('INFO', f"{name}: {fit.summary()}") for name, fit in zip(names, self.fits or ())]
+        lines = [('WARNING', text) for text in self.plan.warnings]
+        lines += [('INFO', f"{name}: {fit.summary()}") for name, fit in zip(names, self.fits or ())]
         if driven:
             lines.append(('INFO', f"Added drivers to {len(driven)} pose-corrective keys of '{self.plan.mesh_name}' "
                                   f"({driven[0]}..{driven[-1]}): jaw, neck and eye rotations now move them."))
@@ -217,7 +219,7 @@ class GenerationSession(SteppedSession):
 
 def binding_targets(binding: Binding) -> tuple:
     """The shape keys and bones a binding drives: a run writes only when they are still the same."""
-    return binding.face_targets, binding.neck_bone, binding.jaw_bone
+    return binding.face_targets, binding.neck_bone, binding.jaw_bone, binding.mapping.to_text(), binding.meshes
 
 
 def _resolve_binding(plan: Plan) -> tuple[bpy.types.Scene, Binding]:

@@ -4,8 +4,9 @@ Shared by the operators, the panels and the batch command, so all of them resolv
 character, the audio and the frame ranges by the same rules (the frame arithmetic is in
 app/planning.py):
 
-- Character: Scene.threediface.character, else the active object when it is a mesh with shape
-  keys (or an active armature's first such child mesh). A vertex-space model binds to a FLAME
+- Character: Scene.threediface.character, else the face mesh of the active object's character
+  (the part with the most keys the model maps: the head, not an eyeball or the teeth), else the
+  active object when it is a mesh with shape keys (or an active armature's first such child mesh). A vertex-space model binds to a FLAME
   head through the head's FLAME layout (bridge.binding.binding_layout).
 - Audio: the Audio panel's file, or a sound strip of the scene (app/planning.AudioPlacement).
 - Frames: Generate covers the whole clip, or its part inside the scene's preview range when that
@@ -20,7 +21,8 @@ import bpy
 
 from ..bridge import audio_strip
 from ..bridge.binding import Binding, bind_character, binding_layout
-from ..engine.core.channels import ChannelLayout
+from ..bridge.character_mapping import face_mesh
+from ..engine.core.channels import ARKIT_LAYOUT, ChannelLayout
 from ..engine.core.errors import UserError
 from ..engine.core.frame_range import FrameRange
 from . import models_folder
@@ -45,6 +47,9 @@ def character_object(scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer | N
     if view_layer is None:
         view_layer = bpy.context.view_layer if bpy.context.scene == scene else scene.view_layers[0]
     active = view_layer.objects.active
+    face = face_mesh(active, ARKIT_LAYOUT.face)  # any part of a character: its face mesh (not an eyeball)
+    if face is not None:
+        return face
     if active is not None and active.type == 'MESH' and active.data.shape_keys is not None:
         return active
     if active is not None and active.type == 'ARMATURE' and _child_character(active) is not None:

@@ -32,6 +32,14 @@ its vertex motion to that layout (engine/flame/drive.py). The report of a FLAME 
 when Pose corrective keys follow no bone yet (an official add-on head): Generate and Regenerate
 Range add the drivers when they write their takes (bridge/flame_rig.py).
 
+Other layouts bind through a KeyMapping (engine/rigs/mapping.py): the one stored with the
+character (bridge/character_mapping.py), else `auto_mapping` of the face mesh's keys (or the
+preset asked for). One channel may drive several keys, several channels one key, with gains,
+and viseme-only characters get their viseme keys from the retarget. Every other mesh of the
+character that carries mapped keys (teeth, eyes, lashes) is written with the face: `keys`.
+Bone targets of a mapping are not written yet (the report says so); the neck bone is the
+mapping's `neck_bone` unless one is passed in.
+
 A Binding holds live bpy references: make a new one per operation (undo and file loads
 invalidate them).
 """
@@ -40,12 +48,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import bpy
+import numpy as np
 
 from ..engine.core.channels import ChannelLayout
 from ..engine.core.errors import UserError
 from ..engine.flame.layout import JAW_CHANNELS, MAX_EXPRESSIONS, expression_name, flame_layout, jaw_columns
-from ..engine.rigs.names import JAW_BONE_NAMES, NECK_BONE_NAMES, find_bone, match_shape_key
+from ..engine.rigs.mapping import KeyMapping, Target, auto_mapping, meshes_driven, missing_lip_sync
+from ..engine.rigs.names import JAW_BONE_NAMES, NECK_BONE_NAMES, bone_candidates, find_bone, match_shape_key
+from .character_mapping import character_meshes, shape_key_names, stored_mapping
 from .flame_rig import undriven_pose_keys
+
 
 def find_armature(mesh_obj: bpy.types.Object) -> bpy.types.Object | None:
     """The armature deforming `mesh_obj`: its Armature modifier's object, else an armature parent."""
@@ -121,6 +133,24 @@ class Binding:
     notes: list[str] = field(default_factory=list)
     jaw_bone: str | None = None
     jaw_rotation_mode: str | None = None
+    mapping: KeyMapping | None = None  # the shape keys each face channel drives (identity for FLAME)
+    keys: tuple = ()  # every shape-key datablock written: the face mesh's first, then teeth, eyes ...
+    meshes: tuple[str, ...] = ()  # the names of the meshes of `keys`, in the same order
+
+    def key_values(self, face: np.ndarray) -> dict[str, np.ndarray]:
+        """Shape key name -> (T,) values a take writes for the (T, C) face channels."""
+        values = self.mapping.key_values(face, self.layout.face)
+        return {name: v for name, v in values.items() if name in self.key.key_blocks}
+
+    def read_face(self, values: dict[str, np.ndarray], masks: dict[str, np.ndarray],
+                  n_frames: int) -> tuple[np.ndarray, np.ndarray]:
+        """Keyed shape-key values back to (face values, known mask) through the mapping."""
+        return self.mapping.read_back(self.layout.face, values, masks, n_frames)
+
+    @property
+    def lip_sync_missing(self) -> list[str]:
+        """Lip-sync channels (jawOpen, mouthClose) that drive nothing, lips not driven by visemes."""
+        return missing_lip_sync(self.mapping) if self.layout.kind == "arkit" else []
 
     @property
     def has_head(self) -> bool:
@@ -177,8 +207,54 @@ class Binding:
             lines.append(f"Neck bone: {self.armature_obj.name} / {self.neck_bone} ({self.rotation_mode}).")
         else:
             lines.append("Neck bone: not found, head motion will not be applied.")
+        if self.mapping is not None and self.mapping.visemes:
+            lines.append(f"Lips through {len(self.mapping.visemes)} {self.mapping.viseme_set} viseme keys.")
+        if self.lip_sync_missing:
+            lines.append(lip_sync_warning(self))
+        if len(self.meshes) > 1:
+            lines.append("Also drives: " + ", ".join(self.meshes[1:]) + ".")
         lines.extend(self.notes)
         return "\n".join(lines)
+
+
+def lip_sync_warning(binding: Binding) -> str:
+    return (f"No shape key for {' and '.join(binding.lip_sync_missing)} on '{binding.mesh_obj.name}': the lips will "
+            "not close or open with the speech; map them in the Character panel.")
+
+
+def neck_bone_candidates(armature_obj: bpy.types.Object | None, word: str = "neck") -> list[str]:
+    """Bones that may be the neck (or with word="jaw", the jaw), best first, for a picker."""
+    if armature_obj is None or armature_obj.type != "ARMATURE":
+        return []
+    bones = armature_obj.data.bones
+    known = NECK_BONE_NAMES if word == "neck" else JAW_BONE_NAMES
+    return bone_candidates([b.name for b in bones], [len(b.parent_recursive) for b in bones], known, word)
+
+
+def _character_mapping(mesh_obj, key_names: list[str], layout: ChannelLayout, face_targets, mapping, preset, notes):
+    """The mapping to bind with (module docstring); targets the mesh lacks are dropped with a note."""
+    if layout.kind == "flame":  # FLAME heads keep their own names: one Exp key per channel
+        return KeyMapping({c: (Target(t),) for c, t in zip(layout.face, face_targets) if t is not None})
+    if mapping is None and preset is None:
+        mapping = stored_mapping(mesh_obj)
+    if mapping is None:
+        mapping, _ = auto_mapping(layout.face, key_names, preset)
+    present = set(key_names)
+    kept, lacking, bones = {}, [], []
+    for channel, targets in mapping.channels.items():
+        if channel not in layout.face:
+            continue
+        bones += [t.name for t in targets if t.bone]
+        lacking += [t.name for t in targets if not t.bone and t.name not in present]
+        kept[channel] = tuple(t for t in targets if not t.bone and t.name in present)
+    visemes = {v: tuple(t for t in ts if not t.bone and t.name in present) for v, ts in mapping.visemes.items()}
+    if lacking:
+        notes.append(f"The mapping names {len(lacking)} shape keys '{mesh_obj.name}' lacks ({lacking[0]}, ...): "
+                     "they are skipped.")
+    if bones:
+        notes.append(f"Bone targets of the mapping ({bones[0]}, ...) are not written yet.")
+    return KeyMapping(kept, mapping.neck_bone, mapping.name, mapping.preset, mapping.viseme_set,
+                      {v: ts for v, ts in visemes.items() if ts})
 
 
 def _is_editable(id_block) -> bool:
@@ -204,9 +280,12 @@ def bind_character(
     armature_obj: bpy.types.Object | None = None,
     *,
     neck_bone: str | None = None,
+    mapping: KeyMapping | None = None,
+    preset: str | None = None,
 ) -> Binding:
     """Bind `layout` to `mesh_obj`'s shape keys and (when found) its armature's neck bone.
 
+    mapping: bind with this mapping instead of the stored one; preset: auto-map with this preset.
     Raises UserError when the mesh has no shape keys, nothing maps, or the data is linked.
     """
     if mesh_obj is None or mesh_obj.type != "MESH":
@@ -220,8 +299,11 @@ def bind_character(
     jaw = jaw_columns(layout) or ()
     face_targets = tuple(None if column in jaw else match_shape_key(channel, key_names)
                          for column, channel in enumerate(layout.face))
-
     notes: list[str] = []
+    mapping = _character_mapping(mesh_obj, key_names, layout, face_targets, mapping, preset, notes)
+    face_targets = tuple(next((t.name for t in mapping.targets_of(c)), None) if column not in jaw else None
+                         for column, c in enumerate(layout.face))
+
     armature_obj = armature_obj if armature_obj is not None else find_armature(mesh_obj)
     bone_name = rotation_mode = jaw_bone = jaw_mode = None
     if armature_obj is not None:
@@ -232,7 +314,11 @@ def bind_character(
         elif neck_bone is not None and neck_bone not in armature_obj.pose.bones:
             raise UserError(f"Armature '{armature_obj.name}' has no bone named '{neck_bone}'.")
         else:
-            bone_name = neck_bone or find_neck_bone(armature_obj)
+            picked = neck_bone or mapping.neck_bone  # the animator's pick, kept with the mapping
+            if picked is not None and picked not in armature_obj.pose.bones:
+                notes.append(f"The mapping's neck bone '{picked}' is not in '{armature_obj.name}'; found one by name.")
+                picked = None
+            bone_name = picked or find_neck_bone(armature_obj)
             if bone_name is not None:
                 rotation_mode = armature_obj.pose.bones[bone_name].rotation_mode
             jaw_bone = find_jaw_bone(armature_obj) if jaw else None
@@ -245,11 +331,16 @@ def bind_character(
             notes.append(f"{len(undriven)} pose-corrective keys ({undriven[0]}, ...) follow no bone: Generate and "
                          "Regenerate Range add drivers so that jaw, neck and eye rotations move them as in FLAME "
                          "(keys you drive or animate yourself are left alone).")
+    driven = meshes_driven(mapping, {part.name: shape_key_names(part) for part in character_meshes(mesh_obj)
+                                     if part.data.shape_keys != key})
+    parts = [mesh_obj] + [bpy.data.objects[name] for name in driven
+                          if _is_editable(bpy.data.objects[name].data.shape_keys)]
     binding = Binding(mesh_obj, key, layout, face_targets, armature_obj, bone_name, rotation_mode, notes,
-                      jaw_bone, jaw_mode)
-    if not binding.mapped_face and not binding.drives_armature:
+                      jaw_bone, jaw_mode, mapping, tuple(p.data.shape_keys for p in parts),
+                      tuple(p.name for p in parts))
+    if not binding.mapped_face and not binding.drives_armature and not mapping.visemes:
         raise UserError(f"None of the model's {len(layout.face)} channels match a shape key or bone of '{mesh_obj.name}'.")
-    if not binding.mapped_face and not binding.has_jaw:
+    if not binding.mapped_face and not binding.has_jaw and not mapping.visemes:
         # A model made for other characters would only turn the head: refuse it rather than write such takes.
         raise UserError(f"None of the model's {len(layout.face)} face channels match a shape key of '{mesh_obj.name}': "
                         "choose a model made for this character's shape keys.")

@@ -13,7 +13,9 @@ constraints per frame (a key on any neck rotation curve constrains the whole rot
 layout's jaw channels are read from the jaw bone and constrained like the neck: a key on any
 jaw rotation curve constrains all three jaw channels on that frame.
 A key at a fractional frame constrains the nearest scene frame (halves round up), with the
-value the animation has at that frame.
+value the animation has at that frame. Keys are read back into channels through the binding's
+key mapping (KeyMapping.read_back): exactly where the mapping is invertible; a channel that
+shares its key with others is known only where the keyed keys determine it, else generated.
 """
 from __future__ import annotations
 
@@ -34,6 +36,13 @@ def frame_grid(frame_start: int, frame_end: int) -> np.ndarray:
     if frame_end < frame_start:
         raise ValueError(f"empty frame range {frame_start}..{frame_end}")
     return np.arange(int(frame_start), int(frame_end) + 1, dtype=np.int64)
+
+
+def _key_curves(binding: Binding) -> dict[str, bpy.types.FCurve | None]:
+    """Shape key name -> its f-curve (or None) in the face mesh's animation, for every mapped key."""
+    curves = action_compat.fcurves_by_target(action_compat.assigned_channelbag(binding.key))
+    names = [a for a in binding.mapping.addresses() if a in binding.key.key_blocks]
+    return {name: curves.get((fcurve_io.shape_key_data_path(name), 0)) for name in names}
 
 
 def face_curves(binding: Binding) -> list[tuple[int, bpy.types.FCurve | None]]:
@@ -77,9 +86,9 @@ def read_motion(binding: Binding, frame_start: int, frame_end: int, *, scene: bp
     """
     scene = scene or bpy.context.scene
     frames = frame_grid(frame_start, frame_end)
-    face = np.zeros((len(frames), len(binding.layout.face)), np.float32)
-    for (column, fcurve), (_, key_name) in zip(face_curves(binding), binding.mapped_face):
-        face[:, column] = fcurve_io.sample_fcurve(fcurve, frames, binding.key.key_blocks[key_name].value)
+    values = {name: fcurve_io.sample_fcurve(fcurve, frames, binding.key.key_blocks[name].value)
+              for name, fcurve in _key_curves(binding).items()}
+    face, _ = binding.read_face(values, {}, len(frames))  # through the mapping: exact where invertible
     if binding.has_jaw:
         face[:, list(binding.jaw_columns)] = _bone_axis_angle(binding, binding.jaw_bone, binding.jaw_rotation_mode, frames)
     head = np.zeros((len(frames), 3), np.float32)
@@ -111,9 +120,14 @@ def read_constraints(
     constraints.head_values[:] = motion.head
 
     face_record = generated.recorded_curves(action_compat.assigned_action(binding.key))
-    for column, fcurve in face_curves(binding):
-        constraints.face_mask[~inside, column] = True
-        constraints.face_mask[_keyed_positions(fcurve, face_record, frames, inside), column] = True
+    values, masks = {}, {}
+    for name, fcurve in _key_curves(binding).items():
+        values[name] = fcurve_io.sample_fcurve(fcurve, frames, binding.key.key_blocks[name].value)
+        masks[name] = ~inside
+        masks[name][_keyed_positions(fcurve, face_record, frames, inside)] = True
+    face, known = binding.read_face(values, masks, len(frames))
+    constraints.face_values[known] = face[known]
+    constraints.face_mask[:] = known
     armature_record = generated.recorded_curves(
         action_compat.assigned_action(binding.armature_obj) if binding.drives_armature else None)
     if binding.has_head:

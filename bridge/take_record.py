@@ -13,7 +13,9 @@ from ..engine.core.frame_range import FrameRange
 
 TAKE_PROPERTY = "threediface"
 ID_POINTER_KEYS = ("key", "armature", "parent", "replaced_key_action", "replaced_armature_action")
-RESERVED_KEYS = ID_POINTER_KEYS + ("serial", "start_frame", "fps", "frames", "layout")  # set by the bridge only
+EXTRA_REPLACED = "replaced_extra_key_actions"  # the other meshes' (teeth, eyes) actions a take replaced
+RESERVED_KEYS = ID_POINTER_KEYS + ("serial", "start_frame", "fps", "frames", "layout",
+                                   EXTRA_REPLACED)  # set by the bridge only
 
 
 @dataclass(frozen=True)

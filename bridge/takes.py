@@ -1,6 +1,7 @@
 """Takes: each generated result is a new Action, switched on by assigning it; nothing else is touched.
 
-A take has a KEY slot (the character's shape-key datablock) and, when the binding has a neck
+A take has a KEY slot per shape-key datablock it drives (the face mesh's first, then the
+character's other meshes that carry mapped keys: teeth, eyes, lashes) and, when the binding has a neck
 or jaw bone, an OBJECT slot (the armature), in one layer with one keyframe strip. A FLAME
 layout's jaw channels become the jaw bone's rotation curves in that slot. Bound channels get
 one Bezier key (auto-clamped handles) per scene frame, typed GENERATED, and the generated
@@ -10,7 +11,8 @@ KEYFRAME (or their own type) at their frame, so they stay constraints for the ne
 
 Curves of the previously assigned actions that the binding does not drive (other shape keys,
 other bones: body animation) are copied into the take unchanged, so switching to a take
-changes the face and neck only.
+changes the face and neck only. Face values go through the binding's key mapping
+(Binding.key_values), so one channel may drive several keys and several channels one key.
 
 Ownership rules:
 - Existing actions are never modified or deleted. An action that a take replaces on the
@@ -38,8 +40,9 @@ from ..engine.core.errors import UserError
 from ..engine.core.motion import Motion
 from . import action_compat, fcurve_io, generated, rotations
 from .binding import Binding
+from .character_mapping import store_mapping, stored_mapping
 from .read import scene_fps
-from .take_record import ID_POINTER_KEYS, RESERVED_KEYS, TAKE_PROPERTY, TakeRecord
+from .take_record import EXTRA_REPLACED, ID_POINTER_KEYS, RESERVED_KEYS, TAKE_PROPERTY, TakeRecord
 
 FACE_GROUP = "3DiFACE Face"
 _ROTATION_PROPERTIES = ("rotation_quaternion", "rotation_axis_angle", "rotation_euler")
@@ -76,8 +79,12 @@ def write_take(
     action.use_fake_user = True
     try:
         parent_record = generated.recorded_curves(parent)
-        key_slot = action.slots.new(id_type="KEY", name=binding.key.name)
-        written = _write_face(binding, motion, frames, action, key_slot, parent, parent_record)
+        values = binding.key_values(motion.face)
+        key_slots = [action.slots.new(id_type="KEY", name=key.name) for key in binding.keys]
+        written = []
+        for key, slot in zip(binding.keys, key_slots):
+            written += _write_face(key, values, frames, action, slot, parent, parent_record)
+        written = list({(path, index): (path, index, v) for path, index, v in written}.values())  # meshes repeat names
         arm_slot = None
         if binding.drives_armature:
             arm_slot = action.slots.new(id_type="OBJECT", name=binding.armature_obj.name)
@@ -87,8 +94,9 @@ def write_take(
     except Exception:
         bpy.data.actions.remove(action)  # no half-written take is left behind
         raise
-    _widen_sliders(binding, motion)
-    _switch(binding.key, action, key_slot)
+    _widen_sliders(binding, values)
+    for key, slot in zip(binding.keys, key_slots):
+        _switch(key, action, slot)
     if arm_slot is not None:
         _switch(binding.armature_obj, action, arm_slot)
     return action
@@ -114,6 +122,8 @@ def take_metadata(action: bpy.types.Action) -> dict:
     for key in ID_POINTER_KEYS:
         if key in info:
             info[key] = info[key].name if info[key] is not None else None
+    if EXTRA_REPLACED in info:
+        info[EXTRA_REPLACED] = {name: a.name for name, a in info[EXTRA_REPLACED].items() if a is not None}
     return info
 
 
@@ -131,6 +141,10 @@ def activate_take(binding: Binding, action: bpy.types.Action) -> None:
     if key_slot is None:
         raise UserError(f"Action '{action.name}' has no shape-key animation for '{binding.mesh_obj.name}'.")
     _switch(binding.key, action, key_slot)
+    for key in binding.keys[1:]:  # teeth, eyes: a take written before they were bound has no slot for them
+        slot = _slot_for(action, "KEY", key, only_by_name=True)
+        if slot is not None:
+            _switch(key, action, slot)
     if binding.armature_obj is not None:
         arm_slot = _slot_for(action, "OBJECT", binding.armature_obj)
         if arm_slot is not None:
@@ -165,6 +179,11 @@ def delete_take(binding: Binding, action: bpy.types.Action) -> None:
         replaced = info.get(replaced_key)
         slot = None if replaced is None else _slot_for(replaced, "KEY" if id_block == binding.key else "OBJECT", id_block)
         action_compat.assign(id_block, replaced, slot)
+    extra = info.get(EXTRA_REPLACED, {})
+    for key in binding.keys[1:]:
+        if action_compat.assigned_action(key) == action:
+            replaced = extra.get(key.name)
+            action_compat.assign(key, replaced, None if replaced is None else _slot_for(replaced, "KEY", key))
     bpy.data.actions.remove(action)
 
 
@@ -180,8 +199,7 @@ def commit_takes(binding: Binding, motions: list[Motion], start_frame: float, na
     """Write a run's takes all or nothing: on any error the takes written so far are removed and
     the character gets back its actions and slider ranges; then the first take is made active."""
     before = _assignments(binding)
-    sliders = {name: (binding.key.key_blocks[name].slider_min, binding.key.key_blocks[name].slider_max)
-               for _, name in binding.mapped_face}
+    sliders = [(block, block.slider_min, block.slider_max) for key in binding.keys for block in key.key_blocks]
     written = []
     try:
         for motion, name, metadata in zip(motions, names, metadatas):
@@ -192,15 +210,17 @@ def commit_takes(binding: Binding, motions: list[Motion], start_frame: float, na
         for action in written:
             bpy.data.actions.remove(action)
         _restore(before, fake_users=True)
-        for name, (low, high) in sliders.items():
-            binding.key.key_blocks[name].slider_min, binding.key.key_blocks[name].slider_max = low, high
+        for block, low, high in sliders:
+            block.slider_min, block.slider_max = low, high
         raise
     activate_take(binding, written[0])
+    if stored_mapping(binding.mesh_obj) is None and binding.layout.kind == "arkit":
+        store_mapping(binding.mesh_obj, binding.mapping)  # the character keeps the mapping its takes use
     return written
 
 
 def _assignments(binding: Binding) -> list[tuple]:
-    blocks = [binding.key] + ([binding.armature_obj] if binding.drives_armature else [])
+    blocks = list(binding.keys) + ([binding.armature_obj] if binding.drives_armature else [])
     state = []
     for block in blocks:
         anim = block.animation_data
@@ -238,6 +258,8 @@ def _take_info(binding: Binding, motion: Motion, start_frame: float, metadata: d
         pointers["armature"] = binding.armature_obj
         pointers["replaced_armature_action"] = action_compat.assigned_action(binding.armature_obj)
     info.update({k: v for k, v in pointers.items() if v is not None})  # ID properties cannot hold None
+    replaced = {key.name: action_compat.assigned_action(key) for key in binding.keys[1:]}
+    info[EXTRA_REPLACED] = {name: a for name, a in replaced.items() if a is not None}
     return info
 
 
@@ -253,13 +275,13 @@ def _check_motion(binding: Binding, motion: Motion, scene: bpy.types.Scene) -> N
         raise ValueError(f"motion is at {motion.fps} fps but the scene runs at {scene_fps(scene)} fps: resample it first")
 
 
-def _slot_for(action: bpy.types.Action, id_type: str, id_block) -> bpy.types.ActionSlot | None:
+def _slot_for(action: bpy.types.Action, id_type: str, id_block, *, only_by_name: bool = False) -> bpy.types.ActionSlot | None:
     """The slot of `action` meant for `id_block`: same identifier, else the only slot of that type."""
     candidates = [slot for slot in action.slots if slot.target_id_type in (id_type, "UNSPECIFIED")]
     for slot in candidates:
         if slot.identifier == id_type[:2] + id_block.name:
             return slot
-    return candidates[0] if len(candidates) == 1 else None
+    return candidates[0] if len(candidates) == 1 and not only_by_name else None
 
 
 def _switch(id_block, action: bpy.types.Action, slot: bpy.types.ActionSlot) -> None:
@@ -293,18 +315,21 @@ def _carry_unbound_curves(id_block, channelbag, bound: set[tuple[str, int]], ski
             fcurve_io.copy_fcurve(fcurve, channelbag)
 
 
-def _write_face(binding, motion, frames, action, slot, parent, parent_record) -> list:
-    """Write the face curves; returns (data_path, index, values) of each for the record."""
+def _write_face(key, values: dict, frames, action, slot, parent, parent_record) -> list:
+    """Write the curves of the keys `key` has among `values` (name -> values); returns
+    (data_path, index, values) of each for the record."""
     channelbag = action_compat.new_keyframe_channelbag(action, slot)
-    parent_curves = _parent_curves(parent, "KEY", binding.key)
+    parent_curves = _parent_curves(parent, "KEY", key)
     written = []
-    for column, key_name in binding.mapped_face:
+    for key_name, key_values in values.items():
+        if key_name not in key.key_blocks:
+            continue
         path = fcurve_io.shape_key_data_path(key_name)
         fcurve = action_compat.new_fcurve(channelbag, path, 0, FACE_GROUP)
         key_types = _carried_key_types(parent_curves, parent_record, (path, 0), frames)
-        fcurve_io.write_keys(fcurve, frames, motion.face[:, column], key_types)
-        written.append((path, 0, motion.face[:, column]))
-    _carry_unbound_curves(binding.key, channelbag, {(path, index) for path, index, _ in written})
+        fcurve_io.write_keys(fcurve, frames, key_values, key_types)
+        written.append((path, 0, key_values))
+    _carry_unbound_curves(key, channelbag, {(path, index) for path, index, _ in written})
     return written
 
 
@@ -351,15 +376,18 @@ def _keep_parent_rotations(values, axis_angles, parent_curves, path, mode, frame
     values[unchanged] = parent_values[unchanged].astype(np.float32)
 
 
-def _widen_sliders(binding: Binding, motion: Motion) -> None:
+def _widen_sliders(binding: Binding, values: dict) -> None:
     """Widen (never narrow) slider ranges so that no written value gets clamped.
 
     Blender caps slider ranges at -10..10, so values beyond that still clamp on playback.
     """
-    for column, key_name in binding.mapped_face:
-        block = binding.key.key_blocks[key_name]
-        low, high = float(motion.face[:, column].min()), float(motion.face[:, column].max())
-        if low < block.slider_min:
-            block.slider_min = low
-        if high > block.slider_max:
-            block.slider_max = high
+    for key in binding.keys:
+        for key_name, key_values in values.items():
+            block = key.key_blocks.get(key_name)
+            if block is None:
+                continue
+            low, high = float(key_values.min()), float(key_values.max())
+            if low < block.slider_min:
+                block.slider_min = low
+            if high > block.slider_max:
+                block.slider_max = high
