@@ -11,7 +11,7 @@ import os
 
 import bpy
 
-from .app import MAX_SPAN_S, MAX_STRENGTH, TranscriptSettings, UserError, models_folder, sampler
+from .app import MAX_SPAN_S, MAX_STRENGTH, TranscriptSettings, UserError, character_mapping, models_folder, sampler
 from .app.scene import character_object
 from .app.takes import activate_take_named, assigned_take
 
@@ -79,6 +79,24 @@ def _set_take_index(settings, index: int) -> None:
 class THREEDIFACE_WordMarker(bpy.types.PropertyGroup):
     """A timeline marker the transcript placed, as placed (name: the word), so only ours are replaced."""
     frame: bpy.props.IntProperty(name="Frame")
+
+
+def _mapping_row_changed(row, _context) -> None:
+    try:
+        character_mapping.rows_changed(row.id_data)
+    except UserError as error:
+        print(f"3DiFACE: {error}")  # a list edit has no report area; the stored mapping stays as it was
+
+
+class THREEDIFACE_MappingRow(bpy.types.PropertyGroup):
+    """One channel -> shape key pair of the character's key mapping (app/character_mapping.py)."""
+    channel: bpy.props.StringProperty(name="Channel", description="The model's channel (or viseme)",
+                                      update=_mapping_row_changed)
+    key: bpy.props.StringProperty(name="Shape Key", description="The character's shape key it drives",
+                                  update=_mapping_row_changed)
+    gain: bpy.props.FloatProperty(name="Gain", description="Key value per unit of the channel", default=1.0,
+                                  min=-100.0, max=100.0, update=_mapping_row_changed)
+    viseme: bpy.props.BoolProperty(name="Viseme", description="Fed by the viseme retarget, not a channel")
 
 
 class THREEDIFACE_SceneSettings(bpy.types.PropertyGroup):
@@ -202,6 +220,10 @@ class THREEDIFACE_SceneSettings(bpy.types.PropertyGroup):
         description="The timeline markers the transcript placed (name and frame as placed)",
         type=THREEDIFACE_WordMarker,
     )
+    mapping_rows: bpy.props.CollectionProperty(
+        name="Key Mapping", description="The character's key mapping being edited", type=THREEDIFACE_MappingRow)
+    mapping_index: bpy.props.IntProperty(name="Mapping Row")
+    mapping_of: bpy.props.StringProperty(name="Mapping Of", description="The mesh whose mapping the rows show")
 
 
 class THREEDIFACE_RunState(bpy.types.PropertyGroup):
@@ -211,7 +233,7 @@ class THREEDIFACE_RunState(bpy.types.PropertyGroup):
     cancel_requested: bpy.props.BoolProperty(name="Cancel Requested", default=False)
 
 
-classes = (THREEDIFACE_WordMarker, THREEDIFACE_SceneSettings, THREEDIFACE_RunState)
+classes = (THREEDIFACE_WordMarker, THREEDIFACE_MappingRow, THREEDIFACE_SceneSettings, THREEDIFACE_RunState)
 
 
 def attach() -> None:

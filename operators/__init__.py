@@ -8,6 +8,7 @@ SUBMODULES = (
     "flame_head",
     "audio",
     "character",
+    "character_mapping",
     "generate",
     "transcript",
     "takes",

@@ -41,7 +41,49 @@ def _draw_binding(layout, context):
         column.label(text="Missing: " + short_list(binding.missing))
     neck = f"Neck: {binding.neck_bone}" if binding.has_head else "No neck bone: head motion is not applied"
     column.label(text=neck, icon='BONE_DATA')
+    if binding.lip_sync_missing:
+        column.label(text="No key for " + " and ".join(binding.lip_sync_missing) + ": the lips will not sync",
+                     icon='ERROR')
+    if binding.layout.kind == "arkit":
+        _draw_mapping(layout, context, binding)
     layout.operator("threediface.binding_report", icon='INFO')
 
 
-classes = (THREEDIFACE_PT_character,)
+def _draw_mapping(layout, context, binding):
+    """The key mapping: preset, neck bone, the meshes it drives, its rows, files."""
+    settings = settings_of(context.scene)
+    column = layout.column(align=True)
+    if len(binding.meshes) > 1:
+        column.label(text="Drives: " + short_list(list(binding.meshes)), icon='MESH_DATA')
+    if binding.mapping.visemes:
+        column.label(text=f"Lips through {len(binding.mapping.visemes)} {binding.mapping.viseme_set} visemes",
+                     icon='SPEAKER')
+    row = layout.row(align=True)
+    row.operator_menu_enum("threediface.mapping_preset", "preset", text=binding.mapping.preset or "Custom Mapping")
+    if binding.armature_obj is not None:
+        row.operator_menu_enum("threediface.pick_neck_bone", "bone", text=binding.neck_bone or "Neck Bone",
+                               icon='BONE_DATA')
+    if settings.mapping_of == binding.mesh_obj.name:
+        row = layout.row()
+        row.template_list("THREEDIFACE_UL_mapping", "", settings, "mapping_rows", settings, "mapping_index", rows=4)
+        buttons = row.column(align=True)
+        buttons.operator("threediface.mapping_add_row", text="", icon='ADD')
+        buttons.operator("threediface.mapping_remove_row", text="", icon='REMOVE')
+    else:
+        layout.operator("threediface.edit_mapping", icon='PRESET')
+    row = layout.row(align=True)
+    row.operator("threediface.save_mapping", icon='EXPORT')
+    row.operator("threediface.load_mapping", icon='IMPORT')
+
+
+class THREEDIFACE_UL_mapping(bpy.types.UIList):
+    """A row of the key mapping: channel (or viseme), shape key, gain."""
+
+    def draw_item(self, _context, layout, _data, item, _icon, _active_data, _active_property, _index=0, _flt_flag=0):
+        row = layout.row(align=True)
+        row.prop(item, "channel", text="", emboss=False, icon='SPEAKER' if item.viseme else 'SHAPEKEY_DATA')
+        row.prop(item, "key", text="")
+        row.prop(item, "gain", text="")
+
+
+classes = (THREEDIFACE_UL_mapping, THREEDIFACE_PT_character)

@@ -69,6 +69,14 @@ class RecordingLayout:
             self._root.texts.append(text)
         return _OperatorProperties(idname)
 
+    def operator_menu_enum(self, idname: str, property: str, *, text: str | None = None, icon: str = 'NONE',
+                           **kwargs) -> None:
+        """A drop-down of an operator's enum property: both must exist."""
+        self.operator(idname, text=text, icon=icon)
+        category, _, name = idname.partition(".")
+        if property not in getattr(getattr(bpy.ops, category), name).get_rna_type().properties.keys():
+            raise AssertionError(f"operator {idname!r} has no property {property!r}")
+
     def prop(self, data, name: str, *, icon: str = 'NONE', **kwargs) -> None:
         _check_icon(icon)
         if name not in data.bl_rna.properties.keys():
