@@ -15,10 +15,11 @@ import bpy
 
 from ..bridge.binding import Binding, bind_character, neck_bone_candidates
 from ..bridge.character_mapping import shape_key_names, store_mapping, stored_mapping
+from ..engine.core.channels import ChannelLayout
 from ..engine.core.errors import UserError
 from ..engine.rigs.conventions import PRESETS
 from ..engine.rigs.mapping import KeyMapping, Target, auto_mapping, load_mapping, mapping_from_json, save_mapping
-from .scene import character_binding, chosen_model, settings_of
+from .scene import character_binding, character_object, chosen_model, settings_of
 
 AUTO = "AUTO"
 PRESET_ITEMS = ((AUTO, "Auto", "Try every convention and keep the one that maps the most channels"),
@@ -27,46 +28,59 @@ PRESET_ITEMS = ((AUTO, "Auto", "Try every convention and keep the one that maps 
 _filling = False  # rows being filled by show_rows: their update callbacks must not write back
 
 
+def _character(scene, view_layer) -> tuple[bpy.types.Object, ChannelLayout]:
+    """The face mesh and the model's layout; no binding needed (a character whose keys match
+    nothing yet is mapped here)."""
+    mesh, layout = character_object(scene, view_layer), chosen_model(scene).layout
+    if layout.kind != "arkit":
+        raise UserError(f"The model drives FLAME heads by their Exp key names; '{mesh.name}' has no key mapping to edit.")
+    return mesh, layout
+
+
+def _mapping_of(mesh, layout) -> KeyMapping:
+    return stored_mapping(mesh) or auto_mapping(layout.face, shape_key_names(mesh))[0]
+
+
 def current_binding(scene: bpy.types.Scene, view_layer=None) -> Binding:
-    binding = character_binding(scene, chosen_model(scene).layout, view_layer)
-    if binding.layout.kind != "arkit":
-        raise UserError(f"'{binding.mesh_obj.name}' is bound by its FLAME key names; it has no key mapping to edit.")
-    return binding
+    _character(scene, view_layer)
+    return character_binding(scene, chosen_model(scene).layout, view_layer)
 
 
-def _rebind(scene, binding: Binding, mapping: KeyMapping) -> Binding:
+def _rebind(scene, mesh, layout, mapping: KeyMapping) -> Binding:
     """Bind with `mapping` (refused with one sentence when it binds nothing), then keep it."""
-    checked = bind_character(binding.mesh_obj, binding.layout, settings_of(scene).armature, mapping=mapping)
-    store_mapping(binding.mesh_obj, mapping)
+    checked = bind_character(mesh, layout, settings_of(scene).armature, mapping=mapping)
+    store_mapping(mesh, mapping)
     show_rows(scene, checked)
     return checked
 
 
 def apply_preset(scene, view_layer, preset: str) -> Binding:
     """Map the character again by a preset's names (AUTO: the best preset)."""
-    binding = current_binding(scene, view_layer)
-    mapping, _ = auto_mapping(binding.layout.face, shape_key_names(binding.mesh_obj),
-                              None if preset == AUTO else preset, neck_bone=binding.mapping.neck_bone)
-    return _rebind(scene, binding, mapping)
+    mesh, layout = _character(scene, view_layer)
+    try:
+        neck = _mapping_of(mesh, layout).neck_bone
+    except UserError:  # a damaged stored mapping: a preset is the way out of it
+        neck = None
+    mapping, _ = auto_mapping(layout.face, shape_key_names(mesh), None if preset == AUTO else preset, neck_bone=neck)
+    return _rebind(scene, mesh, layout, mapping)
 
 
 def load_mapping_file(scene, view_layer, path: str) -> Binding:
-    binding = current_binding(scene, view_layer)
-    return _rebind(scene, binding, load_mapping(path, binding.layout.face))
+    mesh, layout = _character(scene, view_layer)
+    return _rebind(scene, mesh, layout, load_mapping(path, layout.face))
 
 
 def save_mapping_file(scene, view_layer, path: str) -> Path:
-    binding = current_binding(scene, view_layer)
-    return save_mapping(stored_mapping(binding.mesh_obj) or binding.mapping, path)
+    return save_mapping(_mapping_of(*_character(scene, view_layer)), path)
 
 
 def set_neck_bone(scene, view_layer, bone: str) -> Binding:
-    binding = current_binding(scene, view_layer)
+    mesh, layout = _character(scene, view_layer)
     if bone not in neck_candidates(scene, view_layer):
         raise UserError(f"'{bone}' is not a bone of the character's armature.")
-    mapping = stored_mapping(binding.mesh_obj) or binding.mapping
+    mapping = _mapping_of(mesh, layout)
     mapping.neck_bone = bone
-    return _rebind(scene, binding, mapping)
+    return _rebind(scene, mesh, layout, mapping)
 
 
 def neck_candidates(scene, view_layer=None) -> list[str]:
@@ -82,25 +96,29 @@ def neck_candidates(scene, view_layer=None) -> list[str]:
 # ----- the list --------------------------------------------------------------------------------
 def show_rows(scene, binding: Binding) -> None:
     """Fill the Character section's list from the binding's mapping."""
+    _fill_rows(scene, binding.mesh_obj, binding.mapping)
+
+
+def _fill_rows(scene, mesh, mapping: KeyMapping) -> None:
     global _filling
     settings = settings_of(scene)
     _filling = True
     try:
         settings.mapping_rows.clear()
-        pairs = [(c, t, False) for c, ts in binding.mapping.channels.items() for t in ts]
-        pairs += [(v, t, True) for v, ts in binding.mapping.visemes.items() for t in ts]
+        pairs = [(c, t, False) for c, ts in mapping.channels.items() for t in ts]
+        pairs += [(v, t, True) for v, ts in mapping.visemes.items() for t in ts]
         for channel, target, viseme in pairs:
             row = settings.mapping_rows.add()
             row.channel, row.key, row.gain, row.viseme = channel, target.name, target.gain, viseme
-        settings.mapping_of = binding.mesh_obj.name
+        settings.mapping_of = mesh.name
     finally:
         _filling = False
 
 
-def edit_rows(scene, view_layer) -> Binding:
-    binding = current_binding(scene, view_layer)
-    show_rows(scene, binding)
-    return binding
+def edit_rows(scene, view_layer) -> None:
+    """Show the character's mapping in the list (also one that binds nothing yet: add rows)."""
+    mesh, layout = _character(scene, view_layer)
+    _fill_rows(scene, mesh, _mapping_of(mesh, layout))
 
 
 def add_row(scene, channel: str) -> None:

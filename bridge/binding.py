@@ -237,6 +237,8 @@ def _character_mapping(mesh_obj, key_names: list[str], layout: ChannelLayout, fa
         return KeyMapping({c: (Target(t),) for c, t in zip(layout.face, face_targets) if t is not None})
     if mapping is None and preset is None:
         mapping = stored_mapping(mesh_obj)
+        if mapping is not None and not mapping.visemes and not set(mapping.channels) & set(layout.face):
+            mapping = None  # kept for another model's channels: map this one's by name
     if mapping is None:
         mapping, _ = auto_mapping(layout.face, key_names, preset)
     present = set(key_names)
@@ -339,9 +341,10 @@ def bind_character(
                       jaw_bone, jaw_mode, mapping, tuple(p.data.shape_keys for p in parts),
                       tuple(p.name for p in parts))
     if not binding.mapped_face and not binding.drives_armature and not mapping.visemes:
-        raise UserError(f"None of the model's {len(layout.face)} channels match a shape key or bone of '{mesh_obj.name}'.")
+        raise UserError(f"None of the model's {len(layout.face)} channels match a shape key or bone of '{mesh_obj.name}': "
+                        "map them in the Character section (Edit Key Mapping, Load Mapping).")
     if not binding.mapped_face and not binding.has_jaw and not mapping.visemes:
         # A model made for other characters would only turn the head: refuse it rather than write such takes.
         raise UserError(f"None of the model's {len(layout.face)} face channels match a shape key of '{mesh_obj.name}': "
-                        "choose a model made for this character's shape keys.")
+                        "map them in the Character section (Edit Key Mapping, Load Mapping) or choose a model made for these keys.")
     return binding

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import bpy
 
+from ..engine.core.errors import UserError
 from ..engine.rigs.mapping import KeyMapping, mapping_from_text, rank_face_meshes
 
 MAPPING_PROPERTY = "threediface_mapping"
@@ -23,7 +24,12 @@ def stored_mapping(mesh_obj: bpy.types.Object) -> KeyMapping | None:
     text = mesh_obj.get(MAPPING_PROPERTY)
     if not isinstance(text, str) or not text:
         return None
-    return mapping_from_text(text)
+    try:
+        return mapping_from_text(text)
+    except UserError as error:  # edited by a script, say: name the character, and the way out
+        reason = str(error).rstrip(".")
+        raise UserError(f"The key mapping kept with '{mesh_obj.name}' cannot be read ({reason[:1].lower()}{reason[1:]}); "
+                        "choose a preset or load a mapping in the Character section.") from None
 
 
 def store_mapping(mesh_obj: bpy.types.Object, mapping: KeyMapping) -> None:

@@ -31,6 +31,11 @@ def _draw_binding(layout, context):
         binding = character_binding(context.scene, model.layout, context.view_layer)
     except UserError as error:
         column.label(text=str(error), icon='ERROR')
+        if settings_of(context.scene).mapping_rows and settings_of(context.scene).mapping_of:
+            _draw_rows(layout, settings_of(context.scene))  # keys that match nothing yet: map them here
+        row = layout.row(align=True)
+        row.operator("threediface.edit_mapping", icon='PRESET')
+        row.operator("threediface.load_mapping", icon='IMPORT')
         return
     if settings_of(context.scene).character is None:
         column.label(text=f"Active object: {binding.mesh_obj.name}", icon='OUTLINER_OB_MESH')
@@ -64,16 +69,20 @@ def _draw_mapping(layout, context, binding):
         row.operator_menu_enum("threediface.pick_neck_bone", "bone", text=binding.neck_bone or "Neck Bone",
                                icon='BONE_DATA')
     if settings.mapping_of == binding.mesh_obj.name:
-        row = layout.row()
-        row.template_list("THREEDIFACE_UL_mapping", "", settings, "mapping_rows", settings, "mapping_index", rows=4)
-        buttons = row.column(align=True)
-        buttons.operator("threediface.mapping_add_row", text="", icon='ADD')
-        buttons.operator("threediface.mapping_remove_row", text="", icon='REMOVE')
+        _draw_rows(layout, settings)
     else:
         layout.operator("threediface.edit_mapping", icon='PRESET')
     row = layout.row(align=True)
     row.operator("threediface.save_mapping", icon='EXPORT')
     row.operator("threediface.load_mapping", icon='IMPORT')
+
+
+def _draw_rows(layout, settings):
+    row = layout.row()
+    row.template_list("THREEDIFACE_UL_mapping", "", settings, "mapping_rows", settings, "mapping_index", rows=4)
+    buttons = row.column(align=True)
+    buttons.operator("threediface.mapping_add_row", text="", icon='ADD')
+    buttons.operator("threediface.mapping_remove_row", text="", icon='REMOVE')
 
 
 class THREEDIFACE_UL_mapping(bpy.types.UIList):

@@ -236,6 +236,32 @@ with open(deep, "w") as fh:
 out["deep"] = call(bpy.ops.threediface.load_mapping, filepath=deep)
 out["deep_untouched"] = twin["threediface_mapping"] == before
 
+# A damaged mapping kept with the character: one sentence; a preset is the way out.
+cc = bpy.data.objects["CC_Base_Body"]
+scene.threediface.character = cc
+cc["threediface_mapping"] = "{not json"
+out["damaged"] = call(bpy.ops.threediface.binding_report)
+out["damaged_fixed"] = call(bpy.ops.threediface.mapping_preset, preset="AUTO")
+
+# Keys with the character's own names match nothing: refused, then mapped by hand in the list
+# (two channels into one key, at half gain each).
+own = mesh_with_keys("OwnNames", 30, ["AH", "OH", "eye_close", "Key 7"])
+scene.threediface.character = own
+out["own_refused"] = call(bpy.ops.threediface.binding_report)
+out["own_panel_ops"] = panel_texts()
+out["own_edit"] = call(bpy.ops.threediface.edit_mapping)
+rows = scene.threediface.mapping_rows
+for channel, key_name, gain in (("jawOpen", "AH", 1.0), ("mouthFunnel", "OH", 1.0),
+                                ("eyeBlink_L", "eye_close", 0.5), ("eyeBlink_R", "eye_close", 0.5)):
+    bpy.ops.threediface.mapping_add_row(channel=channel)
+    rows[-1].key, rows[-1].gain = key_name, gain
+out["own_bound"] = call(bpy.ops.threediface.binding_report)
+binding = addon.app.scene.character_binding(scene, addon.app.scene.chosen_model(scene).layout)
+out["own_mapped"] = sorted(binding.mapped)
+out["own_generate"] = call(bpy.ops.threediface.generate, 'EXEC_DEFAULT', True)
+take = bpy.data.actions[takes_of(own)[0]]
+out["own_curves"] = sorted(slot_curves(take)["KE" + own.data.shape_keys.name])
+
 # A head whose armature has no neck bone: the picker sets one, kept with the mapping.
 arm = rig("Toon_Rig", ("Root", "Spine", "HeadCtrl"))
 toon = mesh_with_keys("Toon", 40, ["jawOpen", "mouthClose", "mouthFunnel"], arm)
@@ -272,6 +298,14 @@ def test_presets_files_the_lip_sync_warning_and_the_neck_bone_picker(tiny_model,
         assert message.endswith(".") and message.count(". ") == 0 and "Traceback" not in message, message
         assert out[f"{name}_untouched"]
     assert "finite" in out["hostile"][1]
+    assert out["damaged"][0] == ["ERROR"] and "kept with 'CC_Base_Body'" in out["damaged"][1], out["damaged"]
+    assert out["damaged"][1].endswith(".") and "Traceback" not in out["damaged"][1]
+    assert out["damaged_fixed"][0] == ["FINISHED"], out["damaged_fixed"]
+    assert out["own_refused"][0] == ["ERROR"] and "Character section" in out["own_refused"][1]
+    assert out["own_edit"][0] == ["FINISHED"] and out["own_bound"][0] == ["FINISHED"], out["own_bound"]
+    assert out["own_mapped"] == sorted(["jawOpen", "mouthFunnel", "eyeBlink_L", "eyeBlink_R"])
+    assert out["own_generate"][0] == ["FINISHED"], out["own_generate"]
+    assert out["own_curves"] == sorted('key_blocks["%s"].value' % k for k in ("AH", "OH", "eye_close"))
     assert out["toon_neck_before"] is None and "HeadCtrl" in out["toon_candidates"]
     assert out["pick"][0] == ["FINISHED"] and out["toon_neck_after"] == "HeadCtrl"
     assert "HeadCtrl" in out["toon_panel"], out["toon_panel"]
