@@ -152,6 +152,19 @@ out["jaw_key_kept"] = float(jaw3[59])  # frame 60 is the 60th key
 out["teeth_follow_gain"] = float(regen["KE" + teeth.data.shape_keys.name][JAW][59])
 out["teeth_assigned_t3"] = assigned(teeth)[0] == t3
 
+# A run whose second take fails leaves every mesh as it was (all or nothing).
+parts = (head, teeth, eye_l, eye_r)
+before = ({o.name: assigned(o) for o in parts}, sorted(a.name for a in bpy.data.actions))
+Motion = addon.engine.core.motion.Motion
+good = Motion(fps=30.0, face=np.zeros((10, 24), np.float32), head=np.zeros((10, 3), np.float32))
+bad = Motion(fps=30.0, face=np.full((10, 24), np.nan, np.float32), head=np.zeros((10, 3), np.float32))
+try:
+    bridge_takes.commit_takes(addon.app.scene.character_binding(scene, addon.app.scene.chosen_model(scene).layout),
+                              [good, bad], 1, ["ok", "broken"], [{}, {}])
+    out["rollback"] = "no error"
+except ValueError:
+    out["rollback"] = before == ({o.name: assigned(o) for o in parts}, sorted(a.name for a in bpy.data.actions))
+
 # Undo of the first Generate: no mesh keeps a take.
 for _ in range(20):
     head, teeth = bpy.data.objects["Wolf3D_Head"], bpy.data.objects["Wolf3D_Teeth"]
@@ -188,6 +201,7 @@ def test_an_avatars_every_mesh_moves_with_every_take_and_the_armature_picks_the_
     assert out["jaw_key_kept"] == pytest.approx(0.8, abs=1e-6)
     assert out["teeth_follow_gain"] == pytest.approx(0.8, abs=1e-6)  # the teeth take the same key value
     assert out["teeth_assigned_t3"]
+    assert out["rollback"] is True
     assert out["after_undo"] == [[], None]
 
 
