@@ -37,8 +37,9 @@ character (bridge/character_mapping.py), else `auto_mapping` of the face mesh's 
 preset asked for). One channel may drive several keys, several channels one key, with gains,
 and viseme-only characters get their viseme keys from the retarget. Every other mesh of the
 character that carries mapped keys (teeth, eyes, lashes) is written with the face: `keys`.
-Bone targets of a mapping are not written yet (the report says so); the neck bone is the
-mapping's `neck_bone` unless one is passed in.
+A bone target of a mapping (a jaw bone for a rig without a jaw key) drives one axis of that
+bone's Euler rotation; bones in another rotation mode, missing bones and the neck bone itself
+are skipped with a note. The neck bone is the mapping's `neck_bone` unless one is passed in.
 
 A Binding holds live bpy references: make a new one per operation (undo and file loads
 invalidate them).
@@ -53,10 +54,11 @@ import numpy as np
 from ..engine.core.channels import ChannelLayout
 from ..engine.core.errors import UserError
 from ..engine.flame.layout import JAW_CHANNELS, MAX_EXPRESSIONS, expression_name, flame_layout, jaw_columns
-from ..engine.rigs.mapping import KeyMapping, Target, auto_mapping, meshes_driven, missing_lip_sync
+from ..engine.rigs.mapping import BONE_AXES, KeyMapping, Target, auto_mapping, meshes_driven, missing_lip_sync
 from ..engine.rigs.names import JAW_BONE_NAMES, NECK_BONE_NAMES, bone_candidates, find_bone, match_shape_key
 from .character_mapping import character_meshes, shape_key_names, stored_mapping
 from .flame_rig import undriven_pose_keys
+from .rotations import EULER_MODES
 
 
 def find_armature(mesh_obj: bpy.types.Object) -> bpy.types.Object | None:
@@ -142,6 +144,11 @@ class Binding:
         values = self.mapping.key_values(face, self.layout.face)
         return {name: v for name, v in values.items() if name in self.key.key_blocks}
 
+    def bone_values(self, face: np.ndarray) -> dict[str, np.ndarray]:
+        """'bone:axis' -> (T,) Euler angles a take writes for the mapping's bone targets."""
+        values = self.mapping.apply(face, self.layout.face)
+        return {address: values[address] for _, _, address in self.bone_targets}
+
     def read_face(self, values: dict[str, np.ndarray], masks: dict[str, np.ndarray],
                   n_frames: int) -> tuple[np.ndarray, np.ndarray]:
         """Keyed shape-key values back to (face values, known mask) through the mapping."""
@@ -161,8 +168,14 @@ class Binding:
         return self.jaw_bone is not None
 
     @property
+    def bone_targets(self) -> list[tuple[str, int, str]]:
+        """(bone, Euler index, address) of each bone axis the mapping drives."""
+        return [(t.name, BONE_AXES.index(t.axis), t.address) for t in self.mapping.target_by_address().values()
+                if t.bone] if self.mapping is not None else []
+
+    @property
     def drives_armature(self) -> bool:
-        return self.has_head or self.has_jaw
+        return self.has_head or self.has_jaw or bool(self.bone_targets)
 
     @property
     def jaw_columns(self) -> tuple[int, int, int] | None:
@@ -170,7 +183,8 @@ class Binding:
         return jaw_columns(self.layout) if self.has_jaw else None
 
     def _face_driven(self, column: int) -> bool:
-        return self.face_targets[column] is not None or (self.has_jaw and column in self.jaw_columns)
+        by_bone = self.mapping is not None and self.mapping.is_mapped(self.layout.face[column])
+        return self.face_targets[column] is not None or by_bone or (self.has_jaw and column in self.jaw_columns)
 
     @property
     def mapped(self) -> list[str]:
@@ -242,21 +256,33 @@ def _character_mapping(mesh_obj, key_names: list[str], layout: ChannelLayout, fa
     if mapping is None:
         mapping, _ = auto_mapping(layout.face, key_names, preset)
     present = set(key_names)
-    kept, lacking, bones = {}, [], []
+    kept, lacking = {}, []
     for channel, targets in mapping.channels.items():
         if channel not in layout.face:
             continue
-        bones += [t.name for t in targets if t.bone]
         lacking += [t.name for t in targets if not t.bone and t.name not in present]
-        kept[channel] = tuple(t for t in targets if not t.bone and t.name in present)
+        kept[channel] = tuple(t for t in targets if t.bone or t.name in present)
     visemes = {v: tuple(t for t in ts if not t.bone and t.name in present) for v, ts in mapping.visemes.items()}
     if lacking:
         notes.append(f"The mapping names {len(lacking)} shape keys '{mesh_obj.name}' lacks ({lacking[0]}, ...): "
                      "they are skipped.")
-    if bones:
-        notes.append(f"Bone targets of the mapping ({bones[0]}, ...) are not written yet.")
     return KeyMapping(kept, mapping.neck_bone, mapping.name, mapping.preset, mapping.viseme_set,
                       {v: ts for v, ts in visemes.items() if ts})
+
+
+def _drivable_bones(mapping: KeyMapping, armature_obj, neck_bone: str | None, notes: list[str]) -> KeyMapping:
+    """The mapping without the bone targets that cannot be written (module docstring)."""
+    bones = {t.name for ts in mapping.channels.values() for t in ts if t.bone}
+    if not bones:
+        return mapping
+    pose = armature_obj.pose.bones if armature_obj is not None and _is_editable(armature_obj) else {}
+    usable = {b for b in bones if b in pose and b != neck_bone and pose[b].rotation_mode in EULER_MODES}
+    for bone in sorted(bones - usable):
+        why = ("is not in the armature" if bone not in pose else "is the neck bone" if bone == neck_bone
+               else f"rotates in {pose[bone].rotation_mode} mode; set it to an Euler mode (XYZ) to drive it")
+        notes.append(f"The mapping's bone '{bone}' {why}: its targets are skipped.")
+    mapping.channels = {c: tuple(t for t in ts if not t.bone or t.name in usable) for c, ts in mapping.channels.items()}
+    return mapping
 
 
 def _is_editable(id_block) -> bool:
@@ -303,8 +329,8 @@ def bind_character(
                          for column, channel in enumerate(layout.face))
     notes: list[str] = []
     mapping = _character_mapping(mesh_obj, key_names, layout, face_targets, mapping, preset, notes)
-    face_targets = tuple(next((t.name for t in mapping.targets_of(c)), None) if column not in jaw else None
-                         for column, c in enumerate(layout.face))
+    face_targets = tuple(next((t.name for t in mapping.targets_of(c) if not t.bone), None) if column not in jaw
+                         else None for column, c in enumerate(layout.face))
 
     armature_obj = armature_obj if armature_obj is not None else find_armature(mesh_obj)
     bone_name = rotation_mode = jaw_bone = jaw_mode = None
@@ -327,6 +353,7 @@ def bind_character(
             if jaw_bone is not None:
                 jaw_mode = armature_obj.pose.bones[jaw_bone].rotation_mode
 
+    mapping = _drivable_bones(mapping, armature_obj, bone_name, notes)
     if jaw_bone is not None:
         undriven = undriven_pose_keys(key, armature_obj)
         if undriven:
@@ -343,7 +370,7 @@ def bind_character(
     if not binding.mapped_face and not binding.drives_armature and not mapping.visemes:
         raise UserError(f"None of the model's {len(layout.face)} channels match a shape key or bone of '{mesh_obj.name}': "
                         "map them in the Character section (Edit Key Mapping, Load Mapping).")
-    if not binding.mapped_face and not binding.has_jaw and not mapping.visemes:
+    if not binding.mapped_face and not binding.has_jaw and not mapping.visemes and not binding.bone_targets:
         # A model made for other characters would only turn the head: refuse it rather than write such takes.
         raise UserError(f"None of the model's {len(layout.face)} face channels match a shape key of '{mesh_obj.name}': "
                         "map them in the Character section (Edit Key Mapping, Load Mapping) or choose a model made for these keys.")

@@ -45,6 +45,16 @@ def _key_curves(binding: Binding) -> dict[str, bpy.types.FCurve | None]:
     return {name: curves.get((fcurve_io.shape_key_data_path(name), 0)) for name in names}
 
 
+def _bone_target_curves(binding: Binding) -> list[tuple[str, bpy.types.FCurve | None, float]]:
+    """(address, Euler curve or None, the bone's current angle) for the mapping's bone targets."""
+    if not binding.bone_targets:
+        return []
+    curves = action_compat.fcurves_by_target(action_compat.assigned_channelbag(binding.armature_obj))
+    return [(address, curves.get((fcurve_io.pose_bone_data_path(bone, "rotation_euler"), index)),
+             binding.armature_obj.pose.bones[bone].rotation_euler[index])
+            for bone, index, address in binding.bone_targets]
+
+
 def face_curves(binding: Binding) -> list[tuple[int, bpy.types.FCurve | None]]:
     """(layout column, f-curve or None) for each bound face channel in the active animation."""
     curves = action_compat.fcurves_by_target(action_compat.assigned_channelbag(binding.key))
@@ -88,6 +98,8 @@ def read_motion(binding: Binding, frame_start: int, frame_end: int, *, scene: bp
     frames = frame_grid(frame_start, frame_end)
     values = {name: fcurve_io.sample_fcurve(fcurve, frames, binding.key.key_blocks[name].value)
               for name, fcurve in _key_curves(binding).items()}
+    values.update({address: fcurve_io.sample_fcurve(fcurve, frames, static)
+                   for address, fcurve, static in _bone_target_curves(binding)})
     face, _ = binding.read_face(values, {}, len(frames))  # through the mapping: exact where invertible
     if binding.has_jaw:
         face[:, list(binding.jaw_columns)] = _bone_axis_angle(binding, binding.jaw_bone, binding.jaw_rotation_mode, frames)
@@ -125,11 +137,15 @@ def read_constraints(
         values[name] = fcurve_io.sample_fcurve(fcurve, frames, binding.key.key_blocks[name].value)
         masks[name] = ~inside
         masks[name][_keyed_positions(fcurve, face_record, frames, inside)] = True
+    armature_record = generated.recorded_curves(
+        action_compat.assigned_action(binding.armature_obj) if binding.drives_armature else None)
+    for address, fcurve, static in _bone_target_curves(binding):
+        values[address] = fcurve_io.sample_fcurve(fcurve, frames, static)
+        masks[address] = ~inside
+        masks[address][_keyed_positions(fcurve, armature_record, frames, inside)] = True
     face, known = binding.read_face(values, masks, len(frames))
     constraints.face_values[known] = face[known]
     constraints.face_mask[:] = known
-    armature_record = generated.recorded_curves(
-        action_compat.assigned_action(binding.armature_obj) if binding.drives_armature else None)
     if binding.has_head:
         constraints.head_mask[~inside] = True
         for fcurve in neck_curves(binding):

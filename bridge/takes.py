@@ -38,6 +38,7 @@ import numpy as np
 
 from ..engine.core.errors import UserError
 from ..engine.core.motion import Motion
+from ..engine.rigs.mapping import BONE_AXES
 from . import action_compat, fcurve_io, generated, rotations
 from .binding import Binding
 from .character_mapping import store_mapping, stored_mapping
@@ -357,9 +358,15 @@ def _write_bones(binding, motion, frames, action, slot, parent, parent_record) -
             key_types = _carried_key_types(parent_curves, parent_record, (path, index), frames)
             fcurve_io.write_keys(fcurve, frames, values[:, index], key_types)
             written.append((path, index, values[:, index]))
+    for address, angles in binding.bone_values(motion.face).items():  # the mapping's bone targets (a jaw)
+        bone, axis = address.rsplit(":", 1)
+        path, index = fcurve_io.pose_bone_data_path(bone, "rotation_euler"), BONE_AXES.index(axis)
+        fcurve = action_compat.new_fcurve(channelbag, path, index, bone)
+        fcurve_io.write_keys(fcurve, frames, angles, _carried_key_types(parent_curves, parent_record, (path, index), frames))
+        written.append((path, index, angles))
     # The take owns these bones' rotations outright: curves for their other rotation modes are dropped.
     rotation_paths = {fcurve_io.pose_bone_data_path(bone, p) for bone, _, _ in bones for p in _ROTATION_PROPERTIES}
-    _carry_unbound_curves(binding.armature_obj, channelbag, set(), rotation_paths)
+    _carry_unbound_curves(binding.armature_obj, channelbag, {(path, index) for path, index, _ in written}, rotation_paths)
     return written
 
 

@@ -290,6 +290,33 @@ out["toon_panel"] = panel_texts()
 out["generate_toon"] = call(bpy.ops.threediface.generate, 'EXEC_DEFAULT', True)
 take = bpy.data.actions[takes_of(toon)[0]]
 out["toon_bone_curves"] = sorted({p for s in slot_curves(take).values() for p in s if p.startswith("pose.bones")})
+
+# No jaw key, a jaw bone (Character Creator 3 base): a mapping file drives the bone's X rotation.
+jaw_rig = rig("Jaw_Rig", ("Root", "neck", "JawCtl"))
+jaw_head = mesh_with_keys("JawHead", 30, ["mouthClose", "mouthFunnel", "mouthSmile_L"], jaw_rig)
+scene.threediface.character = jaw_head
+bone_file = os.path.join(TMP, "jaw.json")
+with open(bone_file, "w") as fh:
+    json.dump({"format": "3diface-key-mapping", "version": 1,
+               "channels": {"jawOpen": [{"bone": "JawCtl", "axis": "rot_x", "gain": 0.3}],
+                            "mouthClose": [{"key": "mouthClose", "gain": 1.0}]}}, fh)
+layout = addon.app.scene.chosen_model(scene).layout
+out["jaw_load"] = call(bpy.ops.threediface.load_mapping, filepath=bone_file)
+out["jaw_quaternion_note"] = addon.app.scene.character_binding(scene, layout).report()
+jaw_rig.pose.bones["JawCtl"].rotation_mode = "XYZ"
+binding = addon.app.scene.character_binding(scene, layout)
+out["jaw_targets"] = [list(t) for t in binding.bone_targets]
+out["jaw_lip_missing"] = binding.lip_sync_missing
+out["jaw_generate"] = call(bpy.ops.threediface.generate, 'EXEC_DEFAULT', True)
+JAW_X = fcurve_io.pose_bone_data_path("JawCtl", "rotation_euler")
+first = bpy.data.actions[takes_of(jaw_head)[0]]
+out["jaw_curve_moves"] = float(np.ptp(slot_curves(first)["OB" + jaw_rig.name][JAW_X]))
+jaw_rig.pose.bones["JawCtl"].rotation_euler.x = 0.15
+jaw_rig.pose.bones["JawCtl"].keyframe_insert("rotation_euler", index=0, frame=30)
+scene.threediface.range_start, scene.threediface.range_end = 20, 40
+out["jaw_regenerate"] = call(bpy.ops.threediface.regenerate_range, 'EXEC_DEFAULT', True)
+second = bpy.data.actions[[t for t in takes_of(jaw_head) if t != first.name][0]]
+out["jaw_key_kept"] = float(slot_curves(second)["OB" + jaw_rig.name][JAW_X][29])
 emit(out)
 """
 
@@ -325,6 +352,12 @@ def test_presets_files_the_lip_sync_warning_and_the_neck_bone_picker(tiny_model,
     assert "HeadCtrl" in out["toon_panel"], out["toon_panel"]
     assert out["generate_toon"][0] == ["FINISHED"]
     assert any("HeadCtrl" in p for p in out["toon_bone_curves"]), out["toon_bone_curves"]
+    assert out["jaw_load"][0] == ["FINISHED"], out["jaw_load"]
+    assert "'JawCtl' rotates in QUATERNION mode" in out["jaw_quaternion_note"], out["jaw_quaternion_note"]
+    assert out["jaw_targets"] == [["JawCtl", 0, "JawCtl:rot_x"]] and out["jaw_lip_missing"] == []
+    assert out["jaw_generate"][0] == ["FINISHED"] and out["jaw_curve_moves"] > 1e-4, out
+    assert out["jaw_regenerate"][0] == ["FINISHED"], out["jaw_regenerate"]
+    assert out["jaw_key_kept"] == pytest.approx(0.15, abs=1e-6)
 
 
 _VISEMES = r"""
