@@ -97,6 +97,11 @@ class THREEDIFACE_MappingRow(bpy.types.PropertyGroup):
     gain: bpy.props.FloatProperty(name="Gain", description="Key value per unit of the channel", default=1.0,
                                   min=-100.0, max=100.0, update=_mapping_row_changed)
     viseme: bpy.props.BoolProperty(name="Viseme", description="Fed by the viseme retarget, not a channel")
+    axis: bpy.props.EnumProperty(
+        name="Target", description="A shape key, or one Euler rotation axis of a bone (radians per unit)",
+        items=(('KEY', "Key", "A shape key"), ('rot_x', "Bone X", "The bone's X rotation"),
+               ('rot_y', "Bone Y", "The bone's Y rotation"), ('rot_z', "Bone Z", "The bone's Z rotation")),
+        default='KEY', update=_mapping_row_changed)
 
 
 class THREEDIFACE_SceneSettings(bpy.types.PropertyGroup):

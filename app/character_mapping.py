@@ -25,6 +25,7 @@ AUTO = "AUTO"
 PRESET_ITEMS = ((AUTO, "Auto", "Try every convention and keep the one that maps the most channels"),
                 *((p.name, p.label, f"Map by the {p.label} names") for p in PRESETS))
 
+JAW_GAIN = 0.3  # radians of jaw rotation at jawOpen = 1 (about 17 degrees): a start to edit
 _filling = False  # rows being filled by show_rows: their update callbacks must not write back
 
 
@@ -83,13 +84,25 @@ def set_neck_bone(scene, view_layer, bone: str) -> Binding:
     return _rebind(scene, mesh, layout, mapping)
 
 
-def neck_candidates(scene, view_layer=None) -> list[str]:
-    """The armature's bones, likely necks first (engine.rigs.names.bone_candidates), then the rest."""
+def set_jaw_bone(scene, view_layer, bone: str) -> Binding:
+    """jawOpen turns `bone` about its X axis (0.3 rad per unit: edit axis and gain in the list),
+    for rigs whose jaw is a bone, not a key; its shape-key targets stay."""
+    mesh, layout = _character(scene, view_layer)
+    if bone not in neck_candidates(scene, view_layer, "jaw"):
+        raise UserError(f"'{bone}' is not a bone of the character's armature.")
+    mapping = _mapping_of(mesh, layout)
+    keys = tuple(t for t in mapping.channels.get("jawOpen", ()) if not t.bone)
+    mapping.channels["jawOpen"] = keys + (Target(bone, JAW_GAIN, bone=True, axis="rot_x"),)
+    return _rebind(scene, mesh, layout, mapping)
+
+
+def neck_candidates(scene, view_layer=None, word: str = "neck") -> list[str]:
+    """The armature's bones, likely necks (or jaws) first (engine.rigs.names.bone_candidates), then the rest."""
     binding = character_binding(scene, chosen_model(scene).layout, view_layer)
     armature = binding.armature_obj
     if armature is None:
         return []
-    likely = neck_bone_candidates(armature)
+    likely = neck_bone_candidates(armature, word)
     return likely + [bone.name for bone in armature.data.bones if bone.name not in likely]
 
 
@@ -110,6 +123,7 @@ def _fill_rows(scene, mesh, mapping: KeyMapping) -> None:
         for channel, target, viseme in pairs:
             row = settings.mapping_rows.add()
             row.channel, row.key, row.gain, row.viseme = channel, target.name, target.gain, viseme
+            row.axis = target.axis if target.bone else 'KEY'
         settings.mapping_of = mesh.name
     finally:
         _filling = False
@@ -150,7 +164,8 @@ def rows_changed(scene) -> None:
     visemes: dict[str, list] = {}
     for row in settings.mapping_rows:
         if row.key.strip() and row.channel.strip():
-            (visemes if row.viseme else channels).setdefault(row.channel, []).append(Target(row.key, row.gain).to_json())
+            target = Target(row.key, row.gain) if row.axis == 'KEY' else Target(row.key, row.gain, True, row.axis)
+            (visemes if row.viseme else channels).setdefault(row.channel, []).append(target.to_json())
     doc = KeyMapping(neck_bone=old.neck_bone, name=old.name).to_json()
     doc["channels"] = channels
     if visemes and old.viseme_set:

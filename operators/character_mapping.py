@@ -92,13 +92,15 @@ class THREEDIFACE_OT_load_mapping(bpy.types.Operator, ImportHelper):
 _bone_items: list[tuple] = []  # Blender keeps only pointers to a dynamic enum's strings
 
 
-def _neck_items(_self, context):
-    try:
-        names = character_mapping.neck_candidates(context.scene, context.view_layer)
-    except UserError:
-        names = []
-    _bone_items[:] = [(name, name, "Turn the head with this bone") for name in names] or [("", "No armature", "")]
-    return _bone_items
+def _bone_enum(word: str, description: str):
+    def items(_self, context):
+        try:
+            names = character_mapping.neck_candidates(context.scene, context.view_layer, word)
+        except UserError:
+            names = []
+        _bone_items[:] = [(name, name, description) for name in names] or [("", "No armature", "")]
+        return _bone_items
+    return items
 
 
 class THREEDIFACE_OT_pick_neck_bone(bpy.types.Operator):
@@ -108,13 +110,28 @@ class THREEDIFACE_OT_pick_neck_bone(bpy.types.Operator):
     bl_options = {'REGISTER', 'UNDO'}
     bl_property = "bone"
 
-    bone: bpy.props.EnumProperty(name="Neck Bone", items=_neck_items)
+    bone: bpy.props.EnumProperty(name="Neck Bone", items=_bone_enum("neck", "Turn the head with this bone"))
 
     @reports_user_errors
     def execute(self, context):
         return _bound(self, character_mapping.set_neck_bone(context.scene, context.view_layer, self.bone))
 
 
+class THREEDIFACE_OT_pick_jaw_bone(bpy.types.Operator):
+    bl_idname = "threediface.pick_jaw_bone"
+    bl_label = "Pick Jaw Bone"
+    bl_description = ("For a rig whose jaw is a bone, not a shape key: jawOpen turns this bone about its X axis "
+                      "(edit the axis and gain in the mapping list)")
+    bl_options = {'REGISTER', 'UNDO'}
+    bl_property = "bone"
+
+    bone: bpy.props.EnumProperty(name="Jaw Bone", items=_bone_enum("jaw", "Open the jaw with this bone"))
+
+    @reports_user_errors
+    def execute(self, context):
+        return _bound(self, character_mapping.set_jaw_bone(context.scene, context.view_layer, self.bone))
+
+
 classes = (THREEDIFACE_OT_mapping_preset, THREEDIFACE_OT_edit_mapping, THREEDIFACE_OT_mapping_add_row,
            THREEDIFACE_OT_mapping_remove_row, THREEDIFACE_OT_save_mapping, THREEDIFACE_OT_load_mapping,
-           THREEDIFACE_OT_pick_neck_bone)
+           THREEDIFACE_OT_pick_neck_bone, THREEDIFACE_OT_pick_jaw_bone)

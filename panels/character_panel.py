@@ -68,6 +68,9 @@ def _draw_mapping(layout, context, binding):
     if binding.armature_obj is not None:
         row.operator_menu_enum("threediface.pick_neck_bone", "bone", text=binding.neck_bone or "Neck Bone",
                                icon='BONE_DATA')
+        if not any(not t.bone for t in binding.mapping.targets_of("jawOpen")):  # no jaw key: a jaw bone may do
+            jaw = next((t.name for t in binding.mapping.targets_of("jawOpen") if t.bone), "Jaw Bone")
+            row.operator_menu_enum("threediface.pick_jaw_bone", "bone", text=jaw, icon='BONE_DATA')
     if settings.mapping_of == binding.mesh_obj.name:
         _draw_rows(layout, settings)
     else:
@@ -91,7 +94,9 @@ class THREEDIFACE_UL_mapping(bpy.types.UIList):
     def draw_item(self, _context, layout, _data, item, _icon, _active_data, _active_property, _index=0, _flt_flag=0):
         row = layout.row(align=True)
         row.prop(item, "channel", text="", emboss=False, icon='SPEAKER' if item.viseme else 'SHAPEKEY_DATA')
-        row.prop(item, "key", text="")
+        row.prop(item, "key", text="", icon='BONE_DATA' if item.axis != 'KEY' else 'NONE')
+        if item.axis != 'KEY':
+            row.prop(item, "axis", text="")
         row.prop(item, "gain", text="")
 
 

@@ -317,6 +317,17 @@ scene.threediface.range_start, scene.threediface.range_end = 20, 40
 out["jaw_regenerate"] = call(bpy.ops.threediface.regenerate_range, 'EXEC_DEFAULT', True)
 second = bpy.data.actions[[t for t in takes_of(jaw_head) if t != first.name][0]]
 out["jaw_key_kept"] = float(slot_curves(second)["OB" + jaw_rig.name][JAW_X][29])
+# The list shows the bone target as a bone row, and editing another row keeps it.
+out["jaw_rows"] = call(bpy.ops.threediface.edit_mapping)
+out["jaw_row_axes"] = sorted((r.channel, r.key, r.axis) for r in scene.threediface.mapping_rows)
+next(r for r in scene.threediface.mapping_rows if r.channel == "mouthClose").gain = 0.9
+out["jaw_rows_kept_bone"] = json.loads(jaw_head["threediface_mapping"])["channels"]
+# The jaw picker, for a head with no jaw key.
+jaw_head2 = mesh_with_keys("JawHead2", 30, ["mouthClose"], jaw_rig)
+scene.threediface.character = jaw_head2
+out["jaw_panel"] = panel_texts()
+out["jaw_pick"] = call(bpy.ops.threediface.pick_jaw_bone, bone="JawCtl")
+out["jaw_picked"] = json.loads(jaw_head2["threediface_mapping"])["channels"]["jawOpen"]
 emit(out)
 """
 
@@ -358,6 +369,13 @@ def test_presets_files_the_lip_sync_warning_and_the_neck_bone_picker(tiny_model,
     assert out["jaw_generate"][0] == ["FINISHED"] and out["jaw_curve_moves"] > 1e-4, out
     assert out["jaw_regenerate"][0] == ["FINISHED"], out["jaw_regenerate"]
     assert out["jaw_key_kept"] == pytest.approx(0.15, abs=1e-6)
+    assert out["jaw_rows"][0] == ["FINISHED"]
+    assert out["jaw_row_axes"] == [["jawOpen", "JawCtl", "rot_x"], ["mouthClose", "mouthClose", "KEY"]]
+    assert out["jaw_rows_kept_bone"] == {"jawOpen": [{"bone": "JawCtl", "axis": "rot_x", "gain": pytest.approx(0.3)}],
+                                         "mouthClose": [{"key": "mouthClose", "gain": pytest.approx(0.9)}]}
+    assert "Jaw Bone" in out["jaw_panel"], out["jaw_panel"]
+    assert out["jaw_pick"][0] == ["FINISHED"], out["jaw_pick"]
+    assert out["jaw_picked"] == [{"bone": "JawCtl", "axis": "rot_x", "gain": 0.3}]
 
 
 _VISEMES = r"""
