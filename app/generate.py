@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
-from ..bridge.binding import Binding, bind_character
+from ..bridge.binding import Binding, bind_character, lip_sync_warning
 from ..bridge.channel_ranges import face_range, head_range
 from ..bridge.flame_rig import add_pose_drivers, read_basis
 from ..bridge.read import read_constraints, scene_fps
@@ -80,6 +80,7 @@ class Plan:
     dials: Dials = field(default_factory=Dials)
     face_range: np.ndarray | None = None  # the character's own ranges (bridge/channel_ranges.py)
     head_range: np.ndarray | None = None
+    warnings: tuple[str, ...] = ()  # reported after the run (lip-sync channels the character lacks)
 
     @property
     def n_frames(self) -> int:
@@ -127,7 +128,7 @@ def make_plan(context: bpy.types.Context, mode: str, frame_range: FrameRange | N
         transcript=plan_transcript(scene, placement, samples, audio_span, model.layout.face), drive=drive,
         dials=snapshot.dials,
         face_range=face_range(binding) if drive is None else None, head_range=head_range(binding),
-        **extra)
+        warnings=(lip_sync_warning(binding),) if binding.lip_sync_missing else (), **extra)
 
 
 _running: GenerationSession | None = None
@@ -235,7 +236,8 @@ class GenerationSession(SteppedSession):
     def report_lines(self) -> list[tuple[str, str]]:
         """(report level, sentence) after finish(): the FLAME fit of each take, drivers added."""
         names, driven = self._written
-        lines = [('INFO', f"{name}: {fit.summary()}") for name, fit in zip(names, self.fits or ())]
+        lines = [('WARNING', text) for text in self.plan.warnings]
+        lines += [('INFO', f"{name}: {fit.summary()}") for name, fit in zip(names, self.fits or ())]
         if driven:
             lines.append(('INFO', f"Added drivers to {len(driven)} pose-corrective keys of '{self.plan.mesh_name}' "
                                   f"({driven[0]}..{driven[-1]}): jaw, neck and eye rotations now move them."))
@@ -251,7 +253,7 @@ class GenerationSession(SteppedSession):
 
 def binding_targets(binding: Binding) -> tuple:
     """The shape keys and bones a binding drives: a run writes only when they are still the same."""
-    return binding.face_targets, binding.neck_bone, binding.jaw_bone
+    return binding.face_targets, binding.neck_bone, binding.jaw_bone, binding.mapping.to_text(), binding.meshes
 
 
 def _resolve_binding(plan: Plan) -> tuple[bpy.types.Scene, Binding]:

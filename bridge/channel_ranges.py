@@ -2,7 +2,8 @@
 (GenerationRequest.face_range / head_range, engine/generation/key_easing.py).
 
 - Face (an ARKit-named layout): a bound shape key's slider range (slider_min .. slider_max, [0, 1]
-  unless the character's author set another), [0, 1] for channels bound to nothing. So a
+  unless the character's author set another) divided by the mapping's gain, the narrowest where a
+  channel drives several keys, [0, 1] for channels bound to nothing. So a
   generated take never leaves the character's own sliders, and bridge/takes.py widens a slider
   only for an animator's key beyond it (the in-painting meets keys exactly). Other layouts
   (FLAME coefficients, a vertex-space model's drive) keep the engine's default: unbounded.
@@ -27,9 +28,17 @@ def face_range(binding: Binding) -> np.ndarray | None:
     if binding.layout.kind != "arkit":
         return None
     bounds = np.tile([0.0, 1.0], (len(binding.layout.face), 1))
-    for column, key_name in binding.mapped_face:
-        block = binding.key.key_blocks[key_name]
-        bounds[column] = block.slider_min, block.slider_max
+    if binding.mapping is None:
+        return bounds
+    blocks = binding.key.key_blocks
+    for column, channel in enumerate(binding.layout.face):
+        # A key driven at gain g stays in its slider range while the channel stays in range / g;
+        # with several keys, in all of them.
+        spans = [sorted((blocks[t.name].slider_min / t.gain, blocks[t.name].slider_max / t.gain))
+                 for t in binding.mapping.targets_of(channel) if not t.bone and t.name in blocks]
+        if spans:
+            low, high = max(span[0] for span in spans), min(span[1] for span in spans)
+            bounds[column] = (low, high) if low <= high else (spans[0][0], spans[0][1])
     return bounds
 
 
