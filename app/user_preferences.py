@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import bpy
 
+from ..engine.speech.limits import MAX_AUDIO_SECONDS
 from .extension import ADDON_PACKAGE
 
 # One thread measured fastest on the CPU (make bench: 3-4x faster than two on a 2-core machine):
@@ -12,9 +13,7 @@ from .extension import ADDON_PACKAGE
 DEFAULT_CPU_THREADS = 1
 
 
-# engine.speech.audio.MAX_AUDIO_SECONDS (30 minutes), written again: that module imports soundfile,
-# which Blender's start-up must not need.
-DEFAULT_MAX_AUDIO_MINUTES = 30.0
+DEFAULT_MAX_AUDIO_MINUTES = MAX_AUDIO_SECONDS / 60
 
 
 def _preferences():

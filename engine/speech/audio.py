@@ -16,13 +16,10 @@ import soxr
 
 from ..core.errors import UserError
 from ..core.safe_paths import regular_file
+from .limits import MAX_AUDIO_SECONDS
 
 SAMPLE_RATE = 16000
 
-# The longest audio read unless the caller allows more (Blender: the Maximum Audio Length
-# preference; command line: --max-audio-minutes). A file's header is checked against it before
-# decoding: a small file at a low sample rate can otherwise expand to gigabytes at 16 kHz.
-MAX_AUDIO_SECONDS = 30 * 60
 # Decoded audio lies in [-1, 1]; far beyond it the features overflow (1e30 squared is inf in
 # float32), so such samples are refused as damaged audio instead of blamed on the model.
 MAX_SAMPLE_MAGNITUDE = 1000.0
