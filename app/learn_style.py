@@ -18,6 +18,7 @@ from ..bridge.read import face_curves, read_motion
 from ..bridge.scene import read_scene
 from ..engine.core.errors import UserError
 from ..engine.core.frame_range import FrameRange
+from ..engine.learning.limits import DEFAULT_STEPS
 from . import models_folder
 from .planning import MIN_SECONDS, audio_frames, clip_samples, learn_window
 from .scene import audio_placement, character_binding, chosen_model
@@ -25,8 +26,8 @@ from .stepped_session import SteppedSession
 from .user_models import new_model_folder, new_model_id
 from .user_preferences import max_audio_seconds
 
-# 'DEFAULT', then engine.learning.personalise.PARAM_GROUPS in order (that module imports torch, so
-# it is not read at Blender's start-up; tests/app/test_planning.py checks the two agree).
+# 'DEFAULT', then engine.learning.limits.PARAM_GROUPS in order (tests/app/test_planning.py checks
+# the two agree; the labels are the UI's own).
 PARAM_ITEMS = (
     ('DEFAULT', "Measured Default", "The setting that measured best (engine/learning/personalise.py PersonaliseConfig)"),
     ('style_out', "Style + Output", "Only the new style and the output layer, as the paper's authors do"),
@@ -61,7 +62,7 @@ def _check_channels(binding, frames: tuple[int, int]) -> list[str]:
                     f"keys over frames {frames[0]}-{frames[1]} first.")
 
 
-def make_plan(context: bpy.types.Context, style_name: str = "", params: str = "DEFAULT", steps: int = 600,
+def make_plan(context: bpy.types.Context, style_name: str = "", params: str = "DEFAULT", steps: int = DEFAULT_STEPS,
               frame_range: FrameRange | None = None) -> LearnPlan:
     """Everything a run needs, read from the scene now; UserError for too little data, channels
     that do not match, or no audio."""

@@ -8,7 +8,7 @@ Rename Model and Delete Model act on models in the user folder only (never the s
 import bpy
 
 from ..app import models_folder
-from ..app.learn_style import PARAM_ITEMS, LearnSession, make_plan, start_session
+from ..app.learn_style import DEFAULT_STEPS, PARAM_ITEMS, LearnSession, make_plan, start_session
 from ..app.planning import MIN_SECONDS
 from ..app.scene import settings_of
 from ..app.user_models import delete_user_model, rename_user_model, user_model_folder
@@ -29,7 +29,7 @@ class THREEDIFACE_OT_learn_style(FrameRangeMixin, ModalSessionMixin, bpy.types.O
     params: bpy.props.EnumProperty(name="Adapt", description="Which part of the model learns", items=PARAM_ITEMS,
                                    default='DEFAULT')
     steps: bpy.props.IntProperty(name="Steps", description="Most fine-tuning steps (it stops sooner when the held-out "
-                                 "part stops improving)", default=600, min=1, max=20000)
+                                 "part stops improving)", default=DEFAULT_STEPS, min=1, max=20000)
     _cancelled_message = "Learn Style cancelled: no model was saved."
 
     @reports_user_errors(cancelled=None)

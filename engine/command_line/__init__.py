@@ -43,6 +43,7 @@ from pathlib import Path
 from ..core.errors import UserError
 from ..generation.dials import Dials, add_dial_arguments
 from ..generation.settings import DEFAULT_STEPS, SampleSettings
+from ..learning.limits import PARAM_GROUPS
 from ..models.card import DEFAULT_MODEL_FOLDER
 from ..research.recipes import DATASET_KINDS
 from ..speech.recognition import RecognitionSettings
@@ -391,7 +392,7 @@ def build_parser() -> argparse.ArgumentParser:
     personalise.add_argument("--style-name", default=None,
                              help="name of the new style; default: the --out folder's name")
     # None = not given: engine.learning.personalise.PersonaliseConfig's measured defaults apply.
-    personalise.add_argument("--params", choices=["style_out", "decoder", "all"], default=None,
+    personalise.add_argument("--params", choices=PARAM_GROUPS, default=None,
                              help="what is fine-tuned: style row + output layer, + the U-Net decoder, or the whole face U-Net")
     personalise.add_argument("--steps", type=int, default=None,
                              help="most steps; early stopping on the held-out part may end sooner")

@@ -43,9 +43,9 @@ from ..generation.pipeline import encode_window
 from ..models.card import CARD_NAME
 from ..models.checkpoint import save_model
 from ..models.model import TalkingHeadModel
+from .limits import DEFAULT_STEPS, PARAM_GROUPS
 from .training import Clip, _masked_mse, _velocity
 
-PARAM_GROUPS = ("style_out", "decoder", "all")
 INIT_CHOICES = ("nearest", "mean")
 MIN_TRAIN_SECONDS = 5.0  # below this there are too few distinct windows to learn anything
 RECOMMENDED_SECONDS = 30.0  # the paper's Table 3: 30 s suffice, 5 s do not
@@ -64,7 +64,7 @@ class PersonaliseConfig:
 
     style_name: str = "personal"
     params: str = "all"
-    steps: int = 600
+    steps: int = DEFAULT_STEPS
     lr: float = 3e-4
     batch: int = 32
     window: int = 30  # frames, as the face model was trained

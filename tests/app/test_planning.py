@@ -63,7 +63,7 @@ def test_a_takes_row_names_the_dials_that_differ_from_the_defaults():
 
 def test_learn_styles_choices_are_the_engines_parameter_groups():
     from threediface.app.learn_style import PARAM_ITEMS
-    from threediface.engine.learning.personalise import PARAM_GROUPS
+    from threediface.engine.learning.limits import PARAM_GROUPS
 
     assert [item[0] for item in PARAM_ITEMS] == ["DEFAULT", *PARAM_GROUPS]
 
