@@ -79,7 +79,7 @@ lines.append(f"Regenerate Range {EDIT_RANGE[0]}-{EDIT_RANGE[1]}: {regenerated.na
 bpy.ops.wm.save_as_mainfile(filepath=BLEND)
 lines.append(f"saved {BLEND} with takes: " + ", ".join(t.name for t in takes.list_takes(key)))
 started = time.perf_counter()
-status = addon.batch_command.main(["preview", "--blend", BLEND, "--out-dir", OUT_DIR, "--frames", "12", "--size", "320"])
+status = addon.batch_command.main(["preview", "--blend", BLEND, "--out-dir", OUT_DIR, "--frames", "12", "--size", "320", "--video"])
 lines.append(f"`blender --command threediface preview` exit {status}, {time.perf_counter() - started:.1f} s")
 emit({"lines": lines, "ok": bool(outside_same and jaw[float(KEY_FRAME)] == np.float32(KEY_VALUE) and status == 0)})
 """
