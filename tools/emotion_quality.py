@@ -129,7 +129,8 @@ def target_layers(clips) -> dict:
     return out
 
 
-def evaluate(model_dir: Path, shipped_dir: Path, corpus: Path, n_clips: int, steps: int | None) -> dict:
+def evaluate(model_dir: Path, shipped_dir: Path, corpus: Path, n_clips: int, steps: int | None,
+             split: str = "test") -> dict:
     import torch
 
     from engine.core.emotion import EMOTIONS, emotion_shapes
@@ -140,7 +141,7 @@ def evaluate(model_dir: Path, shipped_dir: Path, corpus: Path, n_clips: int, ste
     torch.set_num_threads(1)
     model, shipped = load_model(model_dir), load_model(shipped_dir)
     steps = steps or card_sampler(model.card)["steps"]
-    clips = load_split(corpus, "test", n_clips)
+    clips = load_split(corpus, split, n_clips)
     channels = model.layout.face
     faces, heads, lip_sync = {}, {}, {}
     for emotion in EMOTIONS:
@@ -160,7 +161,8 @@ def evaluate(model_dir: Path, shipped_dir: Path, corpus: Path, n_clips: int, ste
         intensity[emotion] = {"rise_at_0.5": rise(half, emotion), "rise_at_1": rise(faces[emotion], emotion)}
     neutral = lip_sync["neutral"]
     return {
-        "clips": len(clips), "steps": steps, "model": str(model_dir), "shipped": str(shipped_dir),
+        "clips": len(clips), "split": split, "steps": steps,
+        "model": str(model_dir), "shipped": str(shipped_dir),
         "lip_sync": lip_sync,
         "shipped_neutral": scores_on(shipped.layout.face, clips, shipped_faces),
         "targets_with_layers": target_layers(clips),
@@ -173,7 +175,7 @@ def evaluate(model_dir: Path, shipped_dir: Path, corpus: Path, n_clips: int, ste
 
 
 def print_tables(q: dict) -> None:
-    print(f"held-out clips: {q['clips']}, sampler steps: {q['steps']}, intensity 1, seed = clip index")
+    print(f"{q['split']} clips: {q['clips']}, sampler steps: {q['steps']}, intensity 1, seed = clip index")
     print(f"{'emotion':<12}{'closure':>9}{'open':>7}{'DTW mm':>8}{'d closure':>11}{'d open':>8}  "
           f"{'target closure':>15}{'target open':>12}")
     neutral = q["lip_sync"]["neutral"]
@@ -209,10 +211,12 @@ def main(argv=None) -> int:
     p.add_argument("--corpus", type=Path, default=ROOT / "data" / "corpus")
     p.add_argument("--clips", type=int, default=150)
     p.add_argument("--steps", type=int, default=None, help="sampler steps (default: the model card's)")
+    p.add_argument("--split", default="test", choices=("val", "test"),
+                   help="val to choose settings on, test (held out) to report")
     p.add_argument("--json", type=Path, default=ROOT / "out" / "emotion_quality.json")
     p.add_argument("--write-card", action="store_true", help="record the figures in the model card")
     args = p.parse_args(argv)
-    q = evaluate(args.model, args.shipped, args.corpus, args.clips, args.steps)
+    q = evaluate(args.model, args.shipped, args.corpus, args.clips, args.steps, args.split)
     print_tables(q)
     print_intensity(q)
     args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -22,6 +22,7 @@ from ..core.errors import UserError
 from ..models.model import TalkingHeadModel
 from .diffusion import Schedule
 from .key_easing import PredictionShaper
+from .lip_guard import LipGuard
 from .settings import SampleSettings
 
 @dataclass
@@ -50,6 +51,9 @@ class Inpainting:
     restyle: Callable[[torch.Tensor], torch.Tensor] | None = None
     # (T, EMOTION_DIM) per-frame emotion for a model that reads one (engine.core.emotion); None: none
     emotion: torch.Tensor | None = None
+    # Face, an emotion other than neutral: the window is sampled beside its neutral twin, which
+    # keeps the lips shut where neutral speech shuts them (engine.generation.lip_guard).
+    lip_guard: LipGuard | None = None
 
 
 def _scale_at(scale: float, t: int, settings: SampleSettings, schedule: Schedule) -> float:
@@ -100,50 +104,72 @@ def sample_motion(model: TalkingHeadModel, face: Inpainting | None, head: Inpain
     eta = settings.eta if settings.eta is not None else (1.0 if settings.steps is None else 0.5)
     k = settings.takes
     noise = noise if noise is not None else Noise(settings.seed, k)
-    style = model.style_vector(settings.style, k)
-    x = noise("face", tuple(face.known.shape)) if face is not None else None
+    twins = face is not None and face.lip_guard is not None
+    # With a lip guard the face batch holds the K takes, then their K neutral twins, on the same noise.
+    face_noise = _Twice(noise) if twins else noise
+    style = model.style_vector(settings.style, 2 * k if twins else k)
+    x = face_noise("face", tuple(face.known.shape)) if face is not None else None
     y = noise("head", tuple(head.known.shape)) if head is not None else None
     total = len(steps)
     for i, t in enumerate(steps):
         t_prev = steps[i + 1] if i + 1 < total else -1
-        tt = torch.full((k,), t, dtype=torch.long)
         if x is not None:
-            x = _face_step(model, face, x, tt, t, t_prev, eta, style, settings, schedule, noise)
+            x = _face_step(model, face, x, t, t_prev, eta, style, settings, schedule, face_noise)
         if y is not None:
-            y = _head_step(model, head, y, tt, t, t_prev, eta, settings, schedule, noise)
+            y = _head_step(model, head, y, t, t_prev, eta, settings, schedule, noise)
         yield Progress(i + 1, total)
-    return x, y
+    return (x[:k] if twins else x), y
 
 
-def _face_step(model, p: Inpainting, x, tt, t, t_prev, eta, style, settings, schedule, noise):
+class _Twice:
+    """The same draws for the takes and their twins."""
+
+    def __init__(self, noise: Noise):
+        self.noise = noise
+
+    def __call__(self, part: str, shape: tuple[int, ...]) -> torch.Tensor:
+        draw = self.noise(part, shape)
+        return torch.cat([draw, draw])
+
+
+def _face_step(model, p: Inpainting, x, t, t_prev, eta, style, settings, schedule, noise):
     """Known entries enter x_t through the forward process and replace the x0 prediction."""
+    tt = torch.full((x.shape[0],), t, dtype=torch.long)
     known, mask = p.known.unsqueeze(0), p.mask.unsqueeze(0)
     audio = p.features.unsqueeze(0).expand(x.shape[0], -1, -1)
     if bool(p.mask.any()):
         x = torch.where(mask, schedule.q_sample(known.expand_as(x), tt, noise("face", tuple(x.shape[1:]))), x)
     scale = _scale_at(settings.guidance, t, settings, schedule)
-    x0 = _shaped(p, _guided(model.face, x, tt, audio, style, scale, settings.batched_guidance, _emotion(p, x)),
-                 t_prev < 0)
-    x0 = torch.where(mask, known, x0)
+    if p.lip_guard is None:
+        x0 = _guided(model.face, x, tt, audio, style, scale, settings.batched_guidance, _per_take(p.emotion, x))
+    else:
+        half = x.shape[0] // 2
+        condition = torch.cat([_per_take(p.emotion, half), _per_take(p.lip_guard.neutral, half)])
+        emotional, neutral = _guided(model.face, x, tt, audio, style, scale, settings.batched_guidance,
+                                     condition).chunk(2)
+        x0 = torch.cat([p.lip_guard(emotional, neutral), neutral])
+    x0 = torch.where(mask, known, _shaped(p, x0, t_prev < 0))
     return schedule.step(x, x0, t, t_prev, eta, lambda: noise("face", tuple(x.shape[1:])))
 
 
-def _head_step(model, p: Inpainting, y, tt, t, t_prev, eta, settings, schedule, noise):
+def _head_step(model, p: Inpainting, y, t, t_prev, eta, settings, schedule, noise):
     """SGDiff (Algorithm 2): known frames enter clean with flag 1 and replace the x0 prediction."""
+    tt = torch.full((y.shape[0],), t, dtype=torch.long)
     known, mask = p.known.unsqueeze(0), p.mask.unsqueeze(0)
     audio = p.features.unsqueeze(0).expand(y.shape[0], -1, -1)
     flag = mask.to(y.dtype).expand(y.shape[0], -1, -1)
     y = torch.where(mask, known, y)
     scale = _scale_at(settings.head_guidance, t, settings, schedule)
     y0 = _shaped(p, _guided(model.head, torch.cat([y, flag], dim=2), tt, audio, None, scale,
-                            settings.batched_guidance, _emotion(p, y)), t_prev < 0)
+                            settings.batched_guidance, _per_take(p.emotion, y)), t_prev < 0)
     y0 = torch.where(mask, known, y0)
     return schedule.step(y, y0, t, t_prev, eta, lambda: noise("head", tuple(y.shape[1:])))
 
 
-def _emotion(p: Inpainting, x: torch.Tensor) -> torch.Tensor | None:
-    """The window's emotion for every take of the batch."""
-    return None if p.emotion is None else p.emotion.unsqueeze(0).expand(x.shape[0], -1, -1)
+def _per_take(values: torch.Tensor | None, batch: torch.Tensor | int) -> torch.Tensor | None:
+    """A window's per-frame condition for every take of a batch (a tensor or a size)."""
+    n = batch if isinstance(batch, int) else batch.shape[0]
+    return None if values is None else values.unsqueeze(0).expand(n, -1, -1)
 
 
 NON_FINITE_MOTION = ("The model produced non-finite motion (NaN or Inf): it is damaged or unsuitable, "

@@ -234,3 +234,24 @@ def test_the_direct_emotion_path_starts_at_the_fitted_offsets_and_fades_with_the
                      - grown.face(x, torch.tensor([t]), audio, style, neutral))[0, :, 2].mean().item() for t in (0, 999)}
     assert shift[999] == pytest.approx(1.5, rel=0.01)  # pure noise: x_t says nothing, the offset is all
     assert abs(shift[0]) < 0.01  # nearly clean: x_t already shows it
+
+
+def test_the_lip_guard_takes_the_twins_lips_where_it_shuts_them_and_the_emotions_elsewhere():
+    from engine.generation.lip_guard import GAP_OPEN, GAP_SHUT, LipGuard, needs_guard
+
+    class Norm:  # channel units = normalised values, so the test reads ARKit weights directly
+        mean, std = np.zeros(4), np.ones(4)
+
+    guard = LipGuard.build(torch.zeros(3, EMOTION_DIM), ["jawOpen", "mouthClose", "browDown_L", "mouthPress_L"], Norm())
+    neutral = torch.tensor([[[0.0, 0.0, 0.0, 0.0], [GAP_OPEN + 0.1, 0.0, 0.0, 0.0],
+                             [(GAP_SHUT + GAP_OPEN) / 2, 0.0, 0.0, 0.0]]])
+    emotional = torch.full((1, 3, 4), 0.5)
+    out = guard(emotional, neutral)
+    assert out[0, 0].tolist() == [0.0, 0.0, 0.5, 0.5]  # shut: jaw and mouthClose are the twin's
+    assert out[0, 1].tolist() == [0.5, 0.5, 0.5, 0.5]  # open: all the emotion's
+    assert 0.0 < out[0, 2, 0] < 0.5  # in between: part way
+    assert guard.neutral[:, -1].eq(1).all() and guard.neutral[:, :-1].eq(0).all()  # neutral, given
+    assert LipGuard.build(torch.zeros(3, EMOTION_DIM), ["browDown_L"], Norm()) is None
+    assert not needs_guard(None) and not needs_guard(EmotionCurve.constant("neutral", 1.0, 5))
+    assert not needs_guard(EmotionCurve.constant("angry", 0.0, 5))
+    assert needs_guard(curve_from_keys([(0, "neutral", 1.0), (3, "happy", 0.5)], 5))

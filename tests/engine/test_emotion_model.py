@@ -2,11 +2,12 @@
 guard per emotion on 6 held-out utterances (tests/data/heldout: held-out voice and sentences).
 
 Measured on these 6 clips (intensity 1, seed = clip index, the card's sampler), closure / open:
-neutral 1.0 / 0.958, happy 1.0 / 0.958, sad 0.833 / 0.958, angry 0.405 / 0.883, surprised
-0.833 / 0.917, disgusted 0.833 / 0.958, afraid 0.833 / 0.958. The guard sits below those (one
-of the few bilabials more or less moves a share by about 0.1 here), so it catches a model that
+neutral 1.0 / 0.958, happy 1.0 / 0.958, sad 0.917 / 0.958, angry 0.917 / 0.883, surprised
+1.0 / 0.917, disgusted 0.917 / 0.958, afraid 0.833 / 0.958 (before the lip guard of
+engine.generation.lip_guard, anger closed 0.405). The guard sits below those (one of the few
+bilabials more or less moves a share by about 0.1 here), so it catches a model or sampler that
 loses its lips under an emotion, not the run-to-run spread. The issue's bound (within 0.03 of
-neutral on the whole held-out split) is met by happy and disgusted only: docs/emotion.md.
+neutral) is measured on the whole held-out split: docs/emotion.md.
 """
 from pathlib import Path
 
@@ -15,6 +16,7 @@ import pytest
 import torch
 
 from engine.core.emotion import EMOTIONS, emotion_shapes
+from engine.generation.lip_guard import GAP_OPEN, GAP_SHUT, LIP_PARTING_SHAPES
 from engine.models.checkpoint import load_model
 from engine.research.datasets import load_split
 from tools.emotion_quality import emotion_takes, scores_on
@@ -22,8 +24,8 @@ from tools.emotion_quality import emotion_takes, scores_on
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "assets" / "models" / "emotion"
 # emotion -> (minimum closure share, minimum open-vowel share) on the 6 clips
-GUARDS = {"neutral": (0.9, 0.9), "happy": (0.9, 0.9), "sad": (0.7, 0.85), "angry": (0.3, 0.8),
-          "surprised": (0.7, 0.8), "disgusted": (0.7, 0.85), "afraid": (0.7, 0.85)}
+GUARDS = {"neutral": (0.9, 0.9), "happy": (0.9, 0.9), "sad": (0.8, 0.85), "angry": (0.8, 0.8),
+          "surprised": (0.8, 0.85), "disgusted": (0.8, 0.85), "afraid": (0.75, 0.85)}
 
 
 @pytest.fixture(scope="module")
@@ -64,3 +66,19 @@ def test_an_emotion_raises_the_shapes_of_its_action_units(model, takes, emotion)
     delta = np.concatenate(takes[emotion][0]).mean(0) - np.concatenate(takes["neutral"][0]).mean(0)
     brows_and_lids = [s for s in emotion_shapes(emotion) if s.startswith(("brow", "eye"))]
     assert brows_and_lids and all(delta[index[s]] > 0.1 for s in brows_and_lids), delta
+
+
+@pytest.mark.parametrize("emotion", ["angry", "surprised"])
+def test_where_the_neutral_take_shuts_the_lips_the_emotion_keeps_them_shut(model, clips, takes, emotion):
+    # Same seed: the neutral take is the emotional take's twin (engine.generation.lip_guard).
+    index = {c: i for i, c in enumerate(model.layout.face)}
+    lips = [index[s] for s in LIP_PARTING_SHAPES]
+    others = [i for c, i in index.items() if c not in LIP_PARTING_SHAPES]
+    neutral, emotional = (np.concatenate(takes[e][0]) for e in ("neutral", emotion))
+    gap = neutral[:, index["jawOpen"]] - neutral[:, index["mouthClose"]]
+    shut, opened = gap < GAP_SHUT, gap > GAP_OPEN
+    assert shut.sum() > 50 and opened.sum() > 50
+    np.testing.assert_allclose(emotional[shut][:, lips], neutral[shut][:, lips], atol=1e-5)
+    # Elsewhere the emotion is its own: the jaw's energy on open syllables, and the other shapes everywhere.
+    assert np.abs(emotional[opened][:, lips] - neutral[opened][:, lips]).max() > 0.05
+    assert np.abs(emotional[shut][:, others] - neutral[shut][:, others]).max() > 0.1
