@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -20,11 +21,12 @@ from ..core.safe_paths import resolve_inside
 from ..core.timing import MODEL_FPS
 from .card import FORMAT, FORMAT_VERSION, WEIGHTS_NAME, read_card, write_card
 from .card_schema import CardError, check_card
-from .encoders import build_encoder
+from .encoders import WAV2VEC2_FILES, build_encoder
 from .model import Normaliser, TalkingHeadModel, face_unet, head_unet
 
 # The denoisers a card may describe (face + head); the default model's have 1.3 million.
 MAX_NETWORK_PARAMETERS = 50_000_000
+WAV2VEC2_SUBFOLDER = "wav2vec2"  # where save_model puts a wav2vec2 front end that lay elsewhere
 
 
 def _sha256(path: Path) -> str:
@@ -50,7 +52,7 @@ def save_model(model: TalkingHeadModel, folder: str | os.PathLike, extra_card: d
         "format_version": FORMAT_VERSION,
         "layout": model.layout.to_json(),
         "fps": MODEL_FPS,
-        "encoder": model.encoder.config(),
+        "encoder": _bundled_encoder(model.encoder, folder),
         "face": {"config": model.face.config, "norm": model.face_norm.to_json()},
         "head": None if model.head is None else {"config": model.head.config, "norm": model.head_norm.to_json()},
         "styles": list(model.styles),
@@ -65,6 +67,42 @@ def save_model(model: TalkingHeadModel, folder: str | os.PathLike, extra_card: d
     write_card(folder, card)
     model.card = card
     return folder
+
+
+def _bundled_encoder(encoder, folder: Path) -> dict:
+    """The encoder's config as the card records it. A wav2vec2 folder is named relative to the model
+    folder (the only place a card may send the loader); one that lies elsewhere is linked, or
+    copied, into it first, and the encoder reads from there from now on."""
+    config = encoder.config()
+    if config["kind"] != "wav2vec2":
+        return config
+    real_folder = Path(os.path.realpath(folder))
+    if not encoder.path.is_relative_to(real_folder):
+        target = resolve_inside(real_folder, WAV2VEC2_SUBFOLDER, "wav2vec2 folder")
+        target.mkdir(exist_ok=True)
+        for name in WAV2VEC2_FILES:
+            if (encoder.path / name).is_file():
+                _link_or_copy(encoder.path / name, target / name)
+        encoder.path = target
+    return {**config, "path": encoder.path.relative_to(real_folder).as_posix()}
+
+
+def _link_or_copy(source: Path, target: Path) -> None:
+    target.unlink(missing_ok=True)
+    try:
+        os.link(source, target)  # base-960h is 360 MB: no second copy on the same disk
+    except OSError:
+        shutil.copyfile(source, target)
+
+
+def _encoder_config(card: dict, folder: Path) -> dict:
+    """The card's audio front end with a wav2vec2 folder resolved inside the model folder (a relative
+    path is taken from it, '~' and links are followed), so a card cannot make transformers read elsewhere."""
+    config = card["encoder"]
+    if config.get("kind") != "wav2vec2":
+        return config
+    where = "wav2vec2 folder named by the model card (it must lie inside the model folder)"
+    return {**config, "path": str(resolve_inside(folder, os.path.expanduser(config["path"]), where))}
 
 
 def _load_tensors(path: Path, expected_sha: str | None) -> dict[str, torch.Tensor]:
@@ -94,7 +132,7 @@ def load_model(folder: str | os.PathLike) -> TalkingHeadModel:
         raise UserError(f"The model card in {folder} names no speaking style.")
     _check_network_size(card, folder)
     try:
-        layout, encoder, face, head = _networks(card)
+        layout, encoder, face, head = _networks(card, build_encoder(_encoder_config(card, folder)))
         face_norm = Normaliser.from_json(card["face"]["norm"])
         head_norm = Normaliser.from_json(card["head"]["norm"]) if head is not None else Normaliser.identity(3)
     except UserError:
@@ -120,10 +158,9 @@ def load_model(folder: str | os.PathLike) -> TalkingHeadModel:
     return model.eval()
 
 
-def _networks(card: dict, encoder=None):
-    """The card's channel layout and untrained networks; `encoder` replaces building the card's own."""
+def _networks(card: dict, encoder):
+    """The card's channel layout and untrained networks around `encoder`."""
     layout = ChannelLayout.from_json(card["layout"])
-    encoder = encoder if encoder is not None else build_encoder(card["encoder"])
     ignored = ("in_dim", "out_dim", "audio_dim", "n_styles")  # the layout and the encoder fix them
     face = face_unet(len(layout.face), encoder.out_dim, len(card["styles"]),
                      **{k: v for k, v in card["face"]["config"].items() if k not in ignored})

@@ -7,7 +7,8 @@ describes the audio around time (j + 0.5) * duration / n_frames, the centre of i
 - `MelEncoder` (default, offline): log-mel front end computed in torch plus a small dilated
   residual conv network. Its receptive field is finite (`receptive_field_frames`), so a range
   of frames can be re-encoded from the range plus `context_frames` on each side.
-- `Wav2Vec2Encoder`: a Hugging Face wav2vec2 model read from a local folder, CNN frozen, CNN
+- `Wav2Vec2Encoder`: a Hugging Face wav2vec2 model read from a local folder (safetensors weights
+  only; a model card's folder lies inside the model folder, see checkpoint.py), CNN frozen, CNN
   features interpolated to the motion frame count before the transformer (as the peers do).
   Its attention sees the whole clip, so it has no finite receptive field.
 
@@ -17,9 +18,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 from pathlib import Path
-from pickle import UnpicklingError
 
 import numpy as np
 import torch
@@ -28,9 +29,14 @@ from safetensors import SafetensorError
 from torch import nn
 
 from ..core.errors import UserError
+from ..core.safe_paths import regular_file
 from ..speech.audio import SAMPLE_RATE
+from .card import MAX_CARD_BYTES
 
 MOTION_FPS = 30
+# What a wav2vec2 folder is read for; weights only as safetensors (pytorch_model.bin is a pickle).
+WAV2VEC2_WEIGHTS = "model.safetensors"
+WAV2VEC2_FILES = ("config.json", "preprocessor_config.json", WAV2VEC2_WEIGHTS)
 
 
 class AudioEncoder(nn.Module):
@@ -230,8 +236,8 @@ class Wav2Vec2Encoder(AudioEncoder):
         self.path = Path(path).expanduser().resolve()
         _check_wav2vec2_folder(self.path)
         try:
-            self.model = Wav2Vec2Model.from_pretrained(str(self.path), local_files_only=True)
-        except (OSError, ValueError, RuntimeError, SafetensorError, UnpicklingError, EOFError) as error:
+            self.model = Wav2Vec2Model.from_pretrained(str(self.path), local_files_only=True, use_safetensors=True)
+        except (OSError, ValueError, RuntimeError, SafetensorError) as error:
             raise UserError(f"The wav2vec2 model in '{self.path}' could not be loaded ({_first_line(error)}).") from error
         self.model.freeze_feature_encoder()
         self.set_trainable(True)
@@ -322,13 +328,13 @@ def _check_wav2vec2_folder(path: Path) -> None:
     config_file = path / "config.json"
     if not config_file.is_file():
         raise UserError(f"The wav2vec2 model folder '{path}' has no config.json; {hint}.")
-    weight_files = ("model.safetensors", "model.safetensors.index.json", "pytorch_model.bin", "pytorch_model.bin.index.json")
-    if not any((path / name).is_file() for name in weight_files):
-        raise UserError(f"The wav2vec2 model folder '{path}' has no weights (model.safetensors or pytorch_model.bin); {hint}.")
-    try:
-        model_type = json.loads(config_file.read_text(encoding="utf-8")).get("model_type")
-    except (OSError, ValueError, AttributeError) as error:
-        raise UserError(f"The config.json in '{path}' could not be read ({_first_line(error)}).") from error
+    if not os.path.lexists(path / WAV2VEC2_WEIGHTS):
+        if any(os.path.lexists(path / name) for name in ("pytorch_model.bin", "pytorch_model.bin.index.json")):
+            raise UserError(f"The wav2vec2 model folder '{path}' has only pytorch_model.bin weights, a pickle that is "
+                            f"never loaded; convert them to {WAV2VEC2_WEIGHTS} (transformers' save_pretrained does).")
+        raise UserError(f"The wav2vec2 model folder '{path}' has no weights ({WAV2VEC2_WEIGHTS}); {hint}.")
+    regular_file(path / WAV2VEC2_WEIGHTS, "wav2vec2 weights file")  # a FIFO would block the loader
+    model_type = _read_json_object(config_file).get("model_type")
     if model_type != "wav2vec2":
         raise UserError(f"The model in '{path}' is a {model_type!r} model, not wav2vec2.")
 
@@ -337,10 +343,19 @@ def _reads_normalize_flag(path: Path) -> bool:
     preprocessor = path / "preprocessor_config.json"
     if not preprocessor.is_file():
         return True
+    return bool(_read_json_object(preprocessor).get("do_normalize", True))
+
+
+def _read_json_object(file: Path) -> dict:
+    """A small JSON object file of a wav2vec2 folder, its size checked before it is read."""
+    regular_file(file, "wav2vec2 settings file", MAX_CARD_BYTES)
     try:
-        return bool(json.loads(preprocessor.read_text(encoding="utf-8")).get("do_normalize", True))
-    except (OSError, ValueError, AttributeError) as error:
-        raise UserError(f"The preprocessor_config.json in '{path}' could not be read ({_first_line(error)}).") from error
+        settings = json.loads(file.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as error:
+        raise UserError(f"The {file.name} in '{file.parent}' could not be read ({_first_line(error)}).") from error
+    if not isinstance(settings, dict):
+        raise UserError(f"The {file.name} in '{file.parent}' is not a JSON object.")
+    return settings
 
 
 def _first_line(error: Exception) -> str:

@@ -268,8 +268,15 @@ def _damage(folder, kind, marker):
     elif kind == "weights_outside_the_folder":
         edit_card(folder, lambda card: card.update(weights="../../" + weights.name))
     elif kind == "pickle_in_wav2vec2_folder":
+        _wav2vec2_folder_with_a_crafted_pickle(folder / "w2v", marker)
+        edit_card(folder, lambda card: card.update(encoder={"kind": "wav2vec2", "path": "w2v", "out_dim": 64}))
+    elif kind == "wav2vec2_outside_the_folder":
         w2v = _wav2vec2_folder_with_a_crafted_pickle(folder.parent / "w2v", marker)
         edit_card(folder, lambda card: card.update(encoder={"kind": "wav2vec2", "path": str(w2v), "out_dim": 64}))
+    elif kind == "wav2vec2_link_out_of_the_folder":
+        w2v = _wav2vec2_folder_with_a_crafted_pickle(folder.parent / "w2v", marker)
+        (folder / "w2v").symlink_to(w2v, target_is_directory=True)
+        edit_card(folder, lambda card: card.update(encoder={"kind": "wav2vec2", "path": "w2v", "out_dim": 64}))
     return folder
 
 
@@ -287,7 +294,9 @@ BAD_MODELS = {
     "unknown_default_style": "incomplete or inconsistent",
     "pickle_as_weights": "damaged and cannot be read",
     "pickle_named_by_card": "damaged and cannot be read",
-    "pickle_in_wav2vec2_folder": "could not be loaded",
+    "pickle_in_wav2vec2_folder": "convert them to model.safetensors",
+    "wav2vec2_outside_the_folder": "wav2vec2 folder named by the model card",
+    "wav2vec2_link_out_of_the_folder": "wav2vec2 folder named by the model card",
     "huge_channel_count": "more than the 50 million allowed",
     "negative_size": "head.config.mults[1] is -2, less than 1",
     "weights_a_number": "weights is 7, not text",

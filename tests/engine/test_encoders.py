@@ -1,6 +1,8 @@
 """Audio encoders: shapes at any length, trainable vs frozen parameters, exact windowed encoding,
 config round trips, and a tiny wav2vec2 written to a temporary folder (real loading code)."""
 import json
+import os
+import pickle
 import subprocess
 import sys
 import time
@@ -9,9 +11,13 @@ import numpy as np
 import pytest
 import torch
 
+from engine.core.channels import ChannelLayout
 from engine.core.errors import UserError
-from engine.models.encoders import AudioEncoder, MelEncoder, Wav2Vec2Encoder, build_encoder
+from engine.models.checkpoint import load_model, save_model
+from engine.models.encoders import WAV2VEC2_FILES, AudioEncoder, MelEncoder, Wav2Vec2Encoder, build_encoder
+from engine.models.model import TalkingHeadModel
 from engine.speech.audio import SAMPLE_RATE
+from model_tampering import RunsCode
 
 torch.set_num_threads(1)
 
@@ -339,6 +345,59 @@ def test_wav2vec2_folder_errors(tiny_wav2vec2_folder, tmp_path):
         Wav2Vec2Encoder(truncated)
     with pytest.raises(UserError, match="does not exist"):
         build_encoder({"kind": "wav2vec2", "path": str(tmp_path / "moved")})
+    huge_config = _copy_folder(source, tmp_path / "huge_config")
+    os.truncate(huge_config / "config.json", 65 << 20)  # sparse: refused by its size, never read
+    with pytest.raises(UserError, match="65 MiB; the most this reads is 64 MiB"):
+        Wav2Vec2Encoder(huge_config)
+
+
+def test_wav2vec2_pickle_weights_are_refused_before_transformers_sees_them(tiny_wav2vec2_folder, tmp_path):
+    pickled = _copy_folder(tiny_wav2vec2_folder[0], tmp_path / "bin_only", skip={"model.safetensors"})
+    marker = tmp_path / "code-ran"
+    (pickled / "pytorch_model.bin").write_bytes(pickle.dumps(RunsCode(marker)))
+    with pytest.raises(UserError, match=r"only pytorch_model\.bin weights.*convert them to model\.safetensors"):
+        Wav2Vec2Encoder(pickled)
+    # Beside safetensors weights the pickle is ignored, not loaded.
+    (pickled / "model.safetensors").write_bytes((tiny_wav2vec2_folder[0] / "model.safetensors").read_bytes())
+    Wav2Vec2Encoder(pickled)
+    assert not marker.exists()
+
+
+def _wav2vec2_model(folder, out_dim=8):
+    torch.manual_seed(0)
+    return TalkingHeadModel.create(ChannelLayout("arkit", ("jawOpen", "mouthClose")), ["a"],
+                                   encoder_config={"kind": "wav2vec2", "path": str(folder), "out_dim": out_dim},
+                                   face_config={"ch": 8, "mults": [1, 2]}, with_head=False)
+
+
+def test_a_saved_wav2vec2_model_carries_its_folder_and_loads_from_it(tiny_wav2vec2_folder, tmp_path):
+    model = _wav2vec2_model(tiny_wav2vec2_folder[0])
+    folder = save_model(model, tmp_path / "model")
+    card = json.loads((folder / "card.json").read_text())
+    assert card["encoder"]["path"] == "wav2vec2"
+    assert sorted(p.name for p in (folder / "wav2vec2").iterdir()) == sorted(WAV2VEC2_FILES)
+    loaded = load_model(folder).eval()
+    assert loaded.encoder.path == (folder / "wav2vec2").resolve()
+    wave = torch.randn(1, 16000) * 0.1
+    with torch.no_grad():
+        torch.testing.assert_close(loaded.encoder(wave, 30), model.eval().encoder(wave, 30))
+
+
+def _card_naming(folder, path):
+    card = json.loads((folder / "card.json").read_text())
+    card["encoder"]["path"] = str(path)
+    (folder / "card.json").write_text(json.dumps(card))
+
+
+def test_a_card_may_not_send_the_wav2vec2_loader_out_of_the_model_folder(tiny_wav2vec2_folder, tmp_path, monkeypatch):
+    folder = save_model(_wav2vec2_model(tiny_wav2vec2_folder[0]), tmp_path / "model")
+    outside = _copy_folder(tiny_wav2vec2_folder[0], tmp_path / "elsewhere")
+    (folder / "escape").symlink_to(outside, target_is_directory=True)
+    monkeypatch.setattr(Wav2Vec2Encoder, "__init__", lambda *a, **k: pytest.fail("the encoder was built"))
+    for path in (outside, "../elsewhere", "escape", folder / "escape", "~"):
+        _card_naming(folder, path)
+        with pytest.raises(UserError, match=r"wav2vec2 folder named by the model card .* is outside .*model\.$"):
+            load_model(folder)
 
 
 def test_audio_encoder_is_the_common_base(tiny_wav2vec2_folder):
