@@ -254,7 +254,7 @@ def regenerate_cli(argv: list[str]) -> int:
 
 @_report_errors
 def preview_cli(argv: list[str]) -> int:
-    from .app.preview import render_preview
+    from .app.preview import MAX_SIZE, MIN_SIZE, check_preview_size, render_preview
 
     parser = _parser("preview", "Render a contact sheet (PNG) of the active take, and with --video a video "
                                 "with the audio (MP4).")
@@ -262,11 +262,13 @@ def preview_cli(argv: list[str]) -> int:
     parser.add_argument("--character", help="name of the mesh object to show (default: the file's character)")
     parser.add_argument("--frames", type=int, default=12, help="frames on the contact sheet")
     parser.add_argument("--columns", type=int, default=4, help="contact sheet columns")
-    parser.add_argument("--size", type=int, default=320, help="frame width and height in pixels")
+    parser.add_argument("--size", type=int, default=320,
+                        help=f"frame width and height in pixels ({MIN_SIZE} to {MAX_SIZE}; even with --video)")
     parser.add_argument("--video", action="store_true",
                         help="also render preview.mp4 with the audio, each frame --size pixels "
                              "(every frame renders: slower)")
     args = parser.parse_args(argv)
+    check_preview_size(args.size, args.video)  # before the .blend opens: an odd video size fails only at the end
     _open(args.blend)
     if args.character:
         settings_of(bpy.context.scene).character = _object(args.character, 'MESH')

@@ -31,6 +31,17 @@ from .takes import assigned_take, take_span
 CONTACT_SHEET_NAME = "contact_sheet.png"
 VIDEO_NAME = "preview.mp4"
 _LENS_MM = 50.0
+MIN_SIZE, MAX_SIZE = 16, 4096  # pixels of one frame: a readable face, a render that fits in memory
+
+
+def check_preview_size(size: int, video: bool) -> int:
+    """`size` unless a preview cannot render at it; callers check before any work is done."""
+    # H.264 stores colour at half resolution (4:2:0), so the encoder refuses an odd width or height.
+    if not MIN_SIZE <= size <= MAX_SIZE or (video and size % 2):
+        kind = "an even number of pixels" if video else "a number of pixels"
+        raise UserError(f"The preview size must be {kind} from {MIN_SIZE} to {MAX_SIZE}"
+                        f"{' for a video' if video else ''}, not {size}.")
+    return size
 
 
 def _preview_frames(scene: bpy.types.Scene, mesh: bpy.types.Object) -> tuple[int, int]:
@@ -156,8 +167,9 @@ def render_preview(scene: bpy.types.Scene, out_dir: str | os.PathLike, *, frames
     """Write out_dir/contact_sheet.png (`frames` frames, each `size` pixels square) and, with
     `video`, out_dir/preview.mp4 (with audio, `size` pixels square); returns their paths (None:
     no video asked for)."""
-    if frames < 1 or columns < 1 or size < 16:
-        raise UserError("The preview needs at least 1 frame, 1 column and 16 pixels.")
+    if frames < 1 or columns < 1:
+        raise UserError("The preview needs at least 1 frame and 1 column.")
+    check_preview_size(size, video)
     mesh = character_object(scene)
     if mesh.data.shape_keys is None:
         raise UserError(f"'{mesh.name}' has no shape keys, so there is no face to preview.")

@@ -60,6 +60,12 @@ out["video_clip"] = [list(clip.size), clip.frame_duration, sorted(os.listdir(f"{
 out["left_behind"] = [[s.name for s in bpy.data.scenes], len(bpy.data.cameras), len(bpy.data.meshes)]
 bpy.ops.wm.open_mainfile(filepath=f"{FOLDER}/scale.blend")
 out["meshes_in_file"] = len(bpy.data.meshes)
+# A .blend that does not exist: a size refused before it is opened gets its own message.
+for size, video in (("65", True), ("15", False), ("4097", False), ("65", False)):
+    folder = f"{FOLDER}/size-{size}-{video}"
+    status = run(["preview", "--blend", f"{FOLDER}/missing.blend", "--out-dir", folder, "--size", size]
+                 + ["--video"] * video)
+    out[f"size {size} {video}"] = status[:2] + [os.path.exists(folder)]
 emit(out)
 """
 
@@ -86,6 +92,18 @@ def test_a_tiny_a_normal_and_a_huge_character_all_show_on_the_contact_sheet(prev
 def test_the_contact_sheet_alone_takes_seconds(previews):
     # Loose: the benchmark measures 12 frames at 320 pixels; here 6 small frames on a shared machine.
     assert max(previews[scale]["seconds"] for scale in ("0.01", "1.0", "100.0")) < 15
+
+
+@pytest.mark.parametrize("size,video,message", [
+    ("65", True, "The preview size must be an even number of pixels from 16 to 4096 for a video, not 65."),
+    ("15", False, "The preview size must be a number of pixels from 16 to 4096, not 15."),
+    ("4097", False, "The preview size must be a number of pixels from 16 to 4096, not 4097."),
+    ("65", False, "does not exist"),  # an odd size is fine for the sheet alone: the next check speaks
+])
+def test_a_size_the_render_cannot_use_is_refused_before_the_file_opens(previews, size, video, message):
+    status, text, folder_made = previews[f"size {size} {video}"]
+    assert status == 1 and message in text and text.count("error:") == 1, text
+    assert not folder_made
 
 
 def test_video_is_made_on_request_at_the_sheets_frame_size_and_nothing_is_left_behind(previews):
