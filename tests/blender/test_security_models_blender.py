@@ -359,6 +359,10 @@ def run(argv):
         status = addon.batch_command.main(argv)
     return status, stderr.getvalue()
 
+# The size guard refuses 33 pixels for a video before anything renders; without it the render
+# really fails (H.264's width must be even) after the contact sheet is done, as other failures would.
+import importlib
+importlib.import_module(addon.__name__ + ".app.preview").check_preview_size = lambda size, video: size
 out = {}
 for label, (out_dir, extra) in CASES.items():
     before, disk = trees(), file_state(BLEND)
@@ -379,7 +383,7 @@ PREVIEW_CASES = {
     "video_name_is_a_folder": (("{TREE}/video-taken", ["--video"]), "preview.mp4' is in the way of the preview"),
     "character_without_shape_keys": (("{TREE}/plain", ["--character", "Plain"]),
                                      "'Plain' has no shape keys, so there is no face to preview"),
-    # H.264 needs an even width: the video fails after the contact sheet rendered.
+    # H.264 needs an even width: the video fails after the contact sheet rendered (guard bypassed above).
     "render_fails_into_a_new_folder": (("{TREE}/odd/size", ["--size", "33", "--video"]), "Rendering the preview failed ("),
     "render_fails_over_an_older_preview": (("{TREE}/older", ["--size", "33", "--video"]), "Rendering the preview failed ("),
 }
