@@ -14,8 +14,9 @@ from ..engine.core.frame_range import FrameRange
 TAKE_PROPERTY = "threediface"
 ID_POINTER_KEYS = ("key", "armature", "parent", "replaced_key_action", "replaced_armature_action")
 EXTRA_REPLACED = "replaced_extra_key_actions"  # the other meshes' (teeth, eyes) actions a take replaced
+STATIC_POSE = "replaced_static_pose"  # the values its curves hid where no action was (bridge/static_pose.py)
 RESERVED_KEYS = ID_POINTER_KEYS + ("serial", "start_frame", "fps", "frames", "layout",
-                                   EXTRA_REPLACED)  # set by the bridge only
+                                   EXTRA_REPLACED, STATIC_POSE)  # set by the bridge only
 
 
 @dataclass(frozen=True)

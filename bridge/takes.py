@@ -23,7 +23,9 @@ Ownership rules:
   "frames", "layout" (face channel names), and ID pointers "key",
   "armature", "parent", "replaced_key_action", "replaced_armature_action" (so the list survives
   renames and can be rebuilt from bpy.data.actions alone).
-- delete_take only removes actions that carry that metadata.
+- delete_take only removes actions that carry that metadata; every mesh and the armature get back
+  what the active take replaced: the action, and the values its curves hid where nothing animated
+  them (static_pose.py), not the take's last frame.
 
 Head convention: the neck rotation is an axis-angle vector in the neck bone's local (rest)
 frame, i.e. the pose-bone rotation relative to the rest pose, converted to the bone's
@@ -39,11 +41,11 @@ import numpy as np
 from ..engine.core.errors import UserError
 from ..engine.core.motion import Motion
 from ..engine.rigs.mapping import BONE_AXES
-from . import action_compat, fcurve_io, generated, rotations
+from . import action_compat, fcurve_io, generated, rotations, static_pose
 from .binding import Binding
 from .character_mapping import store_mapping, stored_mapping
 from .read import scene_fps
-from .take_record import EXTRA_REPLACED, ID_POINTER_KEYS, RESERVED_KEYS, TAKE_PROPERTY, TakeRecord
+from .take_record import EXTRA_REPLACED, ID_POINTER_KEYS, RESERVED_KEYS, STATIC_POSE, TAKE_PROPERTY, TakeRecord
 
 FACE_GROUP = "3DiFACE Face"
 _ROTATION_PROPERTIES = ("rotation_quaternion", "rotation_axis_angle", "rotation_euler")
@@ -92,6 +94,8 @@ def write_take(
             written += _write_bones(binding, motion, frames, action, arm_slot, parent, parent_record)
         generated.record_generated(action, start_frame, written)
         action[TAKE_PROPERTY] = _take_info(binding, motion, start_frame, metadata, parent)
+        blocks = list(zip(binding.keys, key_slots)) + ([(binding.armature_obj, arm_slot)] if arm_slot else [])
+        action[TAKE_PROPERTY][STATIC_POSE] = static_pose.recorded_pose(action, blocks)
     except Exception:
         bpy.data.actions.remove(action)  # no half-written take is left behind
         raise
@@ -179,17 +183,18 @@ def delete_take(binding: Binding, action: bpy.types.Action) -> None:
         raise UserError(f"'{action.name}' is not a 3DiFACE take, so it is left untouched.")
     check_local(action, "deleted")
     info = action[TAKE_PROPERTY]
-    for id_block, replaced_key in ((binding.key, "replaced_key_action"), (binding.armature_obj, "replaced_armature_action")):
-        if id_block is None or action_compat.assigned_action(id_block) != action:
-            continue
-        replaced = info.get(replaced_key)
-        slot = None if replaced is None else _slot_for(replaced, "KEY" if id_block == binding.key else "OBJECT", id_block)
-        action_compat.assign(id_block, replaced, slot)
     extra = info.get(EXTRA_REPLACED, {})
-    for key in binding.keys[1:]:
-        if action_compat.assigned_action(key) == action:
-            replaced = extra.get(key.name)
-            action_compat.assign(key, replaced, None if replaced is None else _slot_for(replaced, "KEY", key))
+    replaced = [(binding.key, "KEY", info.get("replaced_key_action"))]
+    replaced += [(key, "KEY", extra.get(key.name)) for key in binding.keys[1:]]
+    if binding.armature_obj is not None:
+        replaced.append((binding.armature_obj, "OBJECT", info.get("replaced_armature_action")))
+    for id_block, id_type, previous in replaced:
+        if action_compat.assigned_action(id_block) != action:
+            continue
+        slot = id_block.animation_data.action_slot
+        action_compat.assign(id_block, previous, None if previous is None else _slot_for(previous, id_type, id_block))
+        if slot is not None:
+            static_pose.put_back(id_block, action, slot, info.get(STATIC_POSE))
     bpy.data.actions.remove(action)
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import robustness_support
 from snippets import DEMO_CLIP, SCENE_PRELUDE, run_snippet, save_tiny_model
 
 pytestmark = pytest.mark.blender
@@ -24,7 +25,8 @@ def tiny_model(tmp_path_factory) -> Path:
     return save_tiny_model(tmp_path_factory.mktemp("tiny-model") / "tiny")
 
 
-_PRELUDE = SCENE_PRELUDE + r"""
+# The characters' builders; the tests that compare whole files put robustness_support's prelude first.
+_BUILDERS = r"""
 APPLE_52 = list(addon.engine.rigs.names.ARKIT_52)
 OCULUS = ["viseme_" + v for v in ("sil", "PP", "FF", "TH", "DD", "kk", "CH", "SS", "nn", "RR", "aa", "E", "I", "O", "U")]
 
@@ -83,6 +85,7 @@ class Reports:
     def report(self, kind, text):
         self.reports.append([sorted(kind)[0], text])
 """
+_PRELUDE = SCENE_PRELUDE + _BUILDERS
 
 _AVATAR = r"""
 scene = fresh_scene(fps=30, frame_start=1, frame_end=130)
@@ -203,6 +206,78 @@ def test_an_avatars_every_mesh_moves_with_every_take_and_the_armature_picks_the_
     assert out["teeth_assigned_t3"]
     assert out["rollback"] is True
     assert out["after_undo"] == [[], None]
+
+
+_DELETE_TAKE = r"""
+scene = fresh_scene(fps=30, frame_start=1, frame_end=60)
+scene.threediface.audio_source, scene.threediface.audio_file = "FILE", CLIP
+arm = rig("Armature", ("Hips", "Spine", "Neck", "Head"))
+head = mesh_with_keys("Wolf3D_Head", 200, APPLE_52, arm)
+teeth = mesh_with_keys("Wolf3D_Teeth", 60, APPLE_52, arm)
+eye = mesh_with_keys("EyeLeft", 40, APPLE_52, arm)
+scene.threediface.character = head
+head.data.shape_keys.key_blocks["mouthSmileLeft"].value = 0.4  # a slider set by hand, not animated
+# The animator's own action on the teeth, which the takes replace and deleting the active one gives back.
+own = teeth.data.shape_keys
+own.key_blocks["jawOpen"].value = 0.3
+own.key_blocks["jawOpen"].keyframe_insert("value", frame=5)
+own_action = own.animation_data.action.name
+scene.frame_set(1)
+out = {"before_generate": fingerprint()}
+out["generate"] = call(bpy.ops.threediface.generate)
+t1, t2 = takes_of(head)
+out["takes"] = [t1, t2]
+out["slots"] = {t: sorted(s.identifier for s in bpy.data.actions[t].slots) for t in (t1, t2)}
+before = fingerprint()
+out["assigned"] = {o.name: assigned(o) for o in (head, teeth, eye)}
+out["delete_inactive"] = call(bpy.ops.threediface.delete_take, take=t2)
+after = fingerprint()
+out["inactive_gone"] = [t2 in bpy.data.actions, takes_of(head)]
+out["inactive_diff"] = fingerprint_diff({**before, "actions": {}, "names": {}}, {**after, "actions": {}, "names": {}})
+out["actions_left"] = [sorted(after["actions"]) == sorted(set(before["actions"]) - {t2}),
+                       all(after["actions"][a] == before["actions"][a] for a in after["actions"])]
+out["names_left"] = {c: sorted(set(before["names"][c]) - set(after["names"][c])) for c in before["names"]}
+out["delete_active"] = call(bpy.ops.threediface.delete_take, take=t1)
+out["assigned_after"] = {o.name: assigned(o) for o in (head, teeth, eye)}
+out["own_action"] = own_action
+out["smile"] = head.data.shape_keys.key_blocks["mouthSmileLeft"].value
+def without_empty_animation(state):
+    # An animation_data left with no action and no slot is no change anyone can see.
+    for entry in state["objects"].values():
+        entry[3] = None if entry[3] == [None, None] else entry[3]
+    for entry in state["shape_keys"].values():
+        entry[0] = None if entry[0] == [None, None] else entry[0]
+    return state
+expected = out.pop("before_generate")
+expected["actions"][own_action]["fake_user"] = True  # a replaced action keeps the fake user it got (bridge/takes.py)
+out["active_diff"] = fingerprint_diff(expected, without_empty_animation(fingerprint()))
+out["no_take_left"] = [takes_of(head), [a.name for a in bpy.data.actions]]
+emit(out)
+"""
+
+
+def test_deleting_a_take_of_a_character_of_several_meshes_touches_that_take_only(tiny_model):
+    run = run_snippet(robustness_support.PRELUDE + _BUILDERS, _DELETE_TAKE, tiny_model, SCENE_TAKES=2, SCENE_STEPS=2,
+                      CLIP=str(DEMO_CLIP), timeout=600)
+    out = run.result
+    t1, t2 = out["takes"]
+    assert out["generate"][0] == ["FINISHED"], out["generate"]
+    assert all(len([s for s in slots if s.startswith("KE")]) == 3 for slots in out["slots"].values()), out["slots"]
+    assert {action for action, _ in out["assigned"].values()} == {t1}
+    # The inactive take goes from every mesh; the other take and everything else stay as they were.
+    assert out["delete_inactive"][0] == ["FINISHED"], out["delete_inactive"]
+    assert out["inactive_gone"] == [False, [t1]]
+    assert out["inactive_diff"] == ""
+    assert out["actions_left"] == [True, True]
+    assert out["names_left"] == {c: ([t2] if c == "actions" else []) for c in out["names_left"]}
+    # The active one gives every mesh back what it had: the teeth their own action, the others nothing,
+    # and every slider and the neck the value they had before the take (not the take's last frame).
+    assert out["delete_active"][0] == ["FINISHED"], out["delete_active"]
+    assert out["assigned_after"]["Wolf3D_Teeth"][0] == out["own_action"]
+    assert out["assigned_after"]["Wolf3D_Head"][0] is None and out["assigned_after"]["EyeLeft"][0] is None
+    assert out["no_take_left"] == [[], [out["own_action"]]]
+    assert out["smile"] == pytest.approx(0.4)
+    assert out["active_diff"] == ""
 
 
 _MAPPINGS = r"""
