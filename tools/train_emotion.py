@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from engine.core.channels import ARKIT_EMOTION_CHANNELS
 from tools.train_default import CLOSURE_RECIPE, EMA, ROOT, SEED, run, stage_done, start_stage
 
 ASSET = ROOT / "assets" / "models" / "default"
@@ -38,6 +39,10 @@ EMOTION_CORPUS = ROOT / "data" / "emotion_corpus"
 # rate (1e-3, not the closure stage's 3e-4, which after 150 steps had left the emotion input
 # unused) and 16 windows a batch rather than 20.
 FACE_STAGE = {"lr": 0.001, "batch": 16, "emotion_drop": 0.1}
+# The shapes grown for the emotions, and the smile (AU 12, which speech moves only a little): their
+# signal is on emotional frames alone, averaged with the speech channels and outweighed by the lip
+# aperture's terms; at weight 1 the lower face learnt slowest (docs/emotion.md).
+EMOTION_SHAPE_WEIGHTED = ARKIT_EMOTION_CHANNELS + ("mouthSmile_L", "mouthSmile_R")
 HEAD_STAGE = {"lr": 0.001, "window": 90, "batch": 32, "emotion_drop": 0.1, "train_encoder": False}
 
 
@@ -69,8 +74,11 @@ def grow(base: Path, corpus: Path, work: Path) -> None:
     # gap: there the emotion must give way to closures and open vowels, which only the network's
     # levels, hearing the audio, can learn.
     keep = np.array([c not in LIP_GAP_SHAPES for c in channels])
-    grown = with_emotion(model, new, norm, fit_emotion_offsets(features, faces, keep),
-                         fit_emotion_offsets(features, heads))
+    if model.emotion_dim:  # an emotion model gaining channels (the tongue) keeps its trained emotion path
+        grown = with_emotion(model, new, norm)
+    else:
+        grown = with_emotion(model, new, norm, fit_emotion_offsets(features, faces, keep),
+                             fit_emotion_offsets(features, heads))
     grown.card["name"] = "3DiFACE emotion (synthetic voices, ARKit + emotion)"
     save_model(grown, work, {"grown_from": {"model": str(base.relative_to(ROOT)) if base.is_relative_to(ROOT) else str(base),
                                             "weights_sha256": model.card.get("weights_sha256")}})
@@ -99,6 +107,8 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--seed", type=int, default=SEED)
     p.add_argument("--install", action="store_true", help=f"copy the finished model to {BUNDLED.relative_to(ROOT)}")
+    p.add_argument("--shape-weight", type=float, default=1.0,
+                   help="weight of the emotion's own shapes (EMOTION_SHAPE_WEIGHTED) in the face stage's channel loss")
     p.add_argument("--skip-face", action="store_true",
                    help="keep the face stage as far as it got (its last saved average) and go on to the head")
     args = p.parse_args(argv)
@@ -109,6 +119,8 @@ def main(argv=None) -> int:
     common = ["--data", str(args.corpus), "--out", str(args.work), "--threads", str(args.threads),
               "--log-every", "50", "--save-every", "100", "--seed", str(args.seed), "--ema", str(EMA)]
     face = {**FACE_STAGE, "steps": args.face_steps}
+    if args.shape_weight != 1.0:
+        face["channel_weights"] = {c: args.shape_weight for c in EMOTION_SHAPE_WEIGHTED}
     if not (args.skip_face or stage_done(args.work, "face", args.face_steps, **face)):
         start_stage(args.work, "face", **face)
         run("-m", "engine", "train", "--config", str(recipe(args.work, "face_recipe", "face", face)), *common)

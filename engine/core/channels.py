@@ -38,7 +38,7 @@ ARKIT_SPEECH_CHANNELS: tuple[str, ...] = (
 
 # The ARKit shapes emotion adds to speech (engine.core.emotion.AU_SHAPES maps action units to
 # them): the shapes of the emotion prototypes' AUs that ARKIT_SPEECH_CHANNELS lacks. Other ARKit
-# shapes stay out: jawForward/Left/Right, mouthLeft/Right and tongueOut belong to no prototype
+# shapes stay out: jawForward/Left/Right, mouthLeft/Right and mouthDimple belong to no prototype
 # and no speech target, so a corpus would only ever teach them 0; the eye look shapes are
 # engine.generation.gaze's.
 ARKIT_EMOTION_CHANNELS: tuple[str, ...] = (
@@ -55,7 +55,10 @@ ARKIT_EMOTION_CHANNELS: tuple[str, ...] = (
     "mouthFrown_L",
     "mouthFrown_R",
 )
-ARKIT_EXPRESSIVE_CHANNELS: tuple[str, ...] = ARKIT_SPEECH_CHANNELS + ARKIT_EMOTION_CHANNELS
+# The tongue's one visible speech gesture, its tip between the teeth on TH and DH (tools/corpus/tongue.py).
+ARKIT_TONGUE_CHANNELS: tuple[str, ...] = ("tongueOut",)
+# The emotion model's face: speech, emotion, tongue.
+ARKIT_EXPRESSIVE_CHANNELS: tuple[str, ...] = ARKIT_SPEECH_CHANNELS + ARKIT_EMOTION_CHANNELS + ARKIT_TONGUE_CHANNELS
 
 HEAD_CHANNELS: tuple[str, ...] = ("neck_rot_x", "neck_rot_y", "neck_rot_z")
 

@@ -29,10 +29,10 @@ from ..core.emotion import EmotionCurve
 # 0.99 on the validation targets); a bilabial counts as shut below about 0.03 (0.15 x the clip's
 # 95th-percentile gap, engine.research.metrics), speech vowels sit at 0.3-0.5.
 GAP_SHUT, GAP_OPEN = 0.03, 0.15
-# What opens the lips (mouthClose by its absence). A press (the lip tightener of anger) keeps them
-# shut, so it is left to the emotion.
+# What opens the lips (mouthClose by its absence; a tongue between them too). A press (the lip
+# tightener of anger) keeps them shut, so it is left to the emotion.
 LIP_PARTING_SHAPES = ("jawOpen", "mouthClose", "mouthLowerDown_L", "mouthLowerDown_R", "mouthUpperUp_L",
-                      "mouthUpperUp_R")
+                      "mouthUpperUp_R", "tongueOut")
 
 
 @dataclass

@@ -85,6 +85,10 @@ class TrainConfig:
     # the inner-lip gap vector (upper minus lower midpoint, mm) at rest and per unit of each shape
     # key. Empty: engine.speech.phonemes.lip_aperture_proxy.
     lip_gap: dict = field(default_factory=dict)
+    # Face: {channel: weight} on the channel and velocity losses (1 for a channel not named). The
+    # channel loss averages over every channel, so shapes that move only on some clips (an
+    # emotion's) learn slowly beside the speech channels and the lip-aperture terms.
+    channel_weights: dict = field(default_factory=dict)
     seed: int = 0
     log_every: int = 50
     save_every: int = 500
@@ -209,9 +213,11 @@ def lip_aperture_mm(face: torch.Tensor, channels) -> torch.Tensor:
     return aperture_formula(mean_of, torch.relu)
 
 
-def _masked_mse(a: torch.Tensor, b: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
-    """Mean squared error weighted per frame; weight (B, T)."""
-    err = ((a - b) ** 2).mean(dim=2)
+def _masked_mse(a: torch.Tensor, b: torch.Tensor, weight: torch.Tensor,
+                channels: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean squared error weighted per frame (weight (B, T)) and, optionally, per channel ((C,))."""
+    err = (a - b) ** 2
+    err = (err if channels is None else err * channels).mean(dim=2)
     return (err * weight).sum() / weight.sum().clamp(min=1.0)
 
 
@@ -231,6 +237,12 @@ class Trainer:
             raise ValueError("phone_weight trains the audio encoder: face part with train_encoder only")
         if cfg.bilabial_phone_weight != 1.0 and not cfg.phone_weight:
             raise ValueError("bilabial_phone_weight weighs classes of the phone loss: set phone_weight too")
+        unknown = set(cfg.channel_weights) - set(model.layout.face)
+        if unknown:
+            raise ValueError(f"channel_weights names channels the model lacks: {', '.join(sorted(unknown))}")
+        # None when no channel is weighted: the plain mean, exactly as runs before the setting existed.
+        self._channel_weights = torch.tensor([float(cfg.channel_weights.get(c, 1.0)) for c in model.layout.face],
+                                             device=self.device) if cfg.channel_weights else None
         self.rng = np.random.default_rng(cfg.seed + 7919 * self.rank)
         torch.manual_seed(cfg.seed + self.rank)
         self.schedule = Schedule.cosine()
@@ -337,7 +349,8 @@ class Trainer:
             weight = valid
             extra = cfg.mask_weight * _masked_mse(pred, x0, valid * mask[:, :, 0].float())
         vel_w = weight[:, 1:] * weight[:, :-1]
-        return (_masked_mse(pred, x0, weight) + cfg.vel_weight * _masked_mse(_velocity(pred), _velocity(x0), vel_w)
+        cw = self._channel_weights if part == "face" else None
+        return (_masked_mse(pred, x0, weight, cw) + cfg.vel_weight * _masked_mse(_velocity(pred), _velocity(x0), vel_w, cw)
                 + extra + cfg.phone_weight * phone_loss)
 
     def _phone_loss(self, feats: torch.Tensor, phones: torch.Tensor) -> torch.Tensor:

@@ -62,15 +62,16 @@ def with_emotion(model: TalkingHeadModel, new_channels: tuple[str, ...] = (),
                  new_norm: Normaliser | None = None, face_offsets: np.ndarray | None = None,
                  head_offsets: np.ndarray | None = None) -> TalkingHeadModel:
     """A copy of `model` whose face also writes `new_channels` (normalised with `new_norm`,
-    their mean and spread) and whose networks read EMOTION_DIM emotion values per frame.
+    their mean and spread) and whose networks read EMOTION_DIM emotion values per frame (a model
+    that reads them already keeps its emotion weights and only gains the channels).
 
     `face_offsets` ((EMOTION_DIM, face channels), normalised units) and `head_offsets`
     ((EMOTION_DIM, 3)) start the networks' direct emotion path (emotion_out) where a fit to the
     training targets puts it (fit_emotion_offsets); without them it starts at zero. Their last
     row, the 'given' column's, must be 0, so that neutral and an unspecified emotion sample
     exactly as `model`."""
-    if model.emotion_dim:
-        raise ValueError("this model already reads an emotion")
+    if model.emotion_dim and (face_offsets is not None or head_offsets is not None):
+        raise ValueError("this model already reads an emotion: its direct path is trained, not started")
     clash = set(new_channels) & set(model.layout.face)
     if clash:
         raise ValueError(f"the model already writes {sorted(clash)}")

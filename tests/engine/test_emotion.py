@@ -168,7 +168,7 @@ def test_the_corpus_layers_keep_closures_sealed_and_show_the_aus():
     face[20:30, close] = 0.3  # a sealed M on frames 20-29
     phones = [("AA", 0.0, 20 / 30), ("M", 20 / 30, 30 / 30), ("AA", 1.0, 2.0)]
     aperture = DemoHeadAperture(ARKIT_EXPRESSIVE_CHANNELS)
-    base = aperture(np.pad(face, ((0, 0), (0, len(ARKIT_EMOTION_CHANNELS)))))
+    base = aperture(np.pad(face, ((0, 0), (0, len(ARKIT_EXPRESSIVE_CHANNELS) - len(ARKIT_SPEECH_CHANNELS)))))
     for emotion in EXPRESSED:
         features = EmotionCurve.constant(emotion, 1.0, n).features()
         out, _ = apply_emotion(face, np.zeros((n, 3), np.float32), phones, features, 30.0, ARKIT_SPEECH_CHANNELS,
@@ -255,3 +255,14 @@ def test_the_lip_guard_takes_the_twins_lips_where_it_shuts_them_and_the_emotions
     assert not needs_guard(None) and not needs_guard(EmotionCurve.constant("neutral", 1.0, 5))
     assert not needs_guard(EmotionCurve.constant("angry", 0.0, 5))
     assert needs_guard(curve_from_keys([(0, "neutral", 1.0), (3, "happy", 0.5)], 5))
+
+
+def test_the_tongue_shows_on_th_and_dh_only():
+    from tools.corpus.tongue import DENTAL_PEAK, tongue_out
+
+    phones = [("DH", 0.0, 0.1), ("AH0", 0.1, 0.3), ("TH", 0.5, 0.64), ("IY", 0.64, 0.8), ("M", 1.2, 1.3)]
+    out = tongue_out(phones, 45, 30.0, 1.0)
+    assert np.isclose(out[17:19].max(), DENTAL_PEAK["TH"])  # the middle of TH (0.57 s)
+    assert np.isclose(out[1:3].max(), DENTAL_PEAK["DH"])  # DH's, less far forward
+    assert out[30:].max() < 1e-3 and out[9] < out[2]  # nothing on M, falling off after DH
+    assert np.allclose(tongue_out(phones, 45, 30.0, 1.3), 1.3 * out)  # the speaker's gain

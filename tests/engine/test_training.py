@@ -292,3 +292,23 @@ def test_open_vowel_aperture_loss_weighs_only_open_vowel_frames(make_model, make
     # With the AA frames relabelled M the term vanishes: it weighs open-vowel frames only.
     closed = torch.where(phones == ARPABET_PHONES.index("AA"), ARPABET_PHONES.index("M"), phones)
     assert loss_at(10.0, closed) == pytest.approx(loss_at(0.0, closed), abs=1e-6)
+
+
+def test_channel_weights_scale_their_channels_in_the_face_loss(make_model, make_clip, tmp_path):
+    clip = make_clip()
+    model = make_model()
+    name = model.layout.face[1]
+
+    def loss_with(weights: dict) -> float:
+        trainer = Trainer(model, [clip], [clip], TrainConfig(batch=8, augment=0.0, channel_weights=weights),
+                          tmp_path, log=lambda _: None)
+        torch.nn.init.normal_(trainer.model.face.out.weight, std=0.5, generator=torch.Generator().manual_seed(1))
+        torch.manual_seed(0)
+        with torch.no_grad():
+            return float(trainer.loss(trainer.val.batch(8), train=False))
+
+    plain, one, three, five = loss_with({}), loss_with({name: 1.0}), loss_with({name: 3.0}), loss_with({name: 5.0})
+    assert np.isclose(plain, one, rtol=1e-6)  # weight 1 is the plain mean
+    assert three > plain + 1e-4 and np.isclose(five - plain, 2 * (three - plain), rtol=1e-4)  # linear in the weight
+    with pytest.raises(ValueError, match="lacks: noSuchShape"):
+        Trainer(model, [clip], [clip], TrainConfig(channel_weights={"noSuchShape": 2.0}), tmp_path, log=lambda _: None)

@@ -3,7 +3,8 @@
     .venv/bin/python -m tools.corpus.emotion_build [--source data/corpus] [--out data/emotion_corpus]
 
 Each utterance keeps its audio, phones, text, voice and split; its targets gain the emotion
-layers of tools/corpus/emotion_layers.py on the ARKIT_EXPRESSIVE_CHANNELS, and its emotion
+layers of tools/corpus/emotion_layers.py on the ARKIT_EXPRESSIVE_CHANNELS and the tongue's
+gesture on TH and DH (tools/corpus/tongue.py), and its emotion
 curve is stored with it: `emotion_names` (T,) and `emotion_intensity` (T,) per frame, and
 `emotion` (T, EMOTION_DIM), the conditioning values a model reads. The curve is drawn from the
 utterance's own seed (its meta_json), so the build is deterministic and resumable.
@@ -23,6 +24,7 @@ from engine.core.channels import ARKIT_EXPRESSIVE_CHANNELS
 from engine.core.emotion import EMOTIONS
 
 from .emotion_layers import emotional_utterance
+from .tongue import SPEAKER_GAIN, tongue_out
 
 ROOT = Path(__file__).resolve().parents[2]
 EMOTION_SEED_SALT = 25_001  # the curve's generator: [utterance seed, salt]
@@ -36,8 +38,11 @@ def derive(source: Path, out: Path) -> dict:
     rng = np.random.default_rng([int(meta["seed"]), EMOTION_SEED_SALT])
     phones = list(zip(arrays["phone_labels"].tolist(), arrays["phone_starts"].astype(float).tolist(),
                       arrays["phone_ends"].astype(float).tolist()))
+    fps = float(arrays["fps"])
     face, head, names, intensity, features = emotional_utterance(
-        arrays["face"], arrays["head"], phones, float(arrays["fps"]), arrays["face_channels"].tolist(), rng)
+        arrays["face"], arrays["head"], phones, fps, arrays["face_channels"].tolist(), rng)
+    face[:, ARKIT_EXPRESSIVE_CHANNELS.index("tongueOut")] = tongue_out(phones, face.shape[0], fps,
+                                                                     rng.uniform(*SPEAKER_GAIN))
     arrays.update({"face": face, "head": head, "face_channels": np.array(ARKIT_EXPRESSIVE_CHANNELS),
                    "emotion_names": np.array(names), "emotion_intensity": intensity, "emotion": features})
     main = max(set(names), key=lambda n: float(intensity[[i for i, m in enumerate(names) if m == n]].sum()))
