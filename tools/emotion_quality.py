@@ -2,9 +2,10 @@
 emotion moves the channels its action units say (docs/emotion.md).
 
     .venv/bin/python -m tools.emotion_quality [--model out/models/emotion] [--shipped assets/models/default]
-        [--clips 150] [--json out/emotion_quality.json] [--write-card]
+        [--clips 150] [--split val|test] [--json out/emotion_quality.json] [--write-card] [--speed]
 
-Every held-out clip (data/corpus, split "test": held-out voice and sentences) is generated once
+Every held-out clip (data/corpus, split "test": held-out voice and sentences; "val" to choose
+settings on) is generated once
 per emotion at intensity 1 with the model card's sampler and the same seed (clip index) for
 every emotion, so the emotions differ by the emotion alone; then
 - lip-sync: bilabial closure share, open-vowel share and lip DTW (mm, against the clip's speech
@@ -15,8 +16,10 @@ every emotion, so the emotions differ by the emotion alone; then
   one), of head pitch (degrees) and of the head's motion (standard deviation about the clip's
   mean pose, as a ratio to neutral).
 An emotion "moves as its AUs say" when every one of its AUs' shapes rises by at least AU_RISE.
-Anger and surprise are also generated at intensity 0.5: the mean rise of their shapes there
-against at 1.
+The targets with the emotion layers get the same table, beside it in brackets: what the model
+would show had it learnt the corpus exactly. Anger and surprise are also generated at intensity
+0.5: the mean rise of their shapes there against at 1. --speed times a neutral take against an
+angry one instead (the lip guard's neutral twin).
 """
 from __future__ import annotations
 
@@ -74,6 +77,44 @@ def scores_on(channels, clips, faces) -> dict:
     return lip_sync_scores(DemoHeadAperture(channels), [Targets(u) for u in clips], faces)
 
 
+def paired_lip_changes(channels, clips, faces_by_emotion: dict) -> dict:
+    """Per emotion, its change against neutral on the same clips and seeds, pooled over events
+    with a 95 % bootstrap interval over clips: closure and open-vowel shares as the main table
+    counts them (each take against its own 95th-percentile gap), and both again held to the
+    neutral take's gap (so a jaw that moves less, as sadness's, or more, as anger's, does not move
+    the limit)."""
+    from tools.quality import DemoHeadAperture
+
+    from engine.core.emotion import EXPRESSED
+    from engine.research import metrics
+
+    aperture = DemoHeadAperture(channels)
+
+    def counts(faces, reference_faces=None) -> np.ndarray:
+        rows = []
+        for i, (u, face) in enumerate(zip(clips, faces)):
+            gap = aperture(face)
+            ref = None if reference_faces is None else aperture(reference_faces[i])
+            shut = metrics.bilabial_closures(gap, u.phones, reference=ref)
+            opened = metrics.vowel_openings(gap, u.phones, reference=ref)
+            rows.append((sum(h for _, h in shut), len(shut), sum(h for _, h in opened), len(opened)))
+        return np.array(rows, np.float64).T
+
+    neutral_faces = faces_by_emotion["neutral"]
+    base = counts(neutral_faces)
+    out = {}
+    for emotion in EXPRESSED:
+        own, held = counts(faces_by_emotion[emotion]), counts(faces_by_emotion[emotion], neutral_faces)
+        out[emotion] = {
+            "closure": metrics.bootstrap_paired_change(base[0], base[1], own[0], own[1]),
+            "open": metrics.bootstrap_paired_change(base[2], base[3], own[2], own[3]),
+            "closure_at_neutral_gap": metrics.bootstrap_paired_change(base[0], base[1], held[0], held[1]),
+            "open_at_neutral_gap": metrics.bootstrap_paired_change(base[2], base[3], held[2], held[3]),
+            "bilabials": int(base[1].sum()), "open_vowels": int(base[3].sum()),
+        }
+    return out
+
+
 def action_unit_table(channels, faces_by_emotion: dict, heads_by_emotion: dict) -> dict:
     """Per emotion: mean change against neutral of each prototype AU's shapes, the largest change
     among the other emotion shapes, head pitch change (deg) and head motion ratio."""
@@ -111,22 +152,24 @@ def action_unit_table(channels, faces_by_emotion: dict, heads_by_emotion: dict) 
     return table
 
 
-def target_layers(clips) -> dict:
-    """Lip-sync of the procedural targets with each emotion's layers at intensity 1."""
+def target_layers(clips) -> tuple[dict, dict]:
+    """The procedural targets with each emotion's layers at intensity 1: their lip-sync, and
+    their action-unit table (what the model would show had it learnt the corpus exactly)."""
     from engine.core.channels import ARKIT_EXPRESSIVE_CHANNELS, ARKIT_SPEECH_CHANNELS
     from engine.core.emotion import EMOTIONS, EmotionCurve
     from tools.corpus.emotion_layers import apply_emotion
 
-    out = {}
+    scores, faces, heads = {}, {}, {}
     for emotion in EMOTIONS:
-        faces = []
+        faces[emotion], heads[emotion] = [], []
         for i, u in enumerate(clips):
             features = EmotionCurve.constant(emotion, 1.0, u.face.shape[0]).features()
-            face, _ = apply_emotion(u.face, u.head, u.phones, features, 30.0, ARKIT_SPEECH_CHANNELS,
-                                    np.random.default_rng(i))
-            faces.append(face)
-        out[emotion] = scores_on(ARKIT_EXPRESSIVE_CHANNELS, clips, faces)
-    return out
+            face, head = apply_emotion(u.face, u.head, u.phones, features, 30.0, ARKIT_SPEECH_CHANNELS,
+                                       np.random.default_rng(i))
+            faces[emotion].append(face)
+            heads[emotion].append(head)
+        scores[emotion] = scores_on(ARKIT_EXPRESSIVE_CHANNELS, clips, faces[emotion])
+    return scores, action_unit_table(ARKIT_EXPRESSIVE_CHANNELS, faces, heads)
 
 
 def evaluate(model_dir: Path, shipped_dir: Path, corpus: Path, n_clips: int, steps: int | None,
@@ -134,13 +177,12 @@ def evaluate(model_dir: Path, shipped_dir: Path, corpus: Path, n_clips: int, ste
     import torch
 
     from engine.core.emotion import EMOTIONS, emotion_shapes
-    from engine.generation.settings import card_sampler
     from engine.models.checkpoint import load_model
     from engine.research.datasets import load_split
 
     torch.set_num_threads(1)
     model, shipped = load_model(model_dir), load_model(shipped_dir)
-    steps = steps or card_sampler(model.card)["steps"]
+    steps = steps or card_steps(model)
     clips = load_split(corpus, split, n_clips)
     channels = model.layout.face
     faces, heads, lip_sync = {}, {}, {}
@@ -160,15 +202,18 @@ def evaluate(model_dir: Path, shipped_dir: Path, corpus: Path, n_clips: int, ste
         half, _ = emotion_takes(model, clips, emotion, 0.5, steps)
         intensity[emotion] = {"rise_at_0.5": rise(half, emotion), "rise_at_1": rise(faces[emotion], emotion)}
     neutral = lip_sync["neutral"]
+    target_scores, target_units = target_layers(clips)
     return {
         "clips": len(clips), "split": split, "steps": steps,
         "model": str(model_dir), "shipped": str(shipped_dir),
         "lip_sync": lip_sync,
         "shipped_neutral": scores_on(shipped.layout.face, clips, shipped_faces),
-        "targets_with_layers": target_layers(clips),
+        "targets_with_layers": target_scores,
+        "target_action_units": target_units,
         "within_tolerance": {e: all(abs(s[k] - neutral[k]) <= LIP_SYNC_TOLERANCE
                                     for k in ("bilabial_closure_share", "open_vowel_share"))
                              for e, s in lip_sync.items()},
+        "paired_changes": paired_lip_changes(channels, clips, faces),
         "action_units": action_unit_table(channels, faces, heads),
         "intensity": intensity,
     }
@@ -188,13 +233,23 @@ def print_tables(q: dict) -> None:
     s = q["shipped_neutral"]
     print(f"{'shipped':<12}{s['bilabial_closure_share']:>9.3f}{s['open_vowel_share']:>7.3f}{s['lip_dtw_mm']:>8.3f}")
     print()
-    print(f"{'emotion':<12}{'AU rises (mean change of its shapes vs neutral)':<52}{'moves':>6}"
-          f"{'largest other':>26}{'pitch deg':>10}{'head motion':>12}")
+    print("change against neutral, pooled over events [95 % bootstrap over clips]; 'at neutral's gap': "
+          "both held to the neutral take's limit")
+    cell = lambda c: f"{c[0]:+.3f} [{c[1]:+.3f}, {c[2]:+.3f}]"  # noqa: E731
+    for e, c in q["paired_changes"].items():
+        print(f"{e:<12} closure {cell(c['closure'])}  open {cell(c['open'])}  at neutral's gap: closure "
+              f"{cell(c['closure_at_neutral_gap'])}  open {cell(c['open_at_neutral_gap'])}")
+    print()
+    print(f"{'emotion':<12}{'AU rises vs neutral (the targets with the layers)':<52}{'moves':>6}"
+          f"{'largest other':>26}{'pitch deg (target)':>20}{'head motion':>14}")
     for e, a in q["action_units"].items():
-        units = " ".join(f"AU{au}{v:+.2f}" for au, v in a["au_rise"].items())
+        target = q["target_action_units"][e]["au_rise"]
+        units = " ".join(f"AU{au}{v:+.2f}({target[au]:.2f})" for au, v in a["au_rise"].items())
         other = f"{a['largest_other_shape']} {a['largest_other_change']:+.2f}"
+        t = q["target_action_units"][e]
         print(f"{e:<12}{units:<52}{'yes' if a['moves_as_aus_say'] else 'NO':>6}{other:>26}"
-              f"{a['head_pitch_change_deg']:>+10.2f}{a['head_motion_ratio']:>12.2f}")
+              f"{a['head_pitch_change_deg']:>+7.2f}({t['head_pitch_change_deg']:+.1f})"
+              f"{a['head_motion_ratio']:>7.2f}({t['head_motion_ratio']:.2f})")
 
 
 def print_intensity(q: dict) -> None:
@@ -202,6 +257,35 @@ def print_intensity(q: dict) -> None:
     for e, r in q["intensity"].items():
         print(f"{e}: mean rise of its AUs' shapes {r['rise_at_0.5']:+.3f} at intensity 0.5, "
               f"{r['rise_at_1']:+.3f} at 1 (ratio {r['rise_at_0.5'] / r['rise_at_1']:.2f})")
+
+
+def twin_cost(model_dir: Path, corpus: Path, rounds: int = 5) -> dict:
+    """Seconds per take, neutral against angry (sampled beside its neutral twin), alternated on
+    one held-out clip so both see the same machine load; their ratio is the lip guard's cost."""
+    import time
+
+    import torch
+
+    from engine.models.checkpoint import load_model
+    from engine.research.datasets import load_split
+
+    torch.set_num_threads(1)
+    model, clip = load_model(model_dir), load_split(corpus, "test", 1)
+    seconds = {"neutral": [], "angry": []}
+    for _ in range(rounds):
+        for emotion in seconds:
+            started = time.perf_counter()
+            emotion_takes(model, clip, emotion, 1.0, card_steps(model))
+            seconds[emotion].append(time.perf_counter() - started)
+    median = {e: float(np.median(v)) for e, v in seconds.items()}
+    return {"clip_seconds": clip[0].face.shape[0] / 30.0, "seconds_per_take": median,
+            "ratio": median["angry"] / median["neutral"]}
+
+
+def card_steps(model) -> int:
+    from engine.generation.settings import card_sampler
+
+    return card_sampler(model.card)["steps"]
 
 
 def main(argv=None) -> int:
@@ -215,7 +299,13 @@ def main(argv=None) -> int:
                    help="val to choose settings on, test (held out) to report")
     p.add_argument("--json", type=Path, default=ROOT / "out" / "emotion_quality.json")
     p.add_argument("--write-card", action="store_true", help="record the figures in the model card")
+    p.add_argument("--speed", action="store_true", help="only time a neutral against an angry take (the lip guard's cost)")
     args = p.parse_args(argv)
+    if args.speed:
+        cost = twin_cost(args.model, args.corpus)
+        print(f"one take of a {cost['clip_seconds']:.1f} s clip: neutral {cost['seconds_per_take']['neutral']:.2f} s, "
+              f"angry {cost['seconds_per_take']['angry']:.2f} s, ratio {cost['ratio']:.2f}")
+        return 0
     q = evaluate(args.model, args.shipped, args.corpus, args.clips, args.steps, args.split)
     print_tables(q)
     print_intensity(q)
@@ -225,8 +315,8 @@ def main(argv=None) -> int:
         card_path = args.model / "card.json"
         card = json.loads(card_path.read_text())
         card.setdefault("metrics", {})["held_out_synthetic_emotion"] = json.loads(json.dumps(
-            {k: q[k] for k in ("clips", "steps", "lip_sync", "shipped_neutral", "within_tolerance", "action_units",
-                               "intensity")}))
+            {k: q[k] for k in ("clips", "steps", "lip_sync", "shipped_neutral", "within_tolerance", "paired_changes",
+                               "action_units", "intensity")}))
         card_path.write_text(json.dumps(card, indent=2))
     return 0
 

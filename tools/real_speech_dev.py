@@ -2,7 +2,7 @@
 the recogniser's pins; a development tool, never shipped, and the set is never trained on.
 
     REAL_SPEECH_DEV=DIR .venv/bin/python -m tools.real_speech_dev [--clips N] [--part all|validation|test]
-        [--conditions loudness,s1.0,s0.5,...] [--json out/real_speech_dev.json]
+        [--conditions loudness,s1.0,s0.5,...] [--emotion NAME] [--json out/real_speech_dev.json]
 
 The set's phone timings are pocketsphinx forced alignments of the true transcripts (its README):
 they are the reference. Each clip gets one take (seed = its manifest row) per condition, with the default
@@ -190,8 +190,11 @@ def constraints_for(condition: str, model, clips: list[DevClip], recognition_set
     return [None] * len(clips)
 
 
-def model_faces(model, clips: list[DevClip], guidance: float, constraints: list) -> list[np.ndarray]:
-    """One take per clip with the default sampler (the model card's), seed = the clip's manifest row."""
+def model_faces(model, clips: list[DevClip], guidance: float, constraints: list,
+                emotion: str | None = None) -> list[np.ndarray]:
+    """One take per clip with the default sampler (the model card's), seed = the clip's manifest
+    row; `emotion`: spoken in it at intensity 1 (a model with emotions)."""
+    from engine.core.emotion import EmotionCurve
     from engine.generation.pipeline import GenerationJob, GenerationRequest, run
     from engine.generation.sampling import SampleSettings
 
@@ -199,7 +202,9 @@ def model_faces(model, clips: list[DevClip], guidance: float, constraints: list)
     faces = []
     for c, pins in zip(clips, constraints):
         settings = SampleSettings(seed=c.index, guidance=guidance, steps=sampler.get("steps"), eta=sampler.get("eta"))
-        faces.append(run(GenerationJob(model, GenerationRequest(c.samples, 30.0, c.n_frames, settings, pins)))[0].face)
+        curve = None if emotion is None else EmotionCurve.constant(emotion, 1.0, c.n_frames)
+        faces.append(run(GenerationJob(model, GenerationRequest(c.samples, 30.0, c.n_frames, settings, pins,
+                                                                emotion=curve)))[0].face)
     return faces
 
 
@@ -229,7 +234,8 @@ def merged(results: list[dict]) -> dict:
     return out
 
 
-def evaluate(model, clips: list[DevClip], conditions, recognition_settings=None, log=print) -> dict:
+def evaluate(model, clips: list[DevClip], conditions, recognition_settings=None, log=print,
+             emotion: str | None = None) -> dict:
     from tools.quality import DemoHeadAperture
 
     aperture = DemoHeadAperture(model.layout.face)
@@ -246,7 +252,7 @@ def evaluate(model, clips: list[DevClip], conditions, recognition_settings=None,
                 extra = transcript_report(clips, pins)
                 pins = [p.constraints for p in pins]
             extra["pinned_frames"] = int(sum(p.face_mask.any(axis=1).sum() for p in pins if p is not None))
-            faces = model_faces(model, clips, guidance_of(condition), pins)
+            faces = model_faces(model, clips, guidance_of(condition), pins, emotion)
         per_clip = {c.name: clip_counts(aperture(f), c.phones) for c, f in zip(clips, faces)}
         out["conditions"][condition] = {**grouped(per_clip, {c.name: c.source for c in clips}), "per_clip": per_clip,
                                         **extra}
@@ -413,9 +419,10 @@ HELD_OUT_CONDITIONS = ("s1.0", "s0.5", "s1.0_recognised", "s0.5_recognised")
 
 
 def run_dev_set(model_dir: Path, folder: Path, conditions=DEFAULT_CONDITIONS, limit: int | None = None,
-                part: str = "all", recognition_settings=None, log=print) -> dict:
+                part: str = "all", recognition_settings=None, log=print, emotion: str | None = None) -> dict:
     clips = load_dev_set(folder, limit, part)
-    result = evaluate(_model(model_dir), clips, conditions, recognition_settings, log)
+    result = evaluate(_model(model_dir), clips, conditions, recognition_settings, log, emotion)
+    result["emotion"] = emotion or "none"
     result["folder"] = str(folder)
     result["reference"] = "the set's phones.json (pocketsphinx forced alignment of the true transcripts)"
     return result
@@ -452,12 +459,15 @@ def _model(model_dir: Path):
 
 
 def main(argv=None) -> int:
+    from engine.core.emotion import EMOTIONS
     from engine.speech.recognition import RecognitionSettings
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--model", type=Path, default=ROOT / "assets" / "models" / "default")
     p.add_argument("--clips", type=int, default=None, help="the first N clips only")
     p.add_argument("--part", choices=("all", "validation", "test"), default="all")
+    p.add_argument("--emotion", choices=EMOTIONS, default=None,
+                   help="every take in this emotion at intensity 1 (a model with emotions; the dev set only)")
     p.add_argument("--conditions", default=None, help="comma-separated (default: " + ",".join(DEFAULT_CONDITIONS) + ")")
     p.add_argument("--min-posterior", type=float, default=RecognitionSettings.min_posterior)
     p.add_argument("--no-agreement", action="store_true", help="gate on the word posterior alone")
@@ -516,7 +526,7 @@ def main(argv=None) -> int:
             print(SKIPPED)
             return 0
         r = run_dev_set(args.model, folder, (args.conditions or ",".join(DEFAULT_CONDITIONS)).split(","),
-                        args.clips, args.part, settings)
+                        args.clips, args.part, settings, emotion=args.emotion)
         label = "real_speech_dev"
     r["recognition_settings"] = settings.__dict__
     print_table(r, label)

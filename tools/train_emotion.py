@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.core.channels import ARKIT_EMOTION_CHANNELS
+from engine.core.channels import ARKIT_EMOTION_CHANNELS, ARKIT_TONGUE_CHANNELS
 from tools.train_default import CLOSURE_RECIPE, EMA, ROOT, SEED, run, stage_done, start_stage
 
 ASSET = ROOT / "assets" / "models" / "default"
@@ -39,10 +39,11 @@ EMOTION_CORPUS = ROOT / "data" / "emotion_corpus"
 # rate (1e-3, not the closure stage's 3e-4, which after 150 steps had left the emotion input
 # unused) and 16 windows a batch rather than 20.
 FACE_STAGE = {"lr": 0.001, "batch": 16, "emotion_drop": 0.1}
-# The shapes grown for the emotions, and the smile (AU 12, which speech moves only a little): their
-# signal is on emotional frames alone, averaged with the speech channels and outweighed by the lip
-# aperture's terms; at weight 1 the lower face learnt slowest (docs/emotion.md).
-EMOTION_SHAPE_WEIGHTED = ARKIT_EMOTION_CHANNELS + ("mouthSmile_L", "mouthSmile_R")
+# The shapes grown for this model (the emotions', the tongue's) and the smile (AU 12, which speech
+# moves only a little): their signal is on some frames alone (emotional ones, TH and DH), averaged
+# with the speech channels and outweighed by the lip aperture's terms; at weight 1 the lower face
+# learnt slowest (docs/emotion.md).
+EMOTION_SHAPE_WEIGHTED = ARKIT_EMOTION_CHANNELS + ARKIT_TONGUE_CHANNELS + ("mouthSmile_L", "mouthSmile_R")
 HEAD_STAGE = {"lr": 0.001, "window": 90, "batch": 32, "emotion_drop": 0.1, "train_encoder": False}
 
 
@@ -108,7 +109,8 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=SEED)
     p.add_argument("--install", action="store_true", help=f"copy the finished model to {BUNDLED.relative_to(ROOT)}")
     p.add_argument("--shape-weight", type=float, default=1.0,
-                   help="weight of the emotion's own shapes (EMOTION_SHAPE_WEIGHTED) in the face stage's channel loss")
+                   help="weight of the shapes grown for this model (EMOTION_SHAPE_WEIGHTED) in the face stage's channel loss")
+    p.add_argument("--face-lr", type=float, default=FACE_STAGE["lr"], help="the face stage's learning rate")
     p.add_argument("--skip-face", action="store_true",
                    help="keep the face stage as far as it got (its last saved average) and go on to the head")
     args = p.parse_args(argv)
@@ -118,7 +120,7 @@ def main(argv=None) -> int:
     grow(args.base, args.corpus, args.work)
     common = ["--data", str(args.corpus), "--out", str(args.work), "--threads", str(args.threads),
               "--log-every", "50", "--save-every", "100", "--seed", str(args.seed), "--ema", str(EMA)]
-    face = {**FACE_STAGE, "steps": args.face_steps}
+    face = {**FACE_STAGE, "steps": args.face_steps, "lr": args.face_lr}
     if args.shape_weight != 1.0:
         face["channel_weights"] = {c: args.shape_weight for c in EMOTION_SHAPE_WEIGHTED}
     if not (args.skip_face or stage_done(args.work, "face", args.face_steps, **face)):

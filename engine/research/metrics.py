@@ -303,9 +303,9 @@ def _phone_share(aperture, phones, labels, fps, hits, threshold) -> float:
     return float(np.mean(outcomes)) if outcomes else float("nan")
 
 
-def _phone_outcomes(aperture, phones, labels, fps, hits, threshold) -> list[tuple[str, bool]]:
+def _phone_outcomes(aperture, phones, labels, fps, hits, threshold, reference=None) -> list[tuple[str, bool]]:
     aperture = np.asarray(aperture, np.float64).reshape(-1)
-    limit = threshold * np.percentile(aperture, 95)
+    limit = threshold * np.percentile(aperture if reference is None else np.asarray(reference, np.float64), 95)
     wanted = {label.upper() for label in labels}
     outcomes = []
     for label, start_s, end_s in phones:
@@ -319,15 +319,20 @@ def _phone_outcomes(aperture, phones, labels, fps, hits, threshold) -> list[tupl
 
 
 def bilabial_closures(aperture, phones, bilabials=BILABIALS, threshold: float = 0.15,
-                      fps: float = 30.0) -> list[tuple[str, bool]]:
-    """(label, closed) for every bilabial phone, closed as in bilabial_closure_share."""
-    return _phone_outcomes(aperture, phones, bilabials, fps, lambda values, limit: values.min() < limit, threshold)
+                      fps: float = 30.0, reference=None) -> list[tuple[str, bool]]:
+    """(label, closed) for every bilabial phone, closed as in bilabial_closure_share; with a
+    `reference` aperture, its P95 sets the limit instead (another take of the clip, so that a
+    take that moves its jaw less is held to the same gap)."""
+    return _phone_outcomes(aperture, phones, bilabials, fps, lambda values, limit: values.min() < limit, threshold,
+                           reference)
 
 
 def vowel_openings(aperture, phones, vowels=OPEN_VOWELS, threshold: float = 0.40,
-                   fps: float = 30.0) -> list[tuple[str, bool]]:
-    """(label, opened) for every open-vowel phone, opened as in open_vowel_share."""
-    return _phone_outcomes(aperture, phones, vowels, fps, lambda values, limit: values.max() > limit, threshold)
+                   fps: float = 30.0, reference=None) -> list[tuple[str, bool]]:
+    """(label, opened) for every open-vowel phone, opened as in open_vowel_share (`reference`: as
+    in bilabial_closures)."""
+    return _phone_outcomes(aperture, phones, vowels, fps, lambda values, limit: values.max() > limit, threshold,
+                           reference)
 
 
 def false_closure_frames(aperture, phones, threshold: float = 0.15, fps: float = 30.0,
