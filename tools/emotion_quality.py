@@ -235,7 +235,9 @@ def print_tables(q: dict) -> None:
     print()
     print("change against neutral, pooled over events [95 % bootstrap over clips]; 'at neutral's gap': "
           "both held to the neutral take's limit")
-    cell = lambda c: f"{c[0]:+.3f} [{c[1]:+.3f}, {c[2]:+.3f}]"  # noqa: E731
+    def cell(change):
+        return f"{change[0]:+.3f} [{change[1]:+.3f}, {change[2]:+.3f}]"
+
     for e, c in q["paired_changes"].items():
         print(f"{e:<12} closure {cell(c['closure'])}  open {cell(c['open'])}  at neutral's gap: closure "
               f"{cell(c['closure_at_neutral_gap'])}  open {cell(c['open_at_neutral_gap'])}")

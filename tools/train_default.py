@@ -44,6 +44,13 @@ def run(*args: str) -> None:
     subprocess.run([sys.executable, *args], cwd=ROOT, check=True)
 
 
+def install(work: Path, folder: Path) -> None:
+    """Copy a trained model's card and weights from its work folder to where it ships."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in ("card.json", "weights.safetensors"):
+        shutil.copy2(work / name, folder / name)
+
+
 def runs(work: Path) -> list[dict]:
     """Every training run recorded in the card: earlier ones (history) and the latest per part."""
     card = work / "card.json"
@@ -119,9 +126,7 @@ def main(argv=None) -> int:
                           "hours": json.loads((args.corpus / "manifest.json").read_text())["hours"]}})
     card_path.write_text(json.dumps(card, indent=2))
     run("-m", "tools.quality", "--model", str(args.work), "--corpus", str(args.corpus), "--write-card")
-    ASSET.mkdir(parents=True, exist_ok=True)
-    for name in ("card.json", "weights.safetensors"):
-        shutil.copy2(args.work / name, ASSET / name)
+    install(args.work, ASSET)
     print(f"default model written to {ASSET}")
     return 0
 

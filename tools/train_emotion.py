@@ -21,14 +21,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from engine.core.channels import ARKIT_EMOTION_CHANNELS, ARKIT_TONGUE_CHANNELS
-from tools.train_default import CLOSURE_RECIPE, EMA, ROOT, SEED, run, stage_done, start_stage
+from tools.train_default import CLOSURE_RECIPE, EMA, ROOT, SEED, install, run, stage_done, start_stage
 
 ASSET = ROOT / "assets" / "models" / "default"
 BUNDLED = ROOT / "assets" / "models" / "emotion"  # engine.models.card.BUNDLED_MODEL_FOLDERS["emotion"]
@@ -67,17 +66,18 @@ def grow(base: Path, corpus: Path, work: Path) -> None:
         raise SystemExit(f"the emotion corpus's channels must begin with the model's {model.layout.face}")
     new = tuple(channels[len(model.layout.face):])
     norm = Normaliser.fit(np.concatenate([u.face[:, len(model.layout.face):] for u in train]))
-    features = np.concatenate([u.emotion for u in train])
-    face_norm = Normaliser(np.concatenate([model.face_norm.mean, norm.mean]), np.concatenate([model.face_norm.std, norm.std]))
-    faces = face_norm.encode(torch.from_numpy(np.concatenate([u.face for u in train]))).numpy()
-    heads = model.head_norm.encode(torch.from_numpy(np.concatenate([u.head for u in train]))).numpy()
-    # The direct path starts at each emotion's mean offset, except on the shapes that move the lip
-    # gap: there the emotion must give way to closures and open vowels, which only the network's
-    # levels, hearing the audio, can learn.
-    keep = np.array([c not in LIP_GAP_SHAPES for c in channels])
     if model.emotion_dim:  # an emotion model gaining channels (the tongue) keeps its trained emotion path
         grown = with_emotion(model, new, norm)
     else:
+        features = np.concatenate([u.emotion for u in train])
+        face_norm = Normaliser(np.concatenate([model.face_norm.mean, norm.mean]),
+                               np.concatenate([model.face_norm.std, norm.std]))
+        faces = face_norm.encode(torch.from_numpy(np.concatenate([u.face for u in train]))).numpy()
+        heads = model.head_norm.encode(torch.from_numpy(np.concatenate([u.head for u in train]))).numpy()
+        # The direct path starts at each emotion's mean offset, except on the shapes that move the
+        # lip gap: there the emotion must give way to closures and open vowels, which only the
+        # network's levels, hearing the audio, can learn.
+        keep = np.array([c not in LIP_GAP_SHAPES for c in channels])
         grown = with_emotion(model, new, norm, fit_emotion_offsets(features, faces, keep),
                              fit_emotion_offsets(features, heads))
     grown.card["name"] = "3DiFACE emotion (synthetic voices, ARKit + emotion)"
@@ -139,9 +139,7 @@ def main(argv=None) -> int:
     card_path.write_text(json.dumps(card, indent=2))
     print(f"emotion model written to {args.work}")
     if args.install:
-        BUNDLED.mkdir(parents=True, exist_ok=True)
-        for name in ("card.json", "weights.safetensors"):
-            shutil.copy2(args.work / name, BUNDLED / name)
+        install(args.work, BUNDLED)
         print(f"installed as {BUNDLED}")
     return 0
 

@@ -141,7 +141,8 @@ def _face_step(model, p: Inpainting, x, t, t_prev, eta, style, settings, schedul
         x = torch.where(mask, schedule.q_sample(known.expand_as(x), tt, noise("face", tuple(x.shape[1:]))), x)
     scale = _scale_at(settings.guidance, t, settings, schedule)
     if p.lip_guard is None:
-        x0 = _guided(model.face, x, tt, audio, style, scale, settings.batched_guidance, _per_take(p.emotion, x))
+        x0 = _guided(model.face, x, tt, audio, style, scale, settings.batched_guidance,
+                     _per_take(p.emotion, x.shape[0]))
     else:
         half = x.shape[0] // 2
         condition = torch.cat([_per_take(p.emotion, half), _per_take(p.lip_guard.neutral, half)])
@@ -161,14 +162,13 @@ def _head_step(model, p: Inpainting, y, t, t_prev, eta, settings, schedule, nois
     y = torch.where(mask, known, y)
     scale = _scale_at(settings.head_guidance, t, settings, schedule)
     y0 = _shaped(p, _guided(model.head, torch.cat([y, flag], dim=2), tt, audio, None, scale,
-                            settings.batched_guidance, _per_take(p.emotion, y)), t_prev < 0)
+                            settings.batched_guidance, _per_take(p.emotion, y.shape[0])), t_prev < 0)
     y0 = torch.where(mask, known, y0)
     return schedule.step(y, y0, t, t_prev, eta, lambda: noise("head", tuple(y.shape[1:])))
 
 
-def _per_take(values: torch.Tensor | None, batch: torch.Tensor | int) -> torch.Tensor | None:
-    """A window's per-frame condition for every take of a batch (a tensor or a size)."""
-    n = batch if isinstance(batch, int) else batch.shape[0]
+def _per_take(values: torch.Tensor | None, n: int) -> torch.Tensor | None:
+    """A window's per-frame condition for each of the n takes of a batch."""
     return None if values is None else values.unsqueeze(0).expand(n, -1, -1)
 
 
