@@ -19,7 +19,7 @@ An emotion "moves as its AUs say" when every one of its AUs' shapes rises by at 
 The targets with the emotion layers get the same table, beside it in brackets: what the model
 would show had it learnt the corpus exactly. Anger and surprise are also generated at intensity
 0.5: the mean rise of their shapes there against at 1. --speed times a neutral take against an
-angry one instead (the lip guard's neutral twin).
+angry one instead (sampled beside its neutral twins: the lip guard's, the head energy's).
 """
 from __future__ import annotations
 
@@ -262,8 +262,8 @@ def print_intensity(q: dict) -> None:
 
 
 def twin_cost(model_dir: Path, corpus: Path, rounds: int = 5) -> dict:
-    """Seconds per take, neutral against angry (sampled beside its neutral twin), alternated on
-    one held-out clip so both see the same machine load; their ratio is the lip guard's cost."""
+    """Seconds per take, neutral against angry (sampled beside its neutral twins), alternated on
+    one held-out clip so both see the same machine load; their ratio is the twins' cost."""
     import time
 
     import torch
@@ -301,7 +301,7 @@ def main(argv=None) -> int:
                    help="val to choose settings on, test (held out) to report")
     p.add_argument("--json", type=Path, default=ROOT / "out" / "emotion_quality.json")
     p.add_argument("--write-card", action="store_true", help="record the figures in the model card")
-    p.add_argument("--speed", action="store_true", help="only time a neutral against an angry take (the lip guard's cost)")
+    p.add_argument("--speed", action="store_true", help="only time a neutral against an angry take (the neutral twins' cost)")
     args = p.parse_args(argv)
     if args.speed:
         cost = twin_cost(args.model, args.corpus)

@@ -85,6 +85,15 @@ def grow(base: Path, corpus: Path, work: Path) -> None:
                                             "weights_sha256": model.card.get("weights_sha256")}})
 
 
+def channel_weight(text: str) -> tuple[str, float]:
+    """'noseSneer_L=8' as (channel, weight)."""
+    name, _, weight = text.partition("=")
+    try:
+        return name.strip(), float(weight)
+    except ValueError:
+        raise SystemExit(f"--weigh takes CHANNEL=WEIGHT, not {text!r}") from None
+
+
 def recipe(work: Path, name: str, part: str, train: dict) -> Path:
     """A recipe file in the work folder: the closure recipe's training section under `train`."""
     closure = json.loads(CLOSURE_RECIPE.read_text())
@@ -110,6 +119,8 @@ def main(argv=None) -> int:
     p.add_argument("--install", action="store_true", help=f"copy the finished model to {BUNDLED.relative_to(ROOT)}")
     p.add_argument("--shape-weight", type=float, default=1.0,
                    help="weight of the shapes grown for this model (EMOTION_SHAPE_WEIGHTED) in the face stage's channel loss")
+    p.add_argument("--weigh", action="append", default=[], metavar="CHANNEL=WEIGHT",
+                   help="a channel's weight in the face stage's channel loss, over --shape-weight (repeatable)")
     p.add_argument("--face-lr", type=float, default=FACE_STAGE["lr"], help="the face stage's learning rate")
     p.add_argument("--skip-face", action="store_true",
                    help="keep the face stage as far as it got (its last saved average) and go on to the head")
@@ -121,8 +132,10 @@ def main(argv=None) -> int:
     common = ["--data", str(args.corpus), "--out", str(args.work), "--threads", str(args.threads),
               "--log-every", "50", "--save-every", "100", "--seed", str(args.seed), "--ema", str(EMA)]
     face = {**FACE_STAGE, "steps": args.face_steps, "lr": args.face_lr}
-    if args.shape_weight != 1.0:
-        face["channel_weights"] = {c: args.shape_weight for c in EMOTION_SHAPE_WEIGHTED}
+    weights = {c: args.shape_weight for c in EMOTION_SHAPE_WEIGHTED} if args.shape_weight != 1.0 else {}
+    weights.update(channel_weight(w) for w in args.weigh)
+    if weights:
+        face["channel_weights"] = weights
     if not (args.skip_face or stage_done(args.work, "face", args.face_steps, **face)):
         start_stage(args.work, "face", **face)
         run("-m", "engine", "train", "--config", str(recipe(args.work, "face_recipe", "face", face)), *common)

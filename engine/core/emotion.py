@@ -77,6 +77,24 @@ AU_SHAPES: dict[int, tuple[str, ...]] = {
 }
 
 
+# How much the head moves about its mean pose under each emotion at intensity 1, against neutral
+# speech: sadness less, anger and joy more (the directions of Wallbott, H. G. (1998), "Bodily
+# expression of emotion", European Journal of Social Psychology 28(6):879-896, and of Busso, C.,
+# Deng, Z., Grimm, M., Neumann, U. & Narayanan, S. (2007), "Rigid head motion in expressive speech
+# animation: analysis and synthesis", IEEE Trans. Audio, Speech and Language Processing
+# 15(3):1075-1086; the magnitudes are this project's choice). The emotion corpus scales its head
+# motion by it, and the sampler holds a take's head to it (engine.generation.head_energy).
+HEAD_ENERGY: dict[str, float] = {"happy": 1.3, "sad": 0.55, "angry": 1.35, "surprised": 1.2, "disgusted": 0.9,
+                                 "afraid": 0.85}
+
+
+def head_energy(features: np.ndarray) -> np.ndarray:
+    """(T,) the head's motion gain per frame of (T, EMOTION_DIM) conditioning values (1: neutral);
+    linear in the intensities, as the corpus's layers are."""
+    gains = np.array([HEAD_ENERGY[e] - 1.0 for e in EXPRESSED] + [0.0], np.float32)
+    return (1.0 + np.asarray(features, np.float32) @ gains).astype(np.float32)
+
+
 def emotion_shapes(emotion: str) -> tuple[str, ...]:
     """The ARKit shapes an emotion's prototype AUs raise, in AU order."""
     return tuple(shape for au in PROTOTYPES[emotion] for shape in AU_SHAPES[au])

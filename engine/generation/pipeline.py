@@ -32,6 +32,7 @@ from .blinks import set_blink_rate
 from .dials import Dials, articulation_gain
 from .gaze import emphasis, frame_loudness_db, gaze, take_layout
 from .key_easing import PredictionShaper, normalised_bounds, normalised_floor
+from .head_energy import HeadEnergy
 from .lip_guard import LipGuard, needs_guard
 from .reference_style import MomentShaper, ReferenceStyle, check_matches
 from .sampling import NON_FINITE_MOTION, Inpainting, Noise, Progress, sample_motion
@@ -193,8 +194,11 @@ class GenerationJob:
             for part, win in ((face_part, face_win), (head_part, head_win)):
                 if part is not None and emotion is not None:
                     part.emotion = emotion[win[0]:win[1]]
-            if face_part is not None and needs_guard(req.emotion):
-                face_part.lip_guard = LipGuard.build(face_part.emotion, model.layout.face, model.face_norm)
+            if emotion is not None and needs_guard(req.emotion):  # sampled beside neutral twins
+                if face_part is not None:
+                    face_part.twin = LipGuard.build(face_part.emotion, model.layout.face, model.face_norm)
+                if head_part is not None:
+                    head_part.twin = HeadEnergy.build(head_part.emotion)
             x, y = yield from sample_motion(model, face_part, head_part, req.settings, noise=self.noise)
             if x is not None:
                 face[:, face_win[0]:face_win[1]] = model.face_norm.decode(x).numpy()

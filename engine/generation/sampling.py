@@ -21,6 +21,7 @@ import torch
 from ..core.errors import UserError
 from ..models.model import TalkingHeadModel
 from .diffusion import Schedule
+from .head_energy import HeadEnergy
 from .key_easing import PredictionShaper
 from .lip_guard import LipGuard
 from .settings import SampleSettings
@@ -51,9 +52,10 @@ class Inpainting:
     restyle: Callable[[torch.Tensor], torch.Tensor] | None = None
     # (T, EMOTION_DIM) per-frame emotion for a model that reads one (engine.core.emotion); None: none
     emotion: torch.Tensor | None = None
-    # Face, an emotion other than neutral: the window is sampled beside its neutral twin, which
-    # keeps the lips shut where neutral speech shuts them (engine.generation.lip_guard).
-    lip_guard: LipGuard | None = None
+    # An emotion other than neutral: the window is sampled beside its neutral twin (same noise,
+    # one batch), and this maps each emotional x0 prediction with the twin's: the face's lips
+    # (engine.generation.lip_guard), the head's motion energy (engine.generation.head_energy).
+    twin: LipGuard | HeadEnergy | None = None
 
 
 def _scale_at(scale: float, t: int, settings: SampleSettings, schedule: Schedule) -> float:
@@ -104,21 +106,22 @@ def sample_motion(model: TalkingHeadModel, face: Inpainting | None, head: Inpain
     eta = settings.eta if settings.eta is not None else (1.0 if settings.steps is None else 0.5)
     k = settings.takes
     noise = noise if noise is not None else Noise(settings.seed, k)
-    twins = face is not None and face.lip_guard is not None
-    # With a lip guard the face batch holds the K takes, then their K neutral twins, on the same noise.
-    face_noise = _Twice(noise) if twins else noise
-    style = model.style_vector(settings.style, 2 * k if twins else k)
+    face_twins, head_twins = (p is not None and p.twin is not None for p in (face, head))
+    # With twins a batch holds the K takes, then their K neutral twins, on the same noise.
+    face_noise = _Twice(noise) if face_twins else noise
+    head_noise = _Twice(noise) if head_twins else noise
+    style = model.style_vector(settings.style, 2 * k if face_twins else k)
     x = face_noise("face", tuple(face.known.shape)) if face is not None else None
-    y = noise("head", tuple(head.known.shape)) if head is not None else None
+    y = head_noise("head", tuple(head.known.shape)) if head is not None else None
     total = len(steps)
     for i, t in enumerate(steps):
         t_prev = steps[i + 1] if i + 1 < total else -1
         if x is not None:
             x = _face_step(model, face, x, t, t_prev, eta, style, settings, schedule, face_noise)
         if y is not None:
-            y = _head_step(model, head, y, t, t_prev, eta, settings, schedule, noise)
+            y = _head_step(model, head, y, t, t_prev, eta, settings, schedule, head_noise)
         yield Progress(i + 1, total)
-    return (x[:k] if twins else x), y
+    return (x[:k] if face_twins else x), (y[:k] if head_twins else y)
 
 
 class _Twice:
@@ -140,15 +143,8 @@ def _face_step(model, p: Inpainting, x, t, t_prev, eta, style, settings, schedul
     if bool(p.mask.any()):
         x = torch.where(mask, schedule.q_sample(known.expand_as(x), tt, noise("face", tuple(x.shape[1:]))), x)
     scale = _scale_at(settings.guidance, t, settings, schedule)
-    if p.lip_guard is None:
-        x0 = _guided(model.face, x, tt, audio, style, scale, settings.batched_guidance,
-                     _per_take(p.emotion, x.shape[0]))
-    else:
-        half = x.shape[0] // 2
-        condition = torch.cat([_per_take(p.emotion, half), _per_take(p.lip_guard.neutral, half)])
-        emotional, neutral = _guided(model.face, x, tt, audio, style, scale, settings.batched_guidance,
-                                     condition).chunk(2)
-        x0 = torch.cat([p.lip_guard(emotional, neutral), neutral])
+    x0 = _predicted(p, x.shape[0], lambda emotion: _guided(model.face, x, tt, audio, style, scale,
+                                                           settings.batched_guidance, emotion))
     x0 = torch.where(mask, known, _shaped(p, x0, t_prev < 0))
     return schedule.step(x, x0, t, t_prev, eta, lambda: noise("face", tuple(x.shape[1:])))
 
@@ -161,10 +157,28 @@ def _head_step(model, p: Inpainting, y, t, t_prev, eta, settings, schedule, nois
     flag = mask.to(y.dtype).expand(y.shape[0], -1, -1)
     y = torch.where(mask, known, y)
     scale = _scale_at(settings.head_guidance, t, settings, schedule)
-    y0 = _shaped(p, _guided(model.head, torch.cat([y, flag], dim=2), tt, audio, None, scale,
-                            settings.batched_guidance, _per_take(p.emotion, y.shape[0])), t_prev < 0)
+    y0 = _predicted(p, y.shape[0], lambda emotion: _guided(model.head, torch.cat([y, flag], dim=2), tt, audio, None,
+                                                           scale, settings.batched_guidance, emotion))
+    y0 = _shaped(p, y0, t_prev < 0)
     y0 = torch.where(mask, known, y0)
     return schedule.step(y, y0, t, t_prev, eta, lambda: noise("head", tuple(y.shape[1:])))
+
+
+def _predicted(p: Inpainting, n: int, net: Callable[[torch.Tensor | None], torch.Tensor]) -> torch.Tensor:
+    """x0 of a batch of n from net(per-take emotion), restyled; with a twin, the first half
+    emotional and mapped by the second half, the neutral twins."""
+    if p.twin is None:
+        x0 = net(_per_take(p.emotion, n))
+        return x0 if p.restyle is None else p.restyle(x0)
+    half = n // 2
+    emotional, neutral = net(torch.cat([_per_take(p.emotion, half), _per_take(p.twin.neutral, half)])).chunk(2)
+    if p.restyle is not None:
+        # The reference restyles the twin, and the emotion's difference over it stays on top:
+        # restyled by its own moments an angry brow would go back to the reference's mean, and
+        # mapped by the twin's the difference would be scaled again on every step.
+        styled = p.restyle(neutral)
+        emotional, neutral = styled + (emotional - neutral), styled
+    return torch.cat([p.twin(emotional, neutral), neutral])
 
 
 def _per_take(values: torch.Tensor | None, n: int) -> torch.Tensor | None:
@@ -180,6 +194,4 @@ def _shaped(p: Inpainting, x0: torch.Tensor, last: bool) -> torch.Tensor:
     # Checked before the range bound, which would turn an overflowing prediction into plausible values.
     if not bool(torch.isfinite(x0).all()):
         raise UserError(NON_FINITE_MOTION)
-    if p.restyle is not None:
-        x0 = p.restyle(x0)
     return x0 if p.shaper is None else p.shaper(x0, last)

@@ -243,18 +243,58 @@ def test_the_lip_guard_takes_the_twins_lips_where_it_shuts_them_and_the_emotions
         mean, std = np.zeros(4), np.ones(4)
 
     guard = LipGuard.build(torch.zeros(3, EMOTION_DIM), ["jawOpen", "mouthClose", "browDown_L", "mouthPress_L"], Norm())
-    neutral = torch.tensor([[[0.0, 0.0, 0.0, 0.0], [GAP_OPEN + 0.1, 0.0, 0.0, 0.0],
-                             [(GAP_SHUT + GAP_OPEN) / 2, 0.0, 0.0, 0.0]]])
-    emotional = torch.full((1, 3, 4), 0.5)
+    neutral = torch.tensor([[[0.0, 0.0, 0.0, 0.3], [GAP_OPEN + 0.1, 0.0, 0.0, 0.3],
+                             [(GAP_SHUT + GAP_OPEN) / 2, 0.0, 0.0, 0.3]]])
+    emotional = torch.tensor([[[0.5, 0.5, 0.5, 0.1], [0.9, 0.1, 0.5, 0.1], [0.5, 0.5, 0.5, 0.1]]])
     out = guard(emotional, neutral)
-    assert out[0, 0].tolist() == [0.0, 0.0, 0.5, 0.5]  # shut: jaw and mouthClose are the twin's
-    assert out[0, 1].tolist() == [0.5, 0.5, 0.5, 0.5]  # open: all the emotion's
+    assert out[0, 0].tolist() == pytest.approx([0.0, 0.0, 0.5, 0.3])  # shut: the twin's jaw, its press at least
+    assert out[0, 1].tolist() == pytest.approx([0.9, 0.1, 0.5, 0.1])  # open, and wider than the twin: the emotion's
     assert 0.0 < out[0, 2, 0] < 0.5  # in between: part way
+    assert 0.1 < out[0, 2, 3] < 0.3
+    pressing = emotional.clone()
+    pressing[..., 3] = 0.6
+    assert guard(pressing, neutral)[0, 0, 3] == pytest.approx(0.6)  # pressing harder than the twin is the emotion's
     assert guard.neutral[:, -1].eq(1).all() and guard.neutral[:, :-1].eq(0).all()  # neutral, given
     assert LipGuard.build(torch.zeros(3, EMOTION_DIM), ["browDown_L"], Norm()) is None
     assert not needs_guard(None) and not needs_guard(EmotionCurve.constant("neutral", 1.0, 5))
     assert not needs_guard(EmotionCurve.constant("angry", 0.0, 5))
     assert needs_guard(curve_from_keys([(0, "neutral", 1.0), (3, "happy", 0.5)], 5))
+
+
+def test_a_long_shut_run_of_the_twin_is_a_pause_whose_inside_is_the_emotions():
+    from engine.generation.lip_guard import PAUSE_FRAMES, PAUSE_MARGIN, pause_interior
+
+    shut = torch.zeros(1, 70, dtype=torch.bool)
+    shut[0, 5:10] = True  # a bilabial closure
+    start, end = 20, 20 + PAUSE_FRAMES + 10  # a pause
+    shut[0, start:end] = True
+    shut[0, 60:] = True  # a pause running off the window's end
+    inside = pause_interior(shut)[0]
+    assert inside[:start + PAUSE_MARGIN].eq(0).all() and inside[end - PAUSE_MARGIN:60 + PAUSE_MARGIN].eq(0).all()
+    assert inside[start + PAUSE_MARGIN] > 0 and inside[(start + end) // 2] == 1 and inside[-1] == 1
+    rise = inside[start:(start + end) // 2]
+    assert (rise[1:] >= rise[:-1]).all()  # the emotion's lips come in gradually
+    short = torch.zeros(1, 30, dtype=torch.bool)
+    short[0, 5:5 + PAUSE_FRAMES - 1] = True  # one frame short of a pause: a held closure
+    assert not pause_interior(short).any()
+
+
+def test_the_lip_guard_opens_a_vowel_at_least_as_the_twin_does_times_the_emotions_jaw_energy():
+    from engine.generation.lip_guard import LipGuard
+
+    class Norm:
+        mean, std = np.zeros(2), np.ones(2)
+
+    guard = LipGuard.build(torch.zeros(20, EMOTION_DIM), ["jawOpen", "mouthClose"], Norm())
+    neutral = torch.zeros(1, 20, 2)
+    neutral[0, :, 0] = 0.4  # an open vowel on every frame
+    emotional = neutral * 1.2  # a jaw that opens a fifth wider ...
+    emotional[0, 5, 0] = 0.2  # ... except on one frame, where it half closes
+    out = guard(emotional, neutral)
+    assert out[0, 5, 0] == pytest.approx(0.48, abs=1e-3)  # lifted to the twin's gap times 1.2
+    assert torch.equal(out[0, :5], emotional[0, :5])  # wider elsewhere: untouched
+    low = neutral * 0.8  # a quieter jaw (sadness) is held to its own energy, not the twin's
+    assert torch.allclose(guard(low, neutral), low)
 
 
 def test_the_tongue_shows_on_th_and_dh_only():
@@ -266,3 +306,25 @@ def test_the_tongue_shows_on_th_and_dh_only():
     assert np.isclose(out[1:3].max(), DENTAL_PEAK["DH"])  # DH's, less far forward
     assert out[30:].max() < 1e-3 and out[9] < out[2]  # nothing on M, falling off after DH
     assert np.allclose(tongue_out(phones, 45, 30.0, 1.3), 1.3 * out)  # the speaker's gain
+
+
+def test_head_energy_holds_the_emotional_heads_spread_to_the_twins_times_the_emotions_gain():
+    from engine.core.emotion import HEAD_ENERGY, emotion_features
+    from engine.generation.head_energy import HeadEnergy
+
+    n = 40
+    names = ["sad"] * n
+    energy = HeadEnergy.build(torch.from_numpy(emotion_features(names, np.ones(n))))
+    assert energy.gain[:, 0].tolist() == pytest.approx([HEAD_ENERGY["sad"]] * n)
+    assert energy.neutral[:, -1].eq(1).all() and energy.neutral[:, :-1].eq(0).all()
+    t = torch.linspace(0, 6.0, n)
+    neutral = torch.stack([torch.sin(t), 0.5 * torch.cos(t), 0.2 * torch.sin(2 * t)], -1).unsqueeze(0)
+    emotional = 0.3 + 2.0 * neutral.roll(5, dims=1)  # its own posture and timing, twice the motion
+    out = energy(emotional, neutral)
+    assert torch.allclose(out.mean(dim=1), emotional.mean(dim=1), atol=1e-5)  # the posture is the emotion's
+    assert torch.allclose(out.std(dim=1), HEAD_ENERGY["sad"] * neutral.std(dim=1), atol=1e-5)
+    assert torch.allclose(torch.corrcoef(torch.stack([out[0, :, 0], emotional[0, :, 0]]))[0, 1], torch.tensor(1.0))
+    still = torch.zeros(1, n, 3)  # a window with no motion to scale stays as it is
+    assert torch.equal(energy(still, neutral), still)
+    neutral_curve = HeadEnergy.build(torch.from_numpy(emotion_features(["happy"] * n, np.zeros(n))))
+    assert neutral_curve.gain.eq(1).all()  # intensity 0: neutral's motion

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 import torch
 
-from engine.core.emotion import EMOTIONS, emotion_shapes
-from engine.generation.lip_guard import GAP_OPEN, GAP_SHUT, LIP_PARTING_SHAPES
+from engine.core.emotion import EMOTIONS, HEAD_ENERGY, emotion_shapes
+from engine.generation.lip_guard import GAP_OPEN, GAP_SHUT, LIP_PARTING_SHAPES, pause_interior
 from engine.models.checkpoint import load_model
 from engine.research.datasets import load_split
 from tools.emotion_quality import emotion_takes, scores_on
@@ -73,14 +73,54 @@ def test_where_the_neutral_take_shuts_the_lips_the_emotion_keeps_them_shut(model
     index = {c: i for i, c in enumerate(model.layout.face)}
     lips = [index[s] for s in LIP_PARTING_SHAPES]
     others = [i for c, i in index.items() if c not in LIP_PARTING_SHAPES]
+    shut, opened, paused = [], [], []
+    for face in takes["neutral"][0]:
+        gap = torch.from_numpy(face[:, index["jawOpen"]] - face[:, index["mouthClose"]])
+        shut.append(gap < GAP_SHUT)
+        opened.append(gap > GAP_OPEN)
+        paused.append(pause_interior((gap < GAP_SHUT).unsqueeze(0))[0] > 0)
+    shut, opened, paused = (torch.cat(v).numpy() for v in (shut, opened, paused))
+    closing = shut & ~paused  # shut in speech, not inside a pause
     neutral, emotional = (np.concatenate(takes[e][0]) for e in ("neutral", emotion))
-    gap = neutral[:, index["jawOpen"]] - neutral[:, index["mouthClose"]]
-    shut, opened = gap < GAP_SHUT, gap > GAP_OPEN
-    assert shut.sum() > 50 and opened.sum() > 50
-    np.testing.assert_allclose(emotional[shut][:, lips], neutral[shut][:, lips], atol=1e-5)
+    assert closing.sum() > 30 and opened.sum() > 50 and paused.sum() > 20
+    np.testing.assert_allclose(emotional[closing][:, lips], neutral[closing][:, lips], atol=1e-5)
     # Elsewhere the emotion is its own: the jaw's energy on open syllables, and the other shapes everywhere.
     assert np.abs(emotional[opened][:, lips] - neutral[opened][:, lips]).max() > 0.05
-    assert np.abs(emotional[shut][:, others] - neutral[shut][:, others]).max() > 0.1
+    assert np.abs(emotional[closing][:, others] - neutral[closing][:, others]).max() > 0.1
+
+
+@pytest.mark.parametrize("emotion", ["sad", "angry"])
+def test_the_head_moves_by_the_emotions_energy(takes, emotion):
+    def motion(heads):
+        return np.mean([h.std(axis=0).mean() for h in heads])
+
+    ratio = motion(takes[emotion][1]) / motion(takes["neutral"][1])
+    assert ratio == pytest.approx(HEAD_ENERGY[emotion], abs=0.1)
+
+
+def test_style_from_reference_keeps_the_emotion_on_top_of_the_references_style(model, clips, takes):
+    from engine.core.emotion import EmotionCurve
+    from engine.generation.pipeline import GenerationJob, GenerationRequest, run
+    from engine.generation.reference_style import reference_style
+    from engine.generation.settings import SampleSettings
+
+    index = {c: i for i, c in enumerate(model.layout.face)}
+    reference = np.concatenate(takes["neutral"][0][1:3])[:, :len(index)].copy()
+    reference[:, index["browDown_L"]] += 0.2  # a speaker who frowns a little anyway
+    style = reference_style(reference, 30.0, model.layout.face, head=np.concatenate(takes["neutral"][1][1:3]))
+    u = clips[0]
+    n = u.face.shape[0]
+
+    def take(emotion):
+        request = GenerationRequest(u.samples, 30.0, n, SampleSettings(steps=model.card["sampler"]["steps"], seed=0),
+                                    emotion=EmotionCurve.constant(emotion, 1.0, n), reference=style)
+        return run(GenerationJob(model, request))[0]
+
+    neutral, angry = take("neutral"), take("angry")
+    brows = [index["browDown_L"], index["browDown_R"]]
+    assert (angry.face[:, brows].mean() - neutral.face[:, brows].mean()) > 0.3  # anger's brow lowerer on top
+    ratio = angry.head.std(axis=0).mean() / neutral.head.std(axis=0).mean()
+    assert ratio == pytest.approx(HEAD_ENERGY["angry"], abs=0.15)
 
 
 def test_the_tongue_shows_on_th_and_dh(model, clips, takes):

@@ -6,9 +6,9 @@ engine.core.emotion's (the EMFACS prototypes, cited there). This module holds on
 each unit shows at intensity 1 (an ARKit weight; FACS intensity C-D, a clear expression that
 still lets speech through), and the head and jaw terms:
 
-- Head posture and motion: sadness lowers the head and moves it less, anger and joy move it
-  more, surprise and fear draw it back. These directions follow observations of body and head
-  movement in portrayed emotions (Wallbott, H. G. (1998), "Bodily expression of emotion", European
+- Head posture and motion (how much it moves: engine.core.emotion.HEAD_ENERGY): sadness lowers
+  the head and moves it less, anger and joy move it more, surprise and fear draw it back. These
+  directions follow observations of body and head movement in portrayed emotions (Wallbott, H. G. (1998), "Bodily expression of emotion", European
   Journal of Social Psychology 28(6):879-896) and of head motion in emotional speech (Busso, C.,
   Deng, Z., Grimm, M., Neumann, U. & Narayanan, S. (2007), "Rigid head motion in expressive speech
   animation: analysis and synthesis", IEEE Trans. Audio, Speech and Language Processing
@@ -30,7 +30,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from engine.core.channels import ARKIT_EXPRESSIVE_CHANNELS
-from engine.core.emotion import AU_SHAPES, EMOTION_DIM, EXPRESSED, NEUTRAL, PROTOTYPES, emotion_features
+from engine.core.emotion import AU_SHAPES, EMOTION_DIM, EXPRESSED, NEUTRAL, PROTOTYPES, emotion_features, head_energy
 from engine.research.metrics import phone_frames
 from engine.speech.phonemes import BILABIALS, OPEN_VOWELS
 
@@ -44,10 +44,9 @@ AU_WEIGHTS: dict[str, dict[int, float]] = {
     "afraid": {1: 0.5, 2: 0.4, 4: 0.25, 5: 0.55, 7: 0.2, 20: 0.45, 26: 0.08},
 }
 JAW_ENERGY = {"happy": 1.15, "sad": 0.8, "angry": 1.25, "surprised": 1.15, "disgusted": 0.9, "afraid": 0.9}
-# Head: degrees added to (pitch: + chin down, yaw, roll), and the gain on the motion about the clip's mean pose.
+# Head: degrees added to (pitch: + chin down, yaw, roll).
 HEAD_POSTURE_DEG = {"happy": (-1.5, 0.0, 1.0), "sad": (5.0, 0.0, 0.0), "angry": (2.5, 0.0, 0.0),
                     "surprised": (-3.0, 0.0, 0.0), "disgusted": (-1.0, 2.0, 0.0), "afraid": (-2.0, 0.0, 0.0)}
-HEAD_ENERGY = {"happy": 1.3, "sad": 0.55, "angry": 1.35, "surprised": 1.2, "disgusted": 0.9, "afraid": 0.85}
 
 # Shapes that move the inner-lip gap (the demo head's lip markers): their emotion offsets stay
 # off closures and open vowels.
@@ -118,7 +117,7 @@ def apply_emotion(face: np.ndarray, head: np.ndarray, phones, features: np.ndarr
         layer[:, index[name]] *= 1.0 - rounding
     out = np.clip(out + layer, 0.0, 1.0)
     # Head: motion about the clip's mean pose scaled, then the posture added.
-    energy = 1.0 + features @ (_per_emotion(HEAD_ENERGY, 1.0) - 1.0)
+    energy = head_energy(features)
     posture = features @ np.deg2rad(np.array([HEAD_POSTURE_DEG[e] for e in EXPRESSED] + [(0.0, 0.0, 0.0)],
                                              np.float32))
     mean = head.mean(axis=0, keepdims=True)
