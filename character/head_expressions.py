@@ -183,7 +183,7 @@ def _cheek_puff(r: FaceRegions):
 
 def _brow_inner_up(r: FaceRegions):
     inner = sum(bump(np.linalg.norm(r.points - _col(s * 0.014, -0.086, 0.240), axis=1) / 0.018) for s in (1.0, -1.0))
-    return (np.minimum(inner, 1.0) * r.is_skin)[:, None] * _col(0.0, 0.0, 0.0050)
+    return (np.minimum(inner, 1.0) * r.is_skin)[:, None] * _col(0.0, 0.0, 0.0080)
 
 
 def _brow_down(r: FaceRegions, sign: float):
@@ -226,7 +226,7 @@ def _eye_squint(r: FaceRegions, sign: float):
 
 
 def _eye_wide(r: FaceRegions, sign: float):
-    return -0.3 * r.lid_closing * _lid(r, sign, upper=True)
+    return -0.4 * r.lid_closing * _lid(r, sign, upper=True)
 
 
 def _skin_bump(r: FaceRegions, sign: float, centre, radius: float, delta):
@@ -236,7 +236,7 @@ def _skin_bump(r: FaceRegions, sign: float, centre, radius: float, delta):
 
 
 def _brow_outer_up(r: FaceRegions, sign: float):
-    return _skin_bump(r, sign, (0.040, -0.074, 0.243), 0.020, (0.0, 0.0, 0.0050))
+    return _skin_bump(r, sign, (0.040, -0.074, 0.243), 0.020, (0.0, 0.0, 0.0070))
 
 
 def _cheek_squint(r: FaceRegions, sign: float):
@@ -244,7 +244,7 @@ def _cheek_squint(r: FaceRegions, sign: float):
 
 
 def _nose_sneer(r: FaceRegions, sign: float):
-    return _skin_bump(r, sign, (0.012, -0.092, 0.178), 0.014, (0.0, -0.0005, 0.0030))
+    return _skin_bump(r, sign, (0.012, -0.092, 0.178), 0.014, (0.0, -0.0010, 0.0050))
 
 
 def _mouth_frown(r: FaceRegions, sign: float):

@@ -2,12 +2,12 @@
 guard per emotion on 6 held-out utterances (tests/data/heldout: held-out voice and sentences).
 
 Measured on these 6 clips (intensity 1, seed = clip index, the card's sampler), closure / open:
-neutral 0.714 / 0.842, happy 0.714 / 0.800, sad 0.679 / 0.842, angry 0.798 / 0.808, surprised,
-disgusted and afraid 0.798, 0.714, 0.714 / 0.842 (the model before the tongue and the shape-weighted
-runs: neutral 0.917 / 0.958; before the lip guard of engine.generation.lip_guard anger closed
-0.405). The guard sits below those (one of the few bilabials more or less moves a share by
-about 0.1 here), so it catches a model or sampler that loses its lips under an emotion, not the
-run-to-run spread. The issue's bound (within 0.03 of neutral) is measured on the held-out
+neutral, happy, angry and disgusted 0.798 / 0.842, sad 0.762, surprised 0.881, afraid 0.714, all
+/ 0.842 (session 10's model and guard: neutral 0.714 / 0.842, happy open 0.800; the first model,
+before the tongue and the shape-weighted runs: neutral 0.917 / 0.958; before the lip guard of
+engine.generation.lip_guard anger closed 0.405). The guard sits below those (one of the few
+bilabials more or less moves a share by about 0.1 here), so it catches a model or sampler that
+loses its lips under an emotion, not the run-to-run spread. The issue's bound (within 0.03 of neutral) is measured on the held-out
 split: docs/emotion.md.
 """
 from pathlib import Path
