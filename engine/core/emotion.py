@@ -1,6 +1,6 @@
-"""Emotions and their intensity: the names, the facial action units each one shows, and the
-per-frame conditioning vector a model with an emotion input reads. Torch-free: Blender reads the
-names at start-up for its Emotion menu.
+"""Emotions and their intensity: the names, the facial action units each one shows, how much
+each moves the head, and the per-frame conditioning vector a model with an emotion input reads.
+Torch-free: Blender reads the names at start-up for its Emotion menu.
 
 The action units (AUs) per emotion are the prototypes of the Facial Action Coding System's
 emotion interpretation (EMFACS): Ekman, P., Friesen, W. V. & Hager, J. C. (2002), *Facial Action
