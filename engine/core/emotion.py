@@ -88,11 +88,16 @@ HEAD_ENERGY: dict[str, float] = {"happy": 1.3, "sad": 0.55, "angry": 1.35, "surp
                                  "afraid": 0.85}
 
 
-def head_energy(features: np.ndarray) -> np.ndarray:
-    """(T,) the head's motion gain per frame of (T, EMOTION_DIM) conditioning values (1: neutral);
-    linear in the intensities, as the corpus's layers are."""
-    gains = np.array([HEAD_ENERGY[e] - 1.0 for e in EXPRESSED] + [0.0], np.float32)
+def emotion_gain(table: dict[str, float], features: np.ndarray) -> np.ndarray:
+    """(T,) a per-emotion gain (`table`: its value at intensity 1) per frame of (T, EMOTION_DIM)
+    conditioning values: 1 for neutral, linear in the intensities, as the corpus's layers are."""
+    gains = np.array([table[e] - 1.0 for e in EXPRESSED] + [0.0], np.float32)
     return (1.0 + np.asarray(features, np.float32) @ gains).astype(np.float32)
+
+
+def head_energy(features: np.ndarray) -> np.ndarray:
+    """(T,) the head's motion gain per frame (HEAD_ENERGY)."""
+    return emotion_gain(HEAD_ENERGY, features)
 
 
 def emotion_shapes(emotion: str) -> tuple[str, ...]:

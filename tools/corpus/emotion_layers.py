@@ -30,7 +30,8 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from engine.core.channels import ARKIT_EXPRESSIVE_CHANNELS
-from engine.core.emotion import AU_SHAPES, EMOTION_DIM, EXPRESSED, NEUTRAL, PROTOTYPES, emotion_features, head_energy
+from engine.core.emotion import (AU_SHAPES, EMOTION_DIM, EXPRESSED, NEUTRAL, PROTOTYPES, emotion_features, emotion_gain,
+                                 head_energy)
 from engine.research.metrics import phone_frames
 from engine.speech.phonemes import BILABIALS, OPEN_VOWELS
 
@@ -75,10 +76,6 @@ def offset_matrix(channels=ARKIT_EXPRESSIVE_CHANNELS) -> np.ndarray:
     return out
 
 
-def _per_emotion(table: dict[str, float | tuple], neutral) -> np.ndarray:
-    return np.array([table[e] for e in EXPRESSED] + [neutral], np.float32)
-
-
 def phone_mask(phones, labels, n_frames: int, fps: float, sigma_frames: float = 1.0) -> np.ndarray:
     """(T,) 1 on the frames of phones in `labels`, fading over about a frame either side."""
     mask = np.zeros(n_frames, np.float32)
@@ -101,7 +98,7 @@ def apply_emotion(face: np.ndarray, head: np.ndarray, phones, features: np.ndarr
     closure = phone_mask(phones, BILABIALS, n, fps)
     lips = np.maximum(closure, phone_mask(phones, OPEN_VOWELS, n, fps))
     # Jaw energy: jawOpen and mouthClose scaled together about the rest jaw, closures untouched.
-    gain = 1.0 + features @ (_per_emotion(JAW_ENERGY, 1.0) - 1.0)
+    gain = emotion_gain(JAW_ENERGY, features)
     gain = 1.0 + (gain - 1.0) * (1.0 - closure)
     jaw, close = index["jawOpen"], index["mouthClose"]
     rest = float(np.percentile(out[:, jaw], 5))
