@@ -2,7 +2,7 @@
 emotion moves the channels its action units say (docs/emotion.md).
 
     .venv/bin/python -m tools.emotion_quality [--model out/models/emotion] [--shipped assets/models/default]
-        [--clips 150] [--split val|test] [--json out/emotion_quality.json] [--write-card] [--speed]
+        [--clips 150] [--split val|test] [--json out/emotion_quality.json] [--write-card] [--speed] [--snapshots]
 
 Every held-out clip (data/corpus, split "test": held-out voice and sentences; "val" to choose
 settings on) is generated once
@@ -20,6 +20,8 @@ The targets with the emotion layers get the same table, beside it in brackets: w
 would show had it learnt the corpus exactly. Anger and surprise are also generated at intensity
 0.5: the mean rise of their shapes there against at 1. --speed times a neutral take against an
 angry one instead (sampled beside its neutral twins: the lip guard's, the head energy's).
+--snapshots scores neutral lip-sync alone, of each snapshot a run kept and of the shipped model,
+to choose one on the validation split.
 """
 from __future__ import annotations
 
@@ -219,6 +221,40 @@ def evaluate(model_dir: Path, shipped_dir: Path, corpus: Path, n_clips: int, ste
     }
 
 
+def neutral_lip_sync(folders: list[Path], corpus: Path, n_clips: int, steps: int | None, split: str,
+                     seed_sets=(0,)) -> dict:
+    """{folder: neutral lip-sync scores per seed set and their mean} on the same clips and seeds, to
+    choose among a run's snapshots. On 150 clips one seed set's closure share swings by about 0.01
+    (the shipped default's on the validation split: 0.961, 0.946, 0.944 for offsets 0, 1000, 2000),
+    as much as snapshots differ, so a choice takes the mean of several."""
+    import torch
+
+    from engine.models.checkpoint import load_model
+    from engine.research.datasets import load_split
+
+    torch.set_num_threads(1)
+    clips = load_split(corpus, split, n_clips)
+    out = {}
+    for folder in folders:
+        model = load_model(folder)
+        sets = {}
+        for offset in seed_sets:
+            faces, _ = emotion_takes(model, clips, "neutral", 1.0, steps or card_steps(model), offset)
+            sets[offset] = scores_on(model.layout.face, clips, faces)
+        mean = {k: float(np.mean([s[k] for s in sets.values()])) for k in next(iter(sets.values()))}
+        out[str(folder)] = {"seed_sets": {str(k): v for k, v in sets.items()}, "mean": mean}
+        per_set = ", ".join(f"{s['bilabial_closure_share']:.3f}/{s['open_vowel_share']:.3f}" for s in sets.values())
+        print(f"{folder}: closure {mean['bilabial_closure_share']:.3f}, open {mean['open_vowel_share']:.3f} "
+              f"(seed sets {per_set})", flush=True)
+    return out
+
+
+def snapshot_folders(work: Path) -> list[Path]:
+    """The run's kept snapshots (tools.train_emotion --keep-every) in step order, then its latest model."""
+    kept = sorted((work / "snapshots").glob("step_*"), key=lambda f: int(f.name.split("_")[1]))
+    return [*kept, work]
+
+
 def print_tables(q: dict) -> None:
     print(f"{q['split']} clips: {q['clips']}, sampler steps: {q['steps']}, intensity 1, seed = clip index")
     print(f"{'emotion':<12}{'closure':>9}{'open':>7}{'DTW mm':>8}{'d closure':>11}{'d open':>8}  "
@@ -302,7 +338,17 @@ def main(argv=None) -> int:
     p.add_argument("--json", type=Path, default=ROOT / "out" / "emotion_quality.json")
     p.add_argument("--write-card", action="store_true", help="record the figures in the model card")
     p.add_argument("--speed", action="store_true", help="only time a neutral against an angry take (the neutral twins' cost)")
+    p.add_argument("--snapshots", action="store_true",
+                   help="only neutral lip-sync of --model's kept snapshots and --shipped (choose on --split val)")
+    p.add_argument("--seed-sets", default="0", help="--snapshots: seed offsets, comma-separated (e.g. 0,1000,2000)")
     args = p.parse_args(argv)
+    if args.snapshots:
+        seed_sets = tuple(int(x) for x in args.seed_sets.split(","))
+        q = neutral_lip_sync([*snapshot_folders(args.model), args.shipped], args.corpus, args.clips, args.steps, args.split,
+                             seed_sets)
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"split": args.split, "clips": args.clips, "neutral": q}, indent=2))
+        return 0
     if args.speed:
         cost = twin_cost(args.model, args.corpus)
         print(f"one take of a {cost['clip_seconds']:.1f} s clip: neutral {cost['seconds_per_take']['neutral']:.2f} s, "

@@ -122,6 +122,14 @@ def main(argv=None) -> int:
     p.add_argument("--weigh", action="append", default=[], metavar="CHANNEL=WEIGHT",
                    help="a channel's weight in the face stage's channel loss, over --shape-weight (repeatable)")
     p.add_argument("--face-lr", type=float, default=FACE_STAGE["lr"], help="the face stage's learning rate")
+    p.add_argument("--teacher", type=Path, default=None,
+                   help="a model (the grown model's start, default: --base) whose predictions the face stage also learns on neutral frames")
+    p.add_argument("--teacher-weight", type=float, default=0.0,
+                   help="the weight of that loss (0: no teacher); it keeps neutral lip-sync where the start had it")
+    p.add_argument("--teacher-aperture-weight", type=float, default=0.0,
+                   help="the same on the two predictions' lip aperture (the demo head's, as the closure recipe measures it)")
+    p.add_argument("--keep-every", type=int, default=0,
+                   help="keep the face stage's model every this many steps in WORK/snapshots, to choose from on the validation split")
     p.add_argument("--skip-face", action="store_true",
                    help="keep the face stage as far as it got (its last saved average) and go on to the head")
     args = p.parse_args(argv)
@@ -136,6 +144,11 @@ def main(argv=None) -> int:
     weights.update(channel_weight(w) for w in args.weigh)
     if weights:
         face["channel_weights"] = weights
+    if args.teacher_weight or args.teacher_aperture_weight:
+        face.update(teacher=str(args.teacher or args.base), teacher_weight=args.teacher_weight,
+                    teacher_aperture_weight=args.teacher_aperture_weight)
+    if args.keep_every:
+        face["keep_every"] = args.keep_every
     if not (args.skip_face or stage_done(args.work, "face", args.face_steps, **face)):
         start_stage(args.work, "face", **face)
         run("-m", "engine", "train", "--config", str(recipe(args.work, "face_recipe", "face", face)), *common)

@@ -36,6 +36,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..core.emotion import NEUTRAL, emotion_features
 from ..core.errors import UserError
 from ..core.timing import MODEL_FPS
 from ..generation.diffusion import Schedule
@@ -235,9 +236,18 @@ class _RandomWindows:
         return feats, x0, weight, t, torch.randn(x0.shape, generator=self.gen)
 
 
+def _neutral(model: TalkingHeadModel, feats: torch.Tensor) -> torch.Tensor | None:
+    """The emotion condition of a reference: neutral, given (None for a model without the input).
+    The reference is the character's own way of speaking, and a take asks for it as Neutral; the
+    emotions are then added on top of the learnt style as on any other."""
+    if not model.emotion_dim:
+        return None
+    return torch.from_numpy(emotion_features([NEUTRAL], [1.0])).to(feats.dtype).expand(*feats.shape[:2], -1)
+
+
 def _loss(model, schedule, x0, feats, weight, style, t, noise, vel_weight):
     """Eq. (4) on a batch of windows: x0 MSE + vel_weight x velocity MSE, per-frame weights."""
-    pred = model.face(schedule.q_sample(x0, t, noise), t, feats, style)
+    pred = model.face(schedule.q_sample(x0, t, noise), t, feats, style, _neutral(model, feats))
     vel_w = weight[:, 1:] * weight[:, :-1]
     return _masked_mse(pred, x0, weight) + vel_weight * _masked_mse(_velocity(pred), _velocity(x0), vel_w)
 

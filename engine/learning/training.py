@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -29,6 +30,7 @@ import torch.nn.functional as F
 from ..core.emotion import EMOTION_DIM
 from ..core.timing import MODEL_FPS
 from ..generation.diffusion import Schedule
+from ..models.card import CARD_NAME, WEIGHTS_NAME
 from ..models.checkpoint import load_model, save_model
 from ..models.model import Normaliser, TalkingHeadModel
 from ..speech.audio import SAMPLE_RATE
@@ -98,6 +100,19 @@ class TrainConfig:
     # Exponential moving average of the trained weights, the decay's upper bound (0: off). The model
     # written to the folder is the average; the raw weights live on in state.pt for resuming.
     ema: float = 0.0
+    # Face: a trained model folder whose predictions the network also learns on neutral frames (a
+    # grown model's own start, whose speech channels lead this model's): a fine-tune that adds what
+    # the start lacks (an emotion) keeps what it had (neutral lip-sync) instead of drifting from it.
+    # The teacher must hear the same features (the same frozen encoder) and share its channels'
+    # normalisation; its loss is the channel loss on its channels, closure-weighted, neutral frames only.
+    teacher: str = ""
+    teacher_weight: float = 0.0
+    # ARKit face with a teacher: the same on the lip aperture (cm) of the two predictions, the
+    # quantity lip-sync is judged by (the channel loss spreads it over many channels of little weight).
+    teacher_aperture_weight: float = 0.0
+    # Keep a copy of the saved model every this many steps (0: only the latest), in
+    # snapshots/step_N beside it, so that a run can be chosen from on a validation split.
+    keep_every: int = 0
 
 
 def _is_distributed() -> bool:
@@ -274,6 +289,7 @@ class Trainer:
             self.trainable = torch.nn.ModuleDict({"net": model.head})
         else:
             raise ValueError(f"unknown part {cfg.part!r}")
+        self.teacher = self._load_teacher() if cfg.teacher_weight or cfg.teacher_aperture_weight else None
         # Windows carry the encoder's context on both sides so their features match a full clip's;
         # an attention encoder (no finite context) gets half a second.
         context = model.encoder.context_frames if model.encoder.context_frames is not None else 15
@@ -339,6 +355,8 @@ class Trainer:
                     extra = (cfg.aperture_weight * aperture_error(weight)
                              + cfg.shut_aperture_weight * aperture_error(shut)
                              + cfg.open_aperture_weight * aperture_error(valid * self._open_vowel(phones)))
+            if self.teacher is not None:
+                extra = extra + self._teacher_loss(pred, x_t, t, feats, style, emotion, weight)
         else:
             x0 = self.model.head_norm.encode(head)
             x_t = self.schedule.q_sample(x0, t, torch.randn_like(x0))
@@ -352,6 +370,46 @@ class Trainer:
         cw = self._channel_weights if part == "face" else None
         return (_masked_mse(pred, x0, weight, cw) + cfg.vel_weight * _masked_mse(_velocity(pred), _velocity(x0), vel_w, cw)
                 + extra + cfg.phone_weight * phone_loss)
+
+    def _load_teacher(self) -> TalkingHeadModel:
+        cfg, model = self.cfg, self.model
+        if cfg.part != "face" or cfg.train_encoder or not cfg.teacher:
+            raise ValueError("a teacher needs the face part, a frozen encoder (train_encoder false) and a teacher folder")
+        teacher = load_model(cfg.teacher)
+        n = len(teacher.layout.face)
+        if tuple(model.layout.face[:n]) != tuple(teacher.layout.face) or list(teacher.styles) != list(model.styles):
+            raise ValueError(f"the teacher {cfg.teacher} must have this model's first face channels and its styles")
+        mine, theirs = model.encoder.state_dict(), teacher.encoder.state_dict()
+        if mine.keys() != theirs.keys() or not all(torch.equal(mine[k].cpu(), theirs[k].cpu()) for k in mine):
+            raise ValueError(f"the teacher {cfg.teacher} must have this model's audio encoder")
+        if not (np.allclose(model.face_norm.mean[:n], teacher.face_norm.mean) and np.allclose(model.face_norm.std[:n], teacher.face_norm.std)):
+            raise ValueError(f"the teacher {cfg.teacher} must share the normalisation of its channels")
+        teacher.face.to(self.device).eval().requires_grad_(False)
+        return teacher
+
+    def _teacher_loss(self, pred, x_t, t, feats, style, emotion, weight) -> torch.Tensor:
+        """The channel loss towards the teacher's prediction on the teacher's channels, on neutral frames
+        (emotion given, every emotion's intensity 0) and on no others: an emotion's frames are the
+        student's to learn."""
+        n = len(self.teacher.layout.face)
+        if emotion is None:
+            neutral = weight
+        else:
+            neutral = weight * ((emotion[..., -1] > 0.5) & (emotion[..., :-1].abs().sum(-1) < 1e-3)).float()
+        with torch.no_grad():
+            target = self.teacher.face(x_t[..., :n], t, feats, style, None)
+        cw = None if self._channel_weights is None else self._channel_weights[:n]
+        loss = self.cfg.teacher_weight * _masked_mse(pred[..., :n], target, neutral, cw)
+        if self.cfg.teacher_aperture_weight and self.model.layout.kind == "arkit":
+            gap_mm, norm = self._lip_gap_mm(), self.model.face_norm
+
+            def teachers_channels(x):  # decoded; the channels the teacher lacks at 0
+                return torch.cat([norm.decode(x)[..., :n], x.new_zeros(*x.shape[:2], x.shape[2] - n)], dim=2)
+
+            padded = torch.cat([target, pred.new_zeros(*target.shape[:2], pred.shape[2] - n)], dim=2)
+            loss = loss + self.cfg.teacher_aperture_weight * _masked_mse(
+                gap_mm(teachers_channels(pred))[..., None] / 10.0, gap_mm(teachers_channels(padded))[..., None] / 10.0, neutral)
+        return loss
 
     def _phone_loss(self, feats: torch.Tensor, phones: torch.Tensor) -> torch.Tensor:
         """Cross-entropy of the phone read-out on labelled frames (0 when a batch has none)."""
@@ -408,7 +466,7 @@ class Trainer:
                 val = self.validate()
                 self.log(json.dumps({"part": cfg.part, "step": self.step, "loss": float(np.mean(history[-cfg.log_every:])),
                                      "val": val, "lr": lr, "elapsed_s": round(time.time() - started, 1)}))
-            if self.step % cfg.save_every == 0 or self.step == end:
+            if self.step % cfg.save_every == 0 or self.step == end or (cfg.keep_every and self.step % cfg.keep_every == 0):
                 self.save()
         self.trainable.eval()
         return {"steps": self.step, "final_loss": float(np.mean(history[-cfg.log_every:])) if history else None}
@@ -467,6 +525,11 @@ class Trainer:
             state["phone_head"] = self.trainable["phone_head"].state_dict()
         torch.save(state, tmp)
         os.replace(tmp, self.out_dir / "state.pt")
+        if self.cfg.keep_every and self.step % self.cfg.keep_every == 0:
+            kept = self.out_dir / "snapshots" / f"step_{self.step}"
+            kept.mkdir(parents=True, exist_ok=True)
+            for name in (CARD_NAME, WEIGHTS_NAME):
+                shutil.copyfile(self.out_dir / name, kept / name)
 
     def _state(self) -> dict | None:
         """The saved state of this part, when this run continues an interrupted one."""

@@ -325,3 +325,28 @@ def test_personalise_command_with_a_motion_at_a_billionth_of_a_frame_per_second(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "take.npz has a frame rate of 1e-09 fps" in err and "Traceback" not in err
     assert not (tmp_path / "mine").exists()
+
+
+def test_a_model_with_emotions_learns_the_reference_as_its_neutral(base, reference):
+    """Takes ask for a learnt style as Neutral (emotion given, every intensity 0), so the reference
+    is learnt under that condition, not under 'no emotion given'."""
+    from engine.core.emotion import EMOTION_DIM
+    from engine.models.extend import with_emotion
+
+    grown = with_emotion(base)
+    seen = []
+    original = type(grown.face).forward
+
+    def spy(net, x, t, audio, style=None, emotion=None):
+        seen.append(emotion)
+        return original(net, x, t, audio, style, emotion)
+
+    type(grown.face).forward = spy
+    try:
+        result = P.personalise(grown, *reference, P.PersonaliseConfig(**{**FAST, "steps": 3, "eval_every": 1}))
+    finally:
+        type(grown.face).forward = original
+    assert result.model.emotion_dim == EMOTION_DIM and seen
+    neutral = torch.zeros(EMOTION_DIM)
+    neutral[-1] = 1.0
+    assert all(e is not None and torch.equal(e[0, 0], neutral) and torch.equal(e[-1, -1], neutral) for e in seen)

@@ -312,3 +312,71 @@ def test_channel_weights_scale_their_channels_in_the_face_loss(make_model, make_
     assert three > plain + 1e-4 and np.isclose(five - plain, 2 * (three - plain), rtol=1e-4)  # linear in the weight
     with pytest.raises(ValueError, match="lacks: noSuchShape"):
         Trainer(model, [clip], [clip], TrainConfig(channel_weights={"noSuchShape": 2.0}), tmp_path, log=lambda _: None)
+
+
+def _teacher_setup(make_model, make_clip, tmp_path, emotion="neutral"):
+    """A grown model (one more channel, the emotion input) and the model it grew from as its teacher."""
+    from dataclasses import replace
+
+    from engine.core.emotion import emotion_features
+    from engine.models.checkpoint import save_model
+    from engine.models.extend import with_emotion
+    from engine.models.model import Normaliser
+
+    base = make_model()
+    save_model(base, tmp_path / "teacher")
+    grown = with_emotion(base, ("browOuterUp_L",), Normaliser(np.array([0.1], np.float32), np.array([0.2], np.float32)))
+    grown.card["training"] = {"face": {"config": {}, "steps_done": 1}}  # trained: its normalisation stays
+    clip = make_clip()
+    n = clip.face.shape[0]
+    clip = replace(clip, face=np.concatenate([clip.face, np.full((n, 1), 0.1, np.float32)], 1),
+                   emotion=emotion_features([emotion] * n, np.ones(n)))
+    return grown, clip
+
+
+def _loss(trainer) -> float:
+    torch.manual_seed(0)
+    with torch.no_grad():
+        return float(trainer.loss(trainer.val.batch(8), train=False))
+
+
+@pytest.mark.parametrize("weights", [dict(teacher_weight=2.0), dict(teacher_aperture_weight=50.0)])
+def test_a_teacher_is_learnt_on_neutral_frames_alone(make_model, make_clip, tmp_path, weights):
+    def losses(emotion):
+        grown, clip = _teacher_setup(make_model, make_clip, tmp_path, emotion)
+        plain = Trainer(grown, [clip], [clip], TrainConfig(batch=8, augment=0.0, train_encoder=False, emotion_drop=0.0),
+                        tmp_path / "plain", log=lambda _: None)
+        taught = Trainer(grown, [clip], [clip], TrainConfig(batch=8, augment=0.0, train_encoder=False, emotion_drop=0.0,
+                                                            teacher=str(tmp_path / "teacher"), **weights),
+                         tmp_path / "taught", log=lambda _: None)
+        at_start = _loss(plain), _loss(taught)
+        torch.nn.init.normal_(grown.face.out.weight, std=0.5, generator=torch.Generator().manual_seed(1))
+        return at_start, (_loss(plain), _loss(taught))
+
+    (plain, taught), (plain_moved, taught_moved) = losses("neutral")
+    assert np.isclose(plain, taught, rtol=1e-6)  # a grown model predicts its start's speech channels on neutral frames
+    assert taught_moved > plain_moved + 1e-3  # moved away from them, it pays for it
+    (_, _), (angry_plain, angry_taught) = losses("angry")
+    assert np.isclose(angry_plain, angry_taught, rtol=1e-6)  # an emotion's frames are the student's own
+
+
+def test_a_teacher_must_hear_what_the_student_hears(make_model, make_clip, tmp_path):
+    from engine.models.checkpoint import save_model
+
+    grown, clip = _teacher_setup(make_model, make_clip, tmp_path)
+    with pytest.raises(ValueError, match="frozen encoder"):
+        Trainer(grown, [clip], [clip], TrainConfig(teacher=str(tmp_path / "teacher"), teacher_weight=1.0),
+                tmp_path / "a", log=lambda _: None)
+    other = make_model()
+    torch.nn.init.normal_(next(other.encoder.parameters()), generator=torch.Generator().manual_seed(2))
+    save_model(other, tmp_path / "other")
+    with pytest.raises(ValueError, match="audio encoder"):
+        Trainer(grown, [clip], [clip], TrainConfig(train_encoder=False, teacher=str(tmp_path / "other"), teacher_weight=1.0),
+                tmp_path / "b", log=lambda _: None)
+
+
+def test_snapshots_are_kept_every_so_many_steps(make_model, make_clip, tmp_path):
+    _train(make_model(), [make_clip()], tmp_path, steps=6, save_every=5, keep_every=4)
+    assert sorted(p.name for p in (tmp_path / "snapshots").iterdir()) == ["step_4"]
+    kept = load_model(tmp_path / "snapshots" / "step_4")
+    assert kept.card["training"]["face"]["steps_done"] == 4
