@@ -47,6 +47,7 @@ bench: corpus
 
 model: corpus
 	.venv/bin/python -m tools.train_default
+	.venv/bin/python -m tools.train_emotion --recipe shipped --install
 
 real-speech:
 	.venv/bin/python -m tools.real_speech $(if $(REAL_SPEECH_FROM),--from $(REAL_SPEECH_FROM))

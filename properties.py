@@ -40,7 +40,7 @@ def _model_enum_items(settings, _context):
     models = models_folder.installed_models()
     ids = [model.id for model in models]
     items = [(model.id, model.name, model.description, 'NONE', index) for index, model in enumerate(models)]
-    if settings.model_id and settings.model_id not in ids:
+    if settings.model_id and settings.model_id not in ids and settings.model_id not in models_folder.RETIRED_MODEL_IDS:
         # A folder named by path (scripts, the batch command) or a model this machine lacks.
         if os.path.isabs(settings.model_id):
             label, icon = f"{os.path.basename(os.path.normpath(settings.model_id))} (folder)", 'FILE_FOLDER'
@@ -54,8 +54,9 @@ def _model_enum_items(settings, _context):
 
 
 def _get_model(settings) -> int:
+    chosen = models_folder.RETIRED_MODEL_IDS.get(settings.model_id, settings.model_id)  # shown as its successor
     for identifier, _name, _description, _icon, number in _model_enum_items(settings, None):
-        if identifier == settings.model_id:
+        if identifier == chosen:
             return number
     return 0
 

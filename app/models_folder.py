@@ -1,7 +1,8 @@
 """The models an animator can choose: the shipped default and their own installed models.
 
-- "default": the model shipped with the extension in assets/models/default, and the other
-  bundled models (engine.models.card.BUNDLED_MODEL_FOLDERS: "emotion", when shipped).
+- "default" and "speech": the models shipped with the extension in assets/models
+  (engine.models.card.BUNDLED_MODEL_FOLDERS). An id once bundled ("emotion", now the default)
+  names its successor (RETIRED_MODEL_IDS), so a scene saved with it still generates.
 - Installed models: every folder with a card.json under the extension's user folder
   bpy.utils.extension_path_user(ADDON_PACKAGE, path="models") (it survives extension upgrades);
   the folder name is the model's id. A relative id never names anything outside that folder
@@ -25,7 +26,7 @@ import bpy
 from ..engine.core.channels import ChannelLayout
 from ..engine.core.errors import UserError
 from ..engine.core.safe_paths import resolve_inside
-from ..engine.models.card import BUNDLED_MODEL_FOLDERS, CARD_NAME, WEIGHTS_NAME, read_card_json
+from ..engine.models.card import BUNDLED_MODEL_FOLDERS, CARD_NAME, RETIRED_MODEL_IDS, WEIGHTS_NAME, read_card_json
 from .extension import ADDON_PACKAGE
 from .user_preferences import cpu_threads
 
@@ -109,8 +110,10 @@ def installed_models() -> list[InstalledModel]:
     """The default model (when shipped) and every installed user model, default first."""
     found = []
     remove_trash()
-    # A user folder named like a bundled model is shadowed by it (find_model looks there first).
-    candidates = list(BUNDLED_MODEL_FOLDERS.items()) + [c for c in _user_candidates() if c[0] not in BUNDLED_MODEL_FOLDERS]
+    # A user folder named like a bundled model, or like one once bundled, is shadowed by it
+    # (find_model looks there first).
+    shadowed = {*BUNDLED_MODEL_FOLDERS, *RETIRED_MODEL_IDS}
+    candidates = list(BUNDLED_MODEL_FOLDERS.items()) + [c for c in _user_candidates() if c[0] not in shadowed]
     for model_id, folder in candidates:
         card = _read_listing_card(folder)
         described = card and _describe(model_id, folder, card)
@@ -123,6 +126,7 @@ def find_model(model_id: str) -> InstalledModel:
     """The model named by `model_id` (an installed id or a folder path), or a UserError."""
     if not model_id:
         raise UserError("Choose a model in the Model panel.")
+    model_id = RETIRED_MODEL_IDS.get(model_id, model_id)
     if model_id in BUNDLED_MODEL_FOLDERS:
         folder = BUNDLED_MODEL_FOLDERS[model_id]
         if not (folder / CARD_NAME).is_file():

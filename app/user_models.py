@@ -28,7 +28,9 @@ def new_model_folder(name: str) -> Path:
     root = models_folder.user_models_folder()
     base = _folder_id(name)
     candidate, n = root / base, 2
-    while candidate.exists():
+    # A bundled id, or one once bundled, would shadow the new model in the list (models_folder).
+    shadowed = {*models_folder.BUNDLED_MODEL_FOLDERS, *models_folder.RETIRED_MODEL_IDS}
+    while candidate.exists() or candidate.name in shadowed:
         candidate, n = root / f"{base} {n}", n + 1
     return candidate
 
@@ -42,7 +44,8 @@ def new_model_id(name: str) -> str:
 def user_model_folder(model_id: str) -> Path:
     """The folder of an installed user model that Rename and Delete may act on: a plain folder
     (not a link) directly in the user models folder; the default model and other folders are refused."""
-    if not model_id or model_id in models_folder.BUNDLED_MODEL_FOLDERS or os.path.isabs(model_id):
+    if (not model_id or model_id in models_folder.BUNDLED_MODEL_FOLDERS or model_id in models_folder.RETIRED_MODEL_IDS
+            or os.path.isabs(model_id)):
         raise UserError("Only models in the extension's user folder can be renamed or deleted, "
                         "not the default model or another bundled one.")
     check_folder_name(model_id, "model id")  # no '../', no sub-folders: one entry of the models folder

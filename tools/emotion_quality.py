@@ -1,7 +1,7 @@
-"""The emotion model on the held-out synthetic split: lip-sync per emotion, and whether each
-emotion moves the channels its action units say (docs/emotion.md).
+"""A model with emotions (the shipped default) on the held-out synthetic split: lip-sync per
+emotion, and whether each emotion moves the channels its action units say (docs/emotion.md).
 
-    .venv/bin/python -m tools.emotion_quality [--model out/models/emotion] [--shipped assets/models/default]
+    .venv/bin/python -m tools.emotion_quality [--model assets/models/default] [--shipped out/models/speech]
         [--clips 150] [--split val|test] [--json out/emotion_quality.json] [--write-card] [--speed] [--snapshots]
 
 Every held-out clip (data/corpus, split "test": held-out voice and sentences; "val" to choose
@@ -10,7 +10,8 @@ per emotion at intensity 1 with the model card's sampler and the same seed (clip
 every emotion, so the emotions differ by the emotion alone; then
 - lip-sync: bilabial closure share, open-vowel share and lip DTW (mm, against the clip's speech
   target) on the demo head's inner-lip markers (tools.quality's scoring), per emotion, beside the
-  shipped model on the same clips and seeds and the procedural targets with the emotion layers;
+  model it was grown from (--shipped: the speech model) on the same clips and seeds and the
+  procedural targets with the emotion layers;
 - the action units: per emotion, the mean change against neutral of each prototype AU's ARKit
   shapes (engine.core.emotion), of the emotion shapes no prototype AU of it names (the largest
   one), of head pitch (degrees) and of the head's motion (standard deviation about the clip's
@@ -20,7 +21,7 @@ The targets with the emotion layers get the same table, beside it in brackets: w
 would show had it learnt the corpus exactly. Anger and surprise are also generated at intensity
 0.5: the mean rise of their shapes there against at 1. --speed times a neutral take against an
 angry one instead (sampled beside its neutral twins: the lip guard's, the head energy's).
---snapshots scores neutral lip-sync alone, of each snapshot a run kept and of the shipped model,
+--snapshots scores neutral lip-sync alone, of each snapshot a run kept and of the compared model,
 to choose one on the validation split.
 """
 from __future__ import annotations
@@ -183,7 +184,8 @@ def evaluate(model_dir: Path, shipped_dir: Path, corpus: Path, n_clips: int, ste
     from engine.research.datasets import load_split
 
     torch.set_num_threads(1)
-    model, shipped = load_model(model_dir), load_model(shipped_dir)
+    model = load_model(model_dir)
+    shipped = load_model(shipped_dir) if (shipped_dir / "card.json").is_file() else None
     steps = steps or card_steps(model)
     clips = load_split(corpus, split, n_clips)
     channels = model.layout.face
@@ -192,7 +194,7 @@ def evaluate(model_dir: Path, shipped_dir: Path, corpus: Path, n_clips: int, ste
         faces[emotion], heads[emotion] = emotion_takes(model, clips, emotion, 1.0, steps)
         lip_sync[emotion] = scores_on(channels, clips, faces[emotion])
         print(f"{emotion}: {lip_sync[emotion]}", file=sys.stderr, flush=True)
-    shipped_faces, _ = emotion_takes(shipped, clips, "neutral", 1.0, steps)
+    shipped_faces = emotion_takes(shipped, clips, "neutral", 1.0, steps)[0] if shipped else None
     index = {c: i for i, c in enumerate(channels)}
 
     def rise(emotion_faces, emotion):  # mean rise of the emotion's shapes over neutral
@@ -207,9 +209,9 @@ def evaluate(model_dir: Path, shipped_dir: Path, corpus: Path, n_clips: int, ste
     target_scores, target_units = target_layers(clips)
     return {
         "clips": len(clips), "split": split, "steps": steps,
-        "model": str(model_dir), "shipped": str(shipped_dir),
+        "model": str(model_dir), "compared": str(shipped_dir) if shipped else None,
         "lip_sync": lip_sync,
-        "shipped_neutral": scores_on(shipped.layout.face, clips, shipped_faces),
+        "compared_neutral": scores_on(shipped.layout.face, clips, shipped_faces) if shipped else None,
         "targets_with_layers": target_scores,
         "target_action_units": target_units,
         "within_tolerance": {e: all(abs(s[k] - neutral[k]) <= LIP_SYNC_TOLERANCE
@@ -225,7 +227,7 @@ def neutral_lip_sync(folders: list[Path], corpus: Path, n_clips: int, steps: int
                      seed_sets=(0,)) -> dict:
     """{folder: neutral lip-sync scores per seed set and their mean} on the same clips and seeds, to
     choose among a run's snapshots. On 150 clips one seed set's closure share swings by about 0.01
-    (the shipped default's on the validation split: 0.961, 0.946, 0.944 for offsets 0, 1000, 2000),
+    (the speech model's on the validation split: 0.961, 0.946, 0.944 for offsets 0, 1000, 2000),
     as much as snapshots differ, so a choice takes the mean of several."""
     import torch
 
@@ -266,8 +268,10 @@ def print_tables(q: dict) -> None:
               f"{s['bilabial_closure_share'] - neutral['bilabial_closure_share']:>+11.3f}"
               f"{s['open_vowel_share'] - neutral['open_vowel_share']:>+8.3f}  "
               f"{t['bilabial_closure_share']:>15.3f}{t['open_vowel_share']:>12.3f}")
-    s = q["shipped_neutral"]
-    print(f"{'shipped':<12}{s['bilabial_closure_share']:>9.3f}{s['open_vowel_share']:>7.3f}{s['lip_dtw_mm']:>8.3f}")
+    s = q["compared_neutral"]
+    if s:
+        print(f"{'compared':<12}{s['bilabial_closure_share']:>9.3f}{s['open_vowel_share']:>7.3f}{s['lip_dtw_mm']:>8.3f}"
+              f"  ({q['compared']}, neutral)")
     print()
     print("change against neutral, pooled over events [95 % bootstrap over clips]; 'at neutral's gap': "
           "both held to the neutral take's limit")
@@ -328,8 +332,10 @@ def card_steps(model) -> int:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--model", type=Path, default=ROOT / "out" / "models" / "emotion")
-    p.add_argument("--shipped", type=Path, default=ROOT / "assets" / "models" / "default")
+    p.add_argument("--model", type=Path, default=ROOT / "assets" / "models" / "default")
+    p.add_argument("--shipped", type=Path, default=ROOT / "out" / "models" / "speech",
+                   help="the model to compare neutral lip-sync with (tools.train_default's speech model; skipped "
+                        "when the folder has no card)")
     p.add_argument("--corpus", type=Path, default=ROOT / "data" / "corpus")
     p.add_argument("--clips", type=int, default=150)
     p.add_argument("--steps", type=int, default=None, help="sampler steps (default: the model card's)")
@@ -344,7 +350,8 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if args.snapshots:
         seed_sets = tuple(int(x) for x in args.seed_sets.split(","))
-        q = neutral_lip_sync([*snapshot_folders(args.model), args.shipped], args.corpus, args.clips, args.steps, args.split,
+        compared = [args.shipped] if (args.shipped / "card.json").is_file() else []
+        q = neutral_lip_sync([*snapshot_folders(args.model), *compared], args.corpus, args.clips, args.steps, args.split,
                              seed_sets)
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"split": args.split, "clips": args.clips, "neutral": q}, indent=2))
@@ -363,7 +370,7 @@ def main(argv=None) -> int:
         card_path = args.model / "card.json"
         card = json.loads(card_path.read_text())
         card.setdefault("metrics", {})["held_out_synthetic_emotion"] = json.loads(json.dumps(
-            {k: q[k] for k in ("clips", "steps", "lip_sync", "shipped_neutral", "within_tolerance", "paired_changes",
+            {k: q[k] for k in ("clips", "steps", "lip_sync", "compared_neutral", "within_tolerance", "paired_changes",
                                "action_units", "intensity")}))
         card_path.write_text(json.dumps(card, indent=2))
     return 0

@@ -1,6 +1,6 @@
 """Render the demo head speaking one line in each emotion: a contact sheet to look at.
 
-    .venv/bin/python tools/emotion_sheet.py [--model assets/models/emotion] [--clip 0] [--seed 0]
+    .venv/bin/python tools/emotion_sheet.py [--model assets/models/default] [--clip 0] [--seed 0]
                                             [--intensity 1] [--size 300] [--out out/emotion]
 
 One take per emotion of a held-out synthetic utterance (tests/data/heldout, clip --clip) with the
@@ -66,7 +66,7 @@ def moments(neutral, layout) -> dict[str, int]:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", type=Path, default=ROOT / "assets" / "models" / "emotion")
+    parser.add_argument("--model", type=Path, default=ROOT / "assets" / "models" / "default")
     parser.add_argument("--clip", type=int, default=0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--intensity", type=float, default=1.0)

@@ -42,8 +42,11 @@ class DemoHeadAperture:
                                 for c in channels]).astype(np.float64)
 
     def __call__(self, face: np.ndarray) -> np.ndarray:
-        # A take may carry the gaze's channels after the model's (engine.generation.gaze.take_layout).
-        gap = self.rest[None] + np.asarray(face, np.float64)[:, :self.deltas.shape[0]] @ self.deltas
+        # A take may carry the gaze's channels after the model's (engine.generation.gaze.take_layout);
+        # a corpus target only the leading speech channels of a model grown for emotion (the
+        # channels it lacks are 0 there, as in its own corpus).
+        n = min(face.shape[1], self.deltas.shape[0])
+        gap = self.rest[None] + np.asarray(face, np.float64)[:, :n] @ self.deltas[:n]
         return (np.linalg.norm(gap, axis=1) * 1000.0).astype(np.float32)
 
 
@@ -215,7 +218,7 @@ def main(argv=None) -> int:
     args.json.write_text(json.dumps(figures, indent=2))
     if args.write_card:
         card = json.loads(card_path.read_text())
-        card["metrics"] = {"held_out_synthetic": flat(q)}
+        card["metrics"] = {**card.get("metrics", {}), "held_out_synthetic": flat(q)}  # other tools' figures stay
         if "real_speech" in figures:
             card["metrics"]["real_speech"] = {name: r for name, r in figures["real_speech"].items() if name != "details"}
         if "real_speech_dev" in figures:

@@ -1,6 +1,6 @@
-"""Regenerate the shipped default model from nothing: corpus, face model, head model, card.
+"""The speech model from nothing, the first half of `make model`: corpus, face model, head model, card.
 
-    .venv/bin/python -m tools.train_default [--work out/models/default] [--face-steps 6000] ...
+    .venv/bin/python -m tools.train_default [--work out/models/speech] [--face-steps 4000] ...
 
 Stages: face model (encoder + U-Net, plus a phone classification loss on the audio features in
 which the bilabials weigh most), head model, a U-Net pass with the encoder frozen, and the closure
@@ -8,7 +8,9 @@ fine-tune of configs/default_model/closure.json (the U-Net alone again, on windo
 receptive field, with a loss on the demo head's lip aperture). Every stage resumes where it
 stopped (the corpus skips written utterances; training continues from its state file), so the
 command can be rerun after an interruption.
-The finished model is copied to assets/models/default with its measured quality in the card.
+The finished model (24 ARKit speech channels, no emotion; the default until the emotion model
+replaced it) is measured into its card and copied to assets/models/speech, where it ships beside
+the default; tools.train_emotion then grows it into the default.
 """
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-ASSET = ROOT / "assets" / "models" / "default"
+ASSET = ROOT / "assets" / "models" / "speech"  # engine.models.card.BUNDLED_MODEL_FOLDERS["speech"]
 CLOSURE_RECIPE = ROOT / "configs" / "default_model" / "closure.json"
 DEFAULT_STYLE = "festival/slt_hts"  # the most natural training voice: a neutral default style
 # Chosen by measurement on the held-out split (README, "Quality"): 10 steps matched 20 and 50;
@@ -89,7 +91,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--corpus", type=Path, default=ROOT / "data" / "corpus")
     p.add_argument("--utterances", type=int, default=3000)
-    p.add_argument("--work", type=Path, default=ROOT / "out" / "models" / "default")
+    p.add_argument("--work", type=Path, default=ROOT / "out" / "models" / "speech")
     p.add_argument("--face-steps", type=int, default=4000)
     p.add_argument("--head-steps", type=int, default=1500)
     p.add_argument("--finetune-steps", type=int, default=1500)
@@ -119,7 +121,7 @@ def main(argv=None) -> int:
         run("-m", "engine", "train", "--config", str(CLOSURE_RECIPE), *common)
     card_path = args.work / "card.json"
     card = json.loads(card_path.read_text())
-    card.update({"name": "3DiFACE default (synthetic voices, ARKit)", "default_style": DEFAULT_STYLE,
+    card.update({"name": "3DiFACE speech (synthetic voices, ARKit)", "default_style": DEFAULT_STYLE,
                  "sampler": SAMPLER,
                  "data": {"corpus": "tools/corpus (synthetic voices with exact phone timings)",
                           "training_voices": card["styles"],
@@ -127,7 +129,7 @@ def main(argv=None) -> int:
     card_path.write_text(json.dumps(card, indent=2))
     run("-m", "tools.quality", "--model", str(args.work), "--corpus", str(args.corpus), "--write-card")
     install(args.work, ASSET)
-    print(f"default model written to {ASSET}")
+    print(f"speech model written to {args.work} and {ASSET}")
     return 0
 
 

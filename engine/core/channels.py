@@ -57,7 +57,7 @@ ARKIT_EMOTION_CHANNELS: tuple[str, ...] = (
 )
 # The tongue's one visible speech gesture, its tip between the teeth on TH and DH (tools/corpus/tongue.py).
 ARKIT_TONGUE_CHANNELS: tuple[str, ...] = ("tongueOut",)
-# The emotion model's face: speech, emotion, tongue.
+# The default model's face: speech, emotion, tongue.
 ARKIT_EXPRESSIVE_CHANNELS: tuple[str, ...] = ARKIT_SPEECH_CHANNELS + ARKIT_EMOTION_CHANNELS + ARKIT_TONGUE_CHANNELS
 
 HEAD_CHANNELS: tuple[str, ...] = ("neck_rot_x", "neck_rot_y", "neck_rot_z")

@@ -107,9 +107,6 @@ class TrainConfig:
     # normalisation; its loss is the channel loss on its channels, closure-weighted, neutral frames only.
     teacher: str = ""
     teacher_weight: float = 0.0
-    # ARKit face with a teacher: the same on the lip aperture (cm) of the two predictions, the
-    # quantity lip-sync is judged by (the channel loss spreads it over many channels of little weight).
-    teacher_aperture_weight: float = 0.0
     # Keep a copy of the saved model every this many steps (0: only the latest), in
     # snapshots/step_N beside it, so that a run can be chosen from on a validation split.
     keep_every: int = 0
@@ -289,7 +286,7 @@ class Trainer:
             self.trainable = torch.nn.ModuleDict({"net": model.head})
         else:
             raise ValueError(f"unknown part {cfg.part!r}")
-        self.teacher = self._load_teacher() if cfg.teacher_weight or cfg.teacher_aperture_weight else None
+        self.teacher = self._load_teacher() if cfg.teacher_weight else None
         # Windows carry the encoder's context on both sides so their features match a full clip's;
         # an attention encoder (no finite context) gets half a second.
         context = model.encoder.context_frames if model.encoder.context_frames is not None else 15
@@ -374,7 +371,7 @@ class Trainer:
     def _load_teacher(self) -> TalkingHeadModel:
         cfg, model = self.cfg, self.model
         if cfg.part != "face" or cfg.train_encoder or not cfg.teacher:
-            raise ValueError("a teacher needs the face part, a frozen encoder (train_encoder false) and a teacher folder")
+            raise ValueError("teacher_weight needs the face part, a frozen encoder (train_encoder false) and a teacher folder")
         teacher = load_model(cfg.teacher)
         n = len(teacher.layout.face)
         if tuple(model.layout.face[:n]) != tuple(teacher.layout.face) or list(teacher.styles) != list(model.styles):
@@ -399,17 +396,7 @@ class Trainer:
         with torch.no_grad():
             target = self.teacher.face(x_t[..., :n], t, feats, style, None)
         cw = None if self._channel_weights is None else self._channel_weights[:n]
-        loss = self.cfg.teacher_weight * _masked_mse(pred[..., :n], target, neutral, cw)
-        if self.cfg.teacher_aperture_weight and self.model.layout.kind == "arkit":
-            gap_mm, norm = self._lip_gap_mm(), self.model.face_norm
-
-            def teachers_channels(x):  # decoded; the channels the teacher lacks at 0
-                return torch.cat([norm.decode(x)[..., :n], x.new_zeros(*x.shape[:2], x.shape[2] - n)], dim=2)
-
-            padded = torch.cat([target, pred.new_zeros(*target.shape[:2], pred.shape[2] - n)], dim=2)
-            loss = loss + self.cfg.teacher_aperture_weight * _masked_mse(
-                gap_mm(teachers_channels(pred))[..., None] / 10.0, gap_mm(teachers_channels(padded))[..., None] / 10.0, neutral)
-        return loss
+        return self.cfg.teacher_weight * _masked_mse(pred[..., :n], target, neutral, cw)
 
     def _phone_loss(self, feats: torch.Tensor, phones: torch.Tensor) -> torch.Tensor:
         """Cross-entropy of the phone read-out on labelled frames (0 when a batch has none)."""

@@ -16,8 +16,13 @@ FORMAT = "3diface-model"
 FORMAT_VERSION = 1
 MAX_CARD_BYTES = 64 << 20  # the default card is 13 KiB; a vertex layout's names and statistics about 1 MiB
 DEFAULT_MODEL_FOLDER = Path(__file__).resolve().parents[2] / "assets" / "models" / "default"
-# The models shipped with the extension, by id: the default and the emotion model (docs/emotion.md).
-BUNDLED_MODEL_FOLDERS = {"default": DEFAULT_MODEL_FOLDER, "emotion": DEFAULT_MODEL_FOLDER.parent / "emotion"}
+# The models shipped with the extension, by id: the default (speech and emotion) and the speech
+# model it was grown from (24 speech channels, no emotion; its lips are a little surer on an
+# unheard voice from the audio alone: docs/emotion.md).
+BUNDLED_MODEL_FOLDERS = {"default": DEFAULT_MODEL_FOLDER, "speech": DEFAULT_MODEL_FOLDER.parent / "speech"}
+# Ids of models once shipped, and the bundled model that replaces each: a scene saved with one
+# generates with its successor. The emotion model became the default (docs/emotion.md).
+RETIRED_MODEL_IDS = {"emotion": "default"}
 
 
 def read_card_json(folder: str | os.PathLike) -> object:

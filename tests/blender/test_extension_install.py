@@ -273,3 +273,32 @@ def test_batch_command_is_registered_and_lists_its_sub_commands():
     for name in ("torch", "soundfile", "soxr", "safetensors", "site-packages"):
         assert name in report
     assert outcome["deps_help"][0] == 0 and "--wheels" in outcome["deps_help"][1]
+
+
+_RETIRED = r"""
+import json, os
+registry, users = addon.app.models_folder, addon.app.user_models
+settings = bpy.context.scene.threediface
+mine = registry.user_models_folder() / "emotion"  # an animator's own folder of that name
+os.makedirs(mine, exist_ok=True)
+default_card = registry.find_model("default").folder / "card.json"
+(mine / "card.json").write_text(default_card.read_text())
+settings.model_id = "emotion"  # what a scene saved with the former bundled emotion model holds
+out = {"resolved": str(registry.find_model("emotion").folder), "default": str(registry.find_model("default").folder),
+       "shown": settings.model, "listed": [m.id for m in registry.installed_models()],
+       "new_folder": users.new_model_folder("emotion").name}
+try:
+    users.user_model_folder("emotion")
+    out["delete"] = "allowed"
+except addon.app.UserError as error:
+    out["delete"] = str(error)
+emit(out)
+"""
+
+
+def test_a_scene_saved_with_the_former_emotion_model_generates_with_the_default():
+    out = run_in_blender(_RETIRED)
+    assert out["resolved"] == out["default"] and out["shown"] == "default"
+    assert out["listed"].count("default") == 1 and "emotion" not in out["listed"]  # shadowed, as bundled ids are
+    assert out["new_folder"] == "emotion 2"  # Learn Style never writes a folder a retired id would shadow
+    assert "not the default model" in out["delete"]

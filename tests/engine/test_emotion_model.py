@@ -1,14 +1,16 @@
-"""The bundled emotion model (assets/models/emotion): it loads, reads every emotion, and a lip-sync
-guard per emotion on 6 held-out utterances (tests/data/heldout: held-out voice and sentences).
+"""The shipped default model's emotions (assets/models/default): it loads, reads every emotion,
+and a lip-sync guard per emotion on 6 held-out utterances (tests/data/heldout: held-out voice
+and sentences).
 
 Measured on these 6 clips (intensity 1, seed = clip index, the card's sampler), closure / open:
-neutral, happy, angry and disgusted 0.798 / 0.842, sad 0.762, surprised 0.881, afraid 0.714, all
-/ 0.842 (session 10's model and guard: neutral 0.714 / 0.842, happy open 0.800; the first model,
-before the tongue and the shape-weighted runs: neutral 0.917 / 0.958; before the lip guard of
-engine.generation.lip_guard anger closed 0.405). The guard sits below those (one of the few
-bilabials more or less moves a share by about 0.1 here), so it catches a model or sampler that
-loses its lips under an emotion, not the run-to-run spread. The issue's bound (within 0.03 of neutral) is measured on the held-out
-split: docs/emotion.md.
+every emotion 0.881 / 0.842, sad and afraid open 0.875 (session 11's emotion model: neutral,
+happy, angry and disgusted 0.798 / 0.842, sad 0.762, surprised 0.881, afraid 0.714; session
+10's model and guard: neutral 0.714 / 0.842; the first model, before the tongue and the
+shape-weighted runs: neutral 0.917 / 0.958; before the lip guard of engine.generation.lip_guard
+anger closed 0.405). The guard sits below those (one of the few bilabials more or less moves a
+share by about 0.1 here), so it catches a model or sampler that loses its lips under an emotion,
+not the run-to-run spread. The issue's bound (within 0.03 of neutral) is measured on the
+held-out split: docs/emotion.md.
 """
 from pathlib import Path
 
@@ -23,7 +25,7 @@ from engine.research.datasets import load_split
 from tools.emotion_quality import emotion_takes, scores_on
 
 ROOT = Path(__file__).resolve().parents[2]
-MODEL = ROOT / "assets" / "models" / "emotion"
+MODEL = ROOT / "assets" / "models" / "default"
 # the least closure and open-vowel shares on the 6 clips, for every emotion
 MIN_CLOSURE, MIN_OPEN = 0.6, 0.75
 

@@ -340,14 +340,13 @@ def _loss(trainer) -> float:
         return float(trainer.loss(trainer.val.batch(8), train=False))
 
 
-@pytest.mark.parametrize("weights", [dict(teacher_weight=2.0), dict(teacher_aperture_weight=50.0)])
-def test_a_teacher_is_learnt_on_neutral_frames_alone(make_model, make_clip, tmp_path, weights):
+def test_a_teacher_is_learnt_on_neutral_frames_alone(make_model, make_clip, tmp_path):
     def losses(emotion):
         grown, clip = _teacher_setup(make_model, make_clip, tmp_path, emotion)
         plain = Trainer(grown, [clip], [clip], TrainConfig(batch=8, augment=0.0, train_encoder=False, emotion_drop=0.0),
                         tmp_path / "plain", log=lambda _: None)
         taught = Trainer(grown, [clip], [clip], TrainConfig(batch=8, augment=0.0, train_encoder=False, emotion_drop=0.0,
-                                                            teacher=str(tmp_path / "teacher"), **weights),
+                                                            teacher=str(tmp_path / "teacher"), teacher_weight=2.0),
                          tmp_path / "taught", log=lambda _: None)
         at_start = _loss(plain), _loss(taught)
         torch.nn.init.normal_(grown.face.out.weight, std=0.5, generator=torch.Generator().manual_seed(1))
