@@ -154,9 +154,9 @@ def test_learn_style_saves_a_listed_model_that_reloads_in_a_new_blender(tiny_mod
 
     assert out["rename_default"][0] == ["ERROR"] and "not the default model" in out["rename_default"][1]
     assert out["rename"] == [["FINISHED"], ""] and out["after_rename"] == ["Bobby", "Bobby"]
-    # Deleting the personalised model leaves the bundled model and the test's own model.
+    # Deleting the personalised model leaves the bundled models and the test's own model.
     assert out["delete"] == [["FINISHED"], ""] and out["after_delete"][0] == "default"
-    assert sorted(out["after_delete"][1]) == ["default", "tiny"]
+    assert sorted(out["after_delete"][1]) == ["default", "speech", "tiny"]
 
     again = _blender(_REUSE, tiny_model, speech, SAVED=str(saved))
     assert "Bob" in again["listed"]
