@@ -14,7 +14,7 @@ CARD_NAME = "card.json"
 WEIGHTS_NAME = "weights.safetensors"
 FORMAT = "3diface-model"
 FORMAT_VERSION = 1
-MAX_CARD_BYTES = 64 << 20  # the default card is 13 KiB; a vertex layout's names and statistics about 1 MiB
+MAX_CARD_BYTES = 64 << 20  # the default card is 55 KiB; a vertex layout's names and statistics about 1 MiB
 DEFAULT_MODEL_FOLDER = Path(__file__).resolve().parents[2] / "assets" / "models" / "default"
 # The models shipped with the extension, by id: the default (speech and emotion) and the speech
 # model it was grown from (24 speech channels, no emotion; its lips are a little surer on an
