@@ -75,22 +75,24 @@ def _recognised_counts(model, clips, guidance: float, settings=None) -> dict:
 
 def test_recognised_pins_close_these_real_bilabials_without_more_false_closures(clips, model):
     """Measured (tools/real_speech_dev.py, default sampler at s = 1, seeds = manifest rows): 25 of
-    these 27 bilabials close with the pins, 18 from the audio alone; false closures 117 and 106 of
-    491 frames. The guard allows a margin for other platforms' arithmetic."""
+    these 27 bilabials close with the pins, 17 from the audio alone; false closures 112 and 111 of
+    491 frames (the speech model: 25 and 18, 117 and 106). The guard allows a margin for other
+    platforms' arithmetic."""
     counts = _recognised_counts(model, clips, 1.0)
     closed, bilabials = counts["closure"]
     shut, frames = counts["false_closure"]
     assert bilabials == 27
     assert closed >= 23
-    assert shut / frames <= 117 / 491 + 0.03
+    assert shut / frames <= 112 / 491 + 0.03
 
 
-@pytest.mark.parametrize("guidance, shut_measured", [(1.0, 61), (0.5, 76)])
+@pytest.mark.parametrize("guidance, shut_measured", [(1.0, 77), (0.5, 93)])
 def test_recognised_open_vowels_open_on_these_real_clips(model, guidance, shut_measured):
     """Measured (tools/real_speech_dev.py, default sampler, seeds = manifest rows): with the floors
     of the recognised open vowels all 14 of these clips' open vowels without AH open at s = 1 and
-    at s = 0.5, 10 with the bilabial pins alone; false closures 61 (s = 1) and 76 (s = 0.5) of 319
-    frames, as without the floors. The guard allows one vowel and 3 points of false closure."""
+    at s = 0.5, 10 with the bilabial pins alone; false closures 77 (s = 1) and 93 (s = 0.5) of 319
+    frames, 77 and 94 without the floors (the speech model, the default before emotions: 61 and 76
+    either way). The guard allows one vowel and 3 points of false closure."""
     clips = dev.load_dev_set(FOLDER, names=set(VOWEL_NAMES))
     assert len(clips) == len(VOWEL_NAMES)
     counts = _recognised_counts(model, clips, guidance)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from engine.core.channels import ARKIT_SPEECH_CHANNELS
 from engine.core.errors import UserError
 from engine.core.motion import Constraints, Motion
 from engine.generation import reference_style as rs
@@ -18,6 +19,7 @@ from engine.models.checkpoint import load_model
 from engine.models.model import Normaliser
 from engine.research.datasets import load_split
 from engine.rigs import livelink
+from tools.emotion_quality import on_layout
 
 ROOT = Path(__file__).resolve().parents[2]
 # The reference speaker: a held-out clip's animation opening 1.6 times wider, smiling and raising
@@ -39,7 +41,9 @@ def clips():
 
 @pytest.fixture(scope="module")
 def reference_motion(model, clips):
-    face = np.concatenate([clips[0].face, clips[1].face]).copy()
+    # The corpus's speech channels on the model's layout (the emotion shapes and the tongue at 0:
+    # still, so the style leaves them to the model).
+    face = on_layout(np.concatenate([clips[0].face, clips[1].face]), ARKIT_SPEECH_CHANNELS, model.layout.face)
     head = np.concatenate([clips[0].head, clips[1].head]) * 2.0
     for name, (how, amount) in CHANGED.items():
         j = model.layout.face.index(name)
@@ -139,7 +143,7 @@ def test_the_lip_rules_keep_closures_shut():
     (dict(seconds=2.0), "needs 3 to 300 s of animation; this one holds 2.0 s"),
     (dict(fps=0.0), "frame rate must be a positive number"),
     (dict(nan_at=40), "not finite numbers (1 frames, the first at frame 40)"),
-    (dict(missing=14), "has 10 of the model's 24 face channels"),
+    (dict(missing=20), "has 17 of the model's 37 face channels"),
     (dict(still=True), "does not move"),
     (dict(strength=1.5), "strength must be between 0 and 1"),
     (dict(head_frames=10), "head motion must give 3 values per frame"),
