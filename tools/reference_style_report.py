@@ -33,6 +33,7 @@ import contextlib
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -70,7 +71,9 @@ def clip_units(takes: list[list], test: list, aperture) -> list[dict]:
         gt_ap = aperture(u.face)
         closed = [hit for m in motions for _l, hit in bilabial_closures(aperture(m.face), u.phones)]
         opened = [hit for m in motions for _l, hit in vowel_openings(aperture(m.face), u.phones)]
-        units.append({"faces": [m.face for m in motions], "heads": [m.head for m in motions],
+        # The takes on the speaker's channels: the model's first ones (a take appends the gaze's,
+        # and the default's emotion shapes, which the speaker's targets lack).
+        units.append({"faces": [m.face[:, :u.face.shape[1]] for m in motions], "heads": [m.head for m in motions],
                       "gt_face": u.face, "gt_head": u.head,
                       "dtw": float(np.mean([lip_sync_dtw(gt_ap, aperture(m.face)) for m in motions])),
                       "closed": (sum(closed), len(closed)), "opened": (sum(opened), len(opened))})
@@ -222,6 +225,17 @@ def print_report(report: dict) -> None:
               f"{changes[0]} | {ci(row, 'opened_share', 3)} | {changes[1]} | {tune} |")
 
 
+def on_model_layout(pool: list, model) -> list:
+    """The speaker's clips on the model's face channels: its speech channels where they are, the
+    channels a model grown for emotion adds at 0 (still, so a Style from Reference leaves them to
+    the model, and Learn Style learns them as the speaker's rest)."""
+    from engine.core.channels import ARKIT_SPEECH_CHANNELS
+
+    from .emotion_quality import on_layout
+
+    return [replace(c, face=on_layout(c.face, ARKIT_SPEECH_CHANNELS[:c.face.shape[1]], model.layout.face)) for c in pool]
+
+
 def main(argv=None) -> int:
     import torch
 
@@ -255,7 +269,7 @@ def main(argv=None) -> int:
     def log(row: dict) -> None:
         print(json.dumps(row), file=sys.stderr, flush=True)
 
-    report.update(measure_all(base, pool, test, aperture, numbers(args.reference_seconds), numbers(args.learn_seconds),
+    report.update(measure_all(base, on_model_layout(pool, base), test, aperture, numbers(args.reference_seconds), numbers(args.learn_seconds),
                               args.steps, log, args.ablation_seconds))
     report["total_seconds"] = round(time.perf_counter() - started, 1)
     args.json.parent.mkdir(parents=True, exist_ok=True)
