@@ -39,10 +39,14 @@ LIP_SYNC_TOLERANCE = 0.03  # the issue's bound on a share's distance from neutra
 HALF_INTENSITY_EMOTIONS = ("angry", "surprised")  # also generated at intensity 0.5
 
 
-def on_layout(face: np.ndarray, source, target) -> np.ndarray:
-    """(T, len(target)) values of `face` ((T, len(source))) by channel name, 0 where it has none."""
+def corpus_face_on(face: np.ndarray, target) -> np.ndarray:
+    """(T, len(target)) values of a corpus target `face` (the leading ARKit speech channels, as the
+    synthetic corpora store them) by channel name, 0 on the channels it lacks (a model grown for
+    emotion has 13 more)."""
+    from engine.core.channels import ARKIT_SPEECH_CHANNELS
+
     out = np.zeros((face.shape[0], len(target)), np.float32)
-    index = {c: i for i, c in enumerate(source)}
+    index = {c: i for i, c in enumerate(ARKIT_SPEECH_CHANNELS[:face.shape[1]])}
     for j, name in enumerate(target):
         if name in index:
             out[:, j] = face[:, index[name]]
@@ -70,12 +74,10 @@ def scores_on(channels, clips, faces) -> dict:
     """tools.quality.lip_sync_scores with the clips' speech targets on the faces' channels."""
     from tools.quality import DemoHeadAperture, lip_sync_scores
 
-    from engine.core.channels import ARKIT_SPEECH_CHANNELS
-
     class Targets:  # the clip as lip_sync_scores reads it, its target on `channels`
         def __init__(self, u):
             self.phones = u.phones
-            self.face = on_layout(u.face, ARKIT_SPEECH_CHANNELS[:u.face.shape[1]], channels)
+            self.face = corpus_face_on(u.face, channels)
 
     return lip_sync_scores(DemoHeadAperture(channels), [Targets(u) for u in clips], faces)
 

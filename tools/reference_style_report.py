@@ -229,11 +229,9 @@ def on_model_layout(pool: list, model) -> list:
     """The speaker's clips on the model's face channels: its speech channels where they are, the
     channels a model grown for emotion adds at 0 (still, so a Style from Reference leaves them to
     the model, and Learn Style learns them as the speaker's rest)."""
-    from engine.core.channels import ARKIT_SPEECH_CHANNELS
+    from .emotion_quality import corpus_face_on
 
-    from .emotion_quality import on_layout
-
-    return [replace(c, face=on_layout(c.face, ARKIT_SPEECH_CHANNELS[:c.face.shape[1]], model.layout.face)) for c in pool]
+    return [replace(c, face=corpus_face_on(c.face, model.layout.face)) for c in pool]
 
 
 def main(argv=None) -> int:
@@ -269,8 +267,8 @@ def main(argv=None) -> int:
     def log(row: dict) -> None:
         print(json.dumps(row), file=sys.stderr, flush=True)
 
-    report.update(measure_all(base, on_model_layout(pool, base), test, aperture, numbers(args.reference_seconds), numbers(args.learn_seconds),
-                              args.steps, log, args.ablation_seconds))
+    report.update(measure_all(base, on_model_layout(pool, base), test, aperture, numbers(args.reference_seconds),
+                              numbers(args.learn_seconds), args.steps, log, args.ablation_seconds))
     report["total_seconds"] = round(time.perf_counter() - started, 1)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(report, indent=1))

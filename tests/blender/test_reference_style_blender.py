@@ -97,13 +97,12 @@ def _reference_file(folder: Path) -> Path:
     from engine.research.datasets import load_split
     from engine.rigs import livelink
 
-    from engine.core.channels import ARKIT_SPEECH_CHANNELS
-    from tools.emotion_quality import on_layout
+    from tools.emotion_quality import corpus_face_on
 
     layout = load_model(ROOT / "assets" / "models" / "default").layout
     clips = load_split(ROOT / "tests" / "data" / "heldout", "test")[:2]
     # The corpus's speech channels on the model's layout (its emotion shapes at 0, still).
-    face = on_layout(np.concatenate([c.face for c in clips]), ARKIT_SPEECH_CHANNELS, layout.face)
+    face = corpus_face_on(np.concatenate([c.face for c in clips]), layout.face)
     face[:, layout.face.index("jawOpen")] *= 1.6
     for name in ("mouthSmile_L", "mouthSmile_R"):
         face[:, layout.face.index(name)] += 0.3

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import torch
 
-from engine.core.channels import ARKIT_SPEECH_CHANNELS
 from engine.core.errors import UserError
 from engine.core.motion import Constraints, Motion
 from engine.generation import reference_style as rs
@@ -19,7 +18,7 @@ from engine.models.checkpoint import load_model
 from engine.models.model import Normaliser
 from engine.research.datasets import load_split
 from engine.rigs import livelink
-from tools.emotion_quality import on_layout
+from tools.emotion_quality import corpus_face_on
 
 ROOT = Path(__file__).resolve().parents[2]
 # The reference speaker: a held-out clip's animation opening 1.6 times wider, smiling and raising
@@ -43,7 +42,7 @@ def clips():
 def reference_motion(model, clips):
     # The corpus's speech channels on the model's layout (the emotion shapes and the tongue at 0:
     # still, so the style leaves them to the model).
-    face = on_layout(np.concatenate([clips[0].face, clips[1].face]), ARKIT_SPEECH_CHANNELS, model.layout.face)
+    face = corpus_face_on(np.concatenate([clips[0].face, clips[1].face]), model.layout.face)
     head = np.concatenate([clips[0].head, clips[1].head]) * 2.0
     for name, (how, amount) in CHANGED.items():
         j = model.layout.face.index(name)
